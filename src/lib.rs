@@ -13,6 +13,7 @@ pub mod clock;
 pub mod control;
 pub mod fusion;
 pub mod p2os;
+pub mod runtime;
 pub mod sim;
 pub mod sonar;
 pub mod vision;

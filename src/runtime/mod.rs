@@ -1,0 +1,4 @@
+//! The runtime: stage threads, the channels between them, the control tick, and shutdown.
+
+pub mod chan;
+pub mod stats;
