@@ -1,1 +1,19 @@
 //! Vision: camera model, frame sources, Lucas–Kanade lateral flow, Hough perspective lines and the corridor renderer.
+//!
+//! The pieces, in pipeline order:
+//! - [`image`]: [`GrayImage`], the frame buffer passed between threads, and [`Frame`] (a stamped image).
+//! - [`camera`]: the pinhole camera on the robot ([`CameraParams`], [`CameraModel`], [`RobotPose`]).
+//! - [`scene`] and [`render`]: a corridor description and a deterministic ray-cast renderer with ground truth.
+//! - [`source`]: the [`FrameSource`] trait (V4L2 camera, video file, image directory, renderer) and fault checks.
+//! - [`flow`]: lateral optical flow in two symmetric windows and the flow-based rotation estimate ω_f.
+//! - [`lines`]: the floor–wall perspective lines, vanishing point and the posture estimate (θ₂, x̃₂).
+//! - [`inspect`]: one-shot analysis of image files for `agvd inspect`.
+//! - [`fixtures`]: recording rendered frame sequences with per-frame ground truth.
+
+pub mod camera;
+pub mod error;
+pub mod image;
+
+pub use camera::{CameraModel, CameraParams, RobotPose};
+pub use error::VisionError;
+pub use image::{Frame, GrayImage};

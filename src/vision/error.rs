@@ -1,0 +1,92 @@
+//! The vision module's error type.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in the vision pipeline; no vision function panics on bad input.
+#[derive(Debug, thiserror::Error)]
+pub enum VisionError {
+    /// A pixel buffer whose length does not match its declared size.
+    #[error("image buffer of {len} bytes does not match {width}x{height}")]
+    BadBuffer {
+        /// Declared width, pixels.
+        width: usize,
+        /// Declared height, pixels.
+        height: usize,
+        /// Actual buffer length, bytes.
+        len: usize,
+    },
+    /// An OpenCV call failed.
+    #[error("opencv failed in {context}: {source}")]
+    OpenCv {
+        /// What the pipeline was doing.
+        context: &'static str,
+        /// OpenCV's error.
+        #[source]
+        source: opencv::Error,
+    },
+    /// The camera device could not be opened (missing, busy or not a capture device).
+    #[error("camera {device} could not be opened (is it connected, and is the device readable?)")]
+    CameraMissing {
+        /// The device path or index.
+        device: String,
+    },
+    /// A camera that was delivering frames stopped delivering them.
+    #[error("camera {device} stopped delivering frames")]
+    CameraDisappeared {
+        /// The device path or index.
+        device: String,
+    },
+    /// The camera delivered the same frame repeatedly.
+    #[error("camera frozen: {count} identical frames in a row")]
+    Frozen {
+        /// Number of consecutive identical frames seen.
+        count: u32,
+    },
+    /// The camera delivered black frames.
+    #[error("black frame: mean grey {mean:.1}, max {max}")]
+    Black {
+        /// Mean grey level of the frame.
+        mean: f64,
+        /// Brightest pixel of the frame.
+        max: u8,
+    },
+    /// A frame whose size differs from the one expected.
+    #[error("frame is {got_w}x{got_h}, expected {want_w}x{want_h}")]
+    SizeMismatch {
+        /// Width received.
+        got_w: usize,
+        /// Height received.
+        got_h: usize,
+        /// Width expected.
+        want_w: usize,
+        /// Height expected.
+        want_h: usize,
+    },
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file concerned.
+        path: PathBuf,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// An image or video file could not be decoded or encoded.
+    #[error("{path}: {what}")]
+    Codec {
+        /// The file concerned.
+        path: PathBuf,
+        /// What failed.
+        what: String,
+    },
+    /// A parameter outside its valid range, or an input the function cannot use.
+    #[error("invalid input: {0}")]
+    Invalid(String),
+}
+
+impl VisionError {
+    /// Wraps an OpenCV error with what the pipeline was doing.
+    pub fn cv(context: &'static str) -> impl FnOnce(opencv::Error) -> VisionError {
+        move |source| VisionError::OpenCv { context, source }
+    }
+}
