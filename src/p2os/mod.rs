@@ -1,1 +1,15 @@
 //! The Pioneer P2OS robot link: packet codec, SIP decoding, the connection state machine, transports and a robot emulator.
+//!
+//! Everything protocol-related is sans-IO: [`packet`], [`command`], [`sip`], [`link`] and [`emulator`]
+//! take bytes and a `now: Time` and return bytes and events. Only [`transport`] and the emulator's TCP
+//! server touch the operating system.
+
+pub mod command;
+pub mod packet;
+pub mod robot;
+pub mod sip;
+
+pub use command::Command;
+
+pub use packet::{DecodeStats, Frame, Packet, StreamDecoder};
+pub use robot::RobotParams;

@@ -1,0 +1,149 @@
+//! The Pioneer 2-DX's physical constants: unit conversion factors, limits, dimensions and the sonar ring,
+//! with the one conversion between the paper's angular velocity and P2OS's RVEL.
+
+/// Unit conversion factors and limits of the robot (ARIA's p2dx parameter file by default).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotParams {
+    /// Radians per heading unit (> 0); 4096 units make a turn. Default 0.001534.
+    pub angle_conv_factor: f64,
+    /// Millimetres per odometry position unit (> 0). Default 0.84 (p2de: 0.969).
+    pub dist_conv_factor: f64,
+    /// Millimetres per second per wheel-velocity unit (> 0). Default 1.0.
+    pub vel_conv_factor: f64,
+    /// Millimetres per sonar range unit (> 0). Default 0.268 (1.0 on newer sonar boards).
+    pub range_conv_factor: f64,
+    /// Angular velocity factor (> 0): ω (rad/s, counter-clockwise) = (vR − vL)/2 × this, wheel speeds
+    /// in mm/s. Default 0.0056.
+    pub diff_conv_factor: f64,
+    /// Millimetres per second per VEL2 unit (> 0). Default 20.
+    pub vel2_divisor: f64,
+    /// Largest translational velocity the link will command, mm/s (> 0, ≤ 32767). Default 2200.
+    pub max_velocity_mm_s: f64,
+    /// Largest rotational velocity the link will command, deg/s (> 0, ≤ 32767). Default 500.
+    pub max_rot_velocity_deg_s: f64,
+    /// Robot radius, mm (> 0). Default 250.
+    pub robot_radius_mm: f64,
+    /// Robot width, mm (> 0). Default 425.
+    pub robot_width_mm: f64,
+    /// Robot length, mm (> 0). Default 511.
+    pub robot_length_mm: f64,
+    /// Sonar readings at or beyond this range are "no echo", mm (> 0). Default 5000.
+    pub sonar_max_range_mm: f64,
+}
+
+impl Default for RobotParams {
+    fn default() -> Self {
+        RobotParams {
+            angle_conv_factor: 0.001534,
+            dist_conv_factor: 0.84,
+            vel_conv_factor: 1.0,
+            range_conv_factor: 0.268,
+            diff_conv_factor: 0.0056,
+            vel2_divisor: 20.0,
+            max_velocity_mm_s: 2200.0,
+            max_rot_velocity_deg_s: 500.0,
+            robot_radius_mm: 250.0,
+            robot_width_mm: 425.0,
+            robot_length_mm: 511.0,
+            sonar_max_range_mm: 5000.0,
+        }
+    }
+}
+
+impl RobotParams {
+    /// The p2de variant (as simulated by AMRISim/MobileSim): DistConvFactor 0.969, otherwise as P2DX.
+    pub fn p2de() -> RobotParams {
+        RobotParams {
+            dist_conv_factor: 0.969,
+            ..RobotParams::default()
+        }
+    }
+}
+
+/// The paper's angular velocity ω (rad/s, positive clockwise seen from above) as a P2OS RVEL value
+/// (deg/s, positive counter-clockwise): `RVEL = −ω·180/π`. The only place this conversion is made.
+pub fn rvel_deg_s_from_paper_omega(omega_rad_s: f64) -> f64 {
+    -omega_rad_s.to_degrees()
+}
+
+/// The inverse of [`rvel_deg_s_from_paper_omega`]: a counter-clockwise rate in deg/s as the paper's ω
+/// (rad/s, positive clockwise).
+pub fn paper_omega_from_rvel_deg_s(rvel_deg_s: f64) -> f64 {
+    -rvel_deg_s.to_radians()
+}
+
+/// The paper's ω (rad/s, clockwise positive) from a counter-clockwise rate in rad/s (odometry's sense).
+pub fn paper_omega_from_ccw_rad_s(ccw_rad_s: f64) -> f64 {
+    -ccw_rad_s
+}
+
+/// Where a sonar transducer sits on the robot: x forward, y left (mm), heading counter-clockwise from
+/// the forward axis (deg).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SonarPose {
+    /// Forward offset from the robot centre, mm.
+    pub x_mm: f64,
+    /// Leftward offset from the robot centre, mm.
+    pub y_mm: f64,
+    /// Beam axis, degrees counter-clockwise from forward.
+    pub heading_deg: f64,
+}
+
+const fn sp(x_mm: f64, y_mm: f64, heading_deg: f64) -> SonarPose {
+    SonarPose {
+        x_mm,
+        y_mm,
+        heading_deg,
+    }
+}
+
+/// Number of sonar transducers on a Pioneer 2-DX.
+pub const SONAR_COUNT: usize = 16;
+
+/// The Pioneer 2-DX sonar ring (ARIA's values), indexed by sonar number.
+pub const P2DX_SONAR_RING: [SonarPose; SONAR_COUNT] = [
+    sp(69.0, 136.0, 90.0),
+    sp(114.0, 119.0, 50.0),
+    sp(148.0, 78.0, 30.0),
+    sp(166.0, 27.0, 10.0),
+    sp(166.0, -27.0, -10.0),
+    sp(148.0, -78.0, -30.0),
+    sp(114.0, -119.0, -50.0),
+    sp(69.0, -136.0, -90.0),
+    sp(-157.0, -136.0, -90.0),
+    sp(-203.0, -119.0, -130.0),
+    sp(-237.0, -78.0, -150.0),
+    sp(-255.0, -27.0, -170.0),
+    sp(-255.0, 27.0, 170.0),
+    sp(-237.0, 78.0, 150.0),
+    sp(-203.0, 119.0, 130.0),
+    sp(-157.0, 136.0, 90.0),
+];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_omega_to_rvel_sign_and_scale() {
+        // Paper ω = +0.5 rad/s is clockwise: P2OS needs a negative (clockwise) RVEL of 28.6479 deg/s.
+        assert!((rvel_deg_s_from_paper_omega(0.5) - (-28.647_889_756_541_16)).abs() < 1e-9);
+        assert!((rvel_deg_s_from_paper_omega(-std::f64::consts::PI) - 180.0).abs() < 1e-9);
+        assert_eq!(rvel_deg_s_from_paper_omega(0.0), 0.0);
+        for w in [-1.3, -0.01, 0.2, 2.0] {
+            assert!(
+                (paper_omega_from_rvel_deg_s(rvel_deg_s_from_paper_omega(w)) - w).abs() < 1e-12
+            );
+        }
+    }
+
+    #[test]
+    fn ring_pairs_have_the_226_mm_baseline() {
+        let r = &P2DX_SONAR_RING;
+        assert_eq!(r[0].x_mm - r[15].x_mm, 226.0);
+        assert_eq!(r[7].x_mm - r[8].x_mm, 226.0);
+        assert_eq!(r[0].y_mm, 136.0);
+        assert_eq!(r[8].y_mm, -136.0);
+    }
+}
