@@ -10,6 +10,7 @@
 //! See `ARCHITECTURE.md` for the code map and the invariants.
 
 pub mod clock;
+pub mod config;
 pub mod control;
 pub mod fusion;
 pub mod p2os;

@@ -1,4 +1,5 @@
 //! The runtime: stage threads, the channels between them, the control tick, and shutdown.
 
 pub mod chan;
+pub mod stage;
 pub mod stats;
