@@ -13,7 +13,11 @@
 pub mod camera;
 pub mod error;
 pub mod image;
+pub mod render;
+pub mod scene;
 
 pub use camera::{CameraModel, CameraParams, RobotPose};
 pub use error::VisionError;
 pub use image::{Frame, GrayImage};
+pub use render::Renderer;
+pub use scene::CorridorScene;
