@@ -18,7 +18,8 @@ fn single_error(text: &str, sets: &[&str]) -> ConfigError {
 
 #[test]
 fn shipped_sim_config_is_valid_and_is_the_embedded_default() {
-    let from_file = config::load(Some(Path::new("config/sim.toml")), &[]).expect("config/sim.toml is valid");
+    let from_file =
+        config::load(Some(Path::new("config/sim.toml")), &[]).expect("config/sim.toml is valid");
     let embedded = config::load(None, &[]).expect("embedded default is valid");
     assert_eq!(from_file, embedded);
     assert_eq!(embedded.link.kind, LinkKind::Sim);
@@ -33,7 +34,10 @@ fn robot_config_names_the_missing_serial_device() {
     let text = std::fs::read_to_string("config/corridor.toml").unwrap();
     let text = text.replace("/dev/ttyS0", "/dev/agvd-no-such-tty");
     let errs = config::from_text(Path::new("config/corridor.toml"), &text, &[]).unwrap_err();
-    let e = errs.iter().find(|e| e.key() == Some("link.serial_port")).expect("serial port error");
+    let e = errs
+        .iter()
+        .find(|e| e.key() == Some("link.serial_port"))
+        .expect("serial port error");
     let msg = e.to_string();
     assert!(msg.contains("config/corridor.toml:"), "{msg}");
     assert!(msg.contains("/dev/agvd-no-such-tty"), "{msg}");
@@ -66,13 +70,22 @@ fn wrong_type_names_the_key() {
 fn negative_speed_names_key_value_and_rule() {
     let e = single_error("[control]\nforward_speed_m_s = -0.2\n", &[]);
     match &e {
-        ConfigError::Invalid { origin, key, value, rule } => {
+        ConfigError::Invalid {
+            origin,
+            key,
+            value,
+            rule,
+        } => {
             assert_eq!(key, "control.forward_speed_m_s");
             assert_eq!(value, "-0.2");
             assert!(rule.contains("within"), "{rule}");
             assert_eq!(
                 origin,
-                &Origin::File { path: "test.toml".into(), line: Some(2), column: Some(21) }
+                &Origin::File {
+                    path: "test.toml".into(),
+                    line: Some(2),
+                    column: Some(21)
+                }
             );
         }
         other => panic!("expected Invalid, got {other:?}"),
@@ -103,7 +116,10 @@ fn bad_baud_and_bad_tcp_address_are_both_reported() {
 fn unknown_enum_value_is_rejected() {
     let e = single_error("[control]\nmode = \"autopilot\"\n", &[]);
     assert_eq!(e.key(), Some("control.mode"));
-    assert!(e.to_string().contains("fused"), "lists what is allowed: {e}");
+    assert!(
+        e.to_string().contains("fused"),
+        "lists what is allowed: {e}"
+    );
 }
 
 #[test]
@@ -113,7 +129,16 @@ fn overrides_apply_and_are_validated_like_the_file() {
     assert_eq!(c.run.seed, 7);
     let e = single_error("", &["run.tick_ms=5"]);
     assert_eq!(e.key(), Some("run.tick_ms"));
-    assert!(matches!(e, ConfigError::Invalid { origin: Origin::CommandLine, .. }), "{e:?}");
+    assert!(
+        matches!(
+            e,
+            ConfigError::Invalid {
+                origin: Origin::CommandLine,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
     let e = single_error("", &["run.nope=1"]);
     assert!(e.to_string().contains("nope"), "{e}");
     let e = single_error("", &["no-equals-sign"]);

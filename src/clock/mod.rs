@@ -47,13 +47,19 @@ pub enum Wake {
 impl Clock {
     /// The real monotonic clock; its epoch is now.
     pub fn real() -> Clock {
-        Clock { inner: Arc::new(Inner::Real { epoch: Instant::now() }) }
+        Clock {
+            inner: Arc::new(Inner::Real {
+                epoch: Instant::now(),
+            }),
+        }
     }
 
     /// A virtual clock starting at [`Time::ZERO`]. Stages must be started with [`Clock::spawn`] and
     /// released with [`Clock::release`].
     pub fn virtual_clock() -> Clock {
-        Clock { inner: Arc::new(Inner::Virtual(Scheduler::new())) }
+        Clock {
+            inner: Arc::new(Inner::Virtual(Scheduler::new())),
+        }
     }
 
     /// True for the virtual clock.
@@ -74,11 +80,11 @@ impl Clock {
     /// The real-clock `Instant` for `t`, for OS timeouts (real clock only; `None` under the virtual one).
     pub(crate) fn instant_of(&self, t: Time) -> Option<Instant> {
         match &*self.inner {
-            Inner::Real { epoch } => {
-                Some(epoch.checked_add(Duration::from_nanos(t.as_nanos())).unwrap_or_else(|| {
-                    *epoch + Duration::from_secs(86_400 * 365 * 100)
-                }))
-            }
+            Inner::Real { epoch } => Some(
+                epoch
+                    .checked_add(Duration::from_nanos(t.as_nanos()))
+                    .unwrap_or_else(|| *epoch + Duration::from_secs(86_400 * 365 * 100)),
+            ),
             Inner::Virtual(_) => None,
         }
     }
@@ -179,7 +185,9 @@ mod tests {
                             if c.sleep_until(Time::from_millis(k * period_ms)) == Wake::Halted {
                                 return;
                             }
-                            l.lock().unwrap().push(format!("{name}@{}", c.now().as_nanos() / 1_000_000));
+                            l.lock()
+                                .unwrap()
+                                .push(format!("{name}@{}", c.now().as_nanos() / 1_000_000));
                         }
                     })
                     .unwrap(),
@@ -191,7 +199,9 @@ mod tests {
         }
         let got = log.lock().unwrap().clone();
         // At 300 ms three stages wake together: priority 0 (c), then 1 (a), then 2 (b).
-        let want = ["b@100", "a@150", "b@200", "c@300", "a@300", "b@300", "a@450", "c@600", "c@900"];
+        let want = [
+            "b@100", "a@150", "b@200", "c@300", "a@300", "b@300", "a@450", "c@600", "c@900",
+        ];
         assert_eq!(got, want);
         assert_eq!(clock.now(), Time::from_millis(900));
     }
@@ -219,7 +229,9 @@ mod tests {
     fn a_panicking_stage_releases_the_scheduler() {
         let clock = Clock::virtual_clock();
         let c = clock.clone();
-        let bad = clock.spawn("bad", 0, || -> () { panic!("injected") }).unwrap();
+        let bad = clock
+            .spawn("bad", 0, || -> () { panic!("injected") })
+            .unwrap();
         let good = clock
             .spawn("good", 1, move || {
                 c.sleep(Duration::from_millis(500));
@@ -235,7 +247,9 @@ mod tests {
     fn halt_wakes_blocked_stages() {
         let clock = Clock::virtual_clock();
         let c = clock.clone();
-        let sleeper = clock.spawn("sleeper", 1, move || c.sleep(Duration::from_secs(10))).unwrap();
+        let sleeper = clock
+            .spawn("sleeper", 1, move || c.sleep(Duration::from_secs(10)))
+            .unwrap();
         let c2 = clock.clone();
         let halter = clock
             .spawn("halter", 0, move || {

@@ -132,7 +132,12 @@ impl Scheduler {
 
     pub(super) fn register(&self, name: &str, priority: u32) -> usize {
         let mut st = self.lock();
-        st.parts.push(Part { name: name.to_string(), priority, wait: Wait::Starting, conds: Vec::new() });
+        st.parts.push(Part {
+            name: name.to_string(),
+            priority,
+            wait: Wait::Starting,
+            conds: Vec::new(),
+        });
         let pid = st.parts.len() - 1;
         if st.released && st.running.is_none() && !st.halted {
             st.hand_off();
@@ -167,7 +172,9 @@ impl Scheduler {
 
     pub(super) fn wait(&self, conds: &[&Arc<dyn Ready>], deadline: Option<Time>) -> Wake {
         let Some(pid) = CURRENT.with(|c| c.get()) else {
-            tracing::error!("virtual clock: wait called from a thread that is not a registered stage");
+            tracing::error!(
+                "virtual clock: wait called from a thread that is not a registered stage"
+            );
             return Wake::Halted;
         };
         let mut st = self.lock();

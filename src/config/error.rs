@@ -61,8 +61,16 @@ pub enum ConfigError {
 impl fmt::Display for Origin {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Origin::File { path, line: Some(l), column: Some(c) } => write!(f, "{}:{l}:{c}", path.display()),
-            Origin::File { path, line: Some(l), column: None } => write!(f, "{}:{l}", path.display()),
+            Origin::File {
+                path,
+                line: Some(l),
+                column: Some(c),
+            } => write!(f, "{}:{l}:{c}", path.display()),
+            Origin::File {
+                path,
+                line: Some(l),
+                column: None,
+            } => write!(f, "{}:{l}", path.display()),
             Origin::File { path, .. } => write!(f, "{}", path.display()),
             Origin::CommandLine => write!(f, "--set"),
         }
@@ -75,9 +83,22 @@ impl fmt::Display for ConfigError {
             ConfigError::Read { path, reason } => {
                 write!(f, "cannot read config file {}: {reason}", path.display())
             }
-            ConfigError::Parse { origin, key: Some(k), message } => write!(f, "{origin}: key `{k}`: {message}"),
-            ConfigError::Parse { origin, key: None, message } => write!(f, "{origin}: {message}"),
-            ConfigError::Invalid { origin, key, value, rule } => {
+            ConfigError::Parse {
+                origin,
+                key: Some(k),
+                message,
+            } => write!(f, "{origin}: key `{k}`: {message}"),
+            ConfigError::Parse {
+                origin,
+                key: None,
+                message,
+            } => write!(f, "{origin}: {message}"),
+            ConfigError::Invalid {
+                origin,
+                key,
+                value,
+                rule,
+            } => {
                 write!(f, "{origin}: key `{key}` = {value}: {rule}")
             }
             ConfigError::BadOverride { arg, reason } => write!(f, "--set {arg}: {reason}"),
@@ -120,28 +141,52 @@ impl Checker {
     /// Records a violation of `rule` by `key` unless `ok`.
     pub fn check(&mut self, ok: bool, key: &str, value: impl fmt::Display, rule: &str) {
         if !ok {
-            self.violations.push(Violation { key: key.to_string(), value: value.to_string(), rule: rule.to_string() });
+            self.violations.push(Violation {
+                key: key.to_string(),
+                value: value.to_string(),
+                rule: rule.to_string(),
+            });
         }
     }
 
     /// `value` must be finite and > 0.
     pub fn positive(&mut self, key: &str, value: f64) {
-        self.check(value.is_finite() && value > 0.0, key, value, "must be a finite number > 0");
+        self.check(
+            value.is_finite() && value > 0.0,
+            key,
+            value,
+            "must be a finite number > 0",
+        );
     }
 
     /// `value` must be finite and ≥ 0.
     pub fn non_negative(&mut self, key: &str, value: f64) {
-        self.check(value.is_finite() && value >= 0.0, key, value, "must be a finite number >= 0");
+        self.check(
+            value.is_finite() && value >= 0.0,
+            key,
+            value,
+            "must be a finite number >= 0",
+        );
     }
 
     /// `value` must be finite and within `[lo, hi]`.
     pub fn within(&mut self, key: &str, value: f64, lo: f64, hi: f64) {
-        self.check(value.is_finite() && (lo..=hi).contains(&value), key, value, &format!("must be within [{lo}, {hi}]"));
+        self.check(
+            value.is_finite() && (lo..=hi).contains(&value),
+            key,
+            value,
+            &format!("must be within [{lo}, {hi}]"),
+        );
     }
 
     /// Integer `value` must be within `[lo, hi]`.
     pub fn within_u64(&mut self, key: &str, value: u64, lo: u64, hi: u64) {
-        self.check((lo..=hi).contains(&value), key, value, &format!("must be an integer within [{lo}, {hi}]"));
+        self.check(
+            (lo..=hi).contains(&value),
+            key,
+            value,
+            &format!("must be an integer within [{lo}, {hi}]"),
+        );
     }
 
     /// `value` must be finite (any sign).

@@ -10,7 +10,10 @@ pub fn line_col(text: &str, pos: usize) -> (usize, usize) {
     let pos = pos.min(text.len());
     let before = text.get(..pos).unwrap_or(text);
     let line = before.matches('\n').count() + 1;
-    let col = before.rfind('\n').map_or(before.chars().count(), |i| before[i + 1..].chars().count()) + 1;
+    let col = before
+        .rfind('\n')
+        .map_or(before.chars().count(), |i| before[i + 1..].chars().count())
+        + 1;
     (line, col)
 }
 
@@ -56,8 +59,15 @@ fn split_key(key: &str) -> impl Iterator<Item = (&str, Option<usize>)> {
 pub fn key_at(doc: &ImDocument<&str>, pos: usize) -> Option<String> {
     fn walk(t: &dyn toml_edit::TableLike, prefix: &str, pos: usize) -> Option<String> {
         for (name, item) in t.iter() {
-            let path = if prefix.is_empty() { name.to_string() } else { format!("{prefix}.{name}") };
-            let key_hit = t.get_key_value(name).and_then(|(k, _)| k.span()).is_some_and(|s| s.contains(&pos));
+            let path = if prefix.is_empty() {
+                name.to_string()
+            } else {
+                format!("{prefix}.{name}")
+            };
+            let key_hit = t
+                .get_key_value(name)
+                .and_then(|(k, _)| k.span())
+                .is_some_and(|s| s.contains(&pos));
             match item {
                 Item::Table(sub) => {
                     if let Some(found) = walk(sub, &path, pos) {
@@ -100,7 +110,9 @@ pub fn apply_overrides(text: &str, sets: &[(String, String)]) -> Result<String, 
     if sets.is_empty() {
         return Ok(text.to_string());
     }
-    let mut doc: toml_edit::DocumentMut = text.parse().map_err(|e: toml_edit::TomlError| e.to_string())?;
+    let mut doc: toml_edit::DocumentMut = text
+        .parse()
+        .map_err(|e: toml_edit::TomlError| e.to_string())?;
     for (key, raw) in sets {
         let value: Value = match raw.trim().parse::<Value>() {
             Ok(v) => v,
@@ -120,7 +132,9 @@ pub fn apply_overrides(text: &str, sets: &[(String, String)]) -> Result<String, 
                 t.set_implicit(true);
                 Item::Table(t)
             });
-            table = entry.as_table_mut().ok_or_else(|| format!("`{p}` in `{key}` is not a table"))?;
+            table = entry
+                .as_table_mut()
+                .ok_or_else(|| format!("`{p}` in `{key}` is not a table"))?;
         }
         table.insert(last, Item::Value(value));
     }
@@ -139,7 +153,10 @@ mod tests {
         let s = span_of(&doc, "control.posture.k_s1").unwrap();
         assert_eq!(&DOC[s.clone()], "-0.24");
         assert_eq!(line_col(DOC, s.start), (5, 8));
-        assert_eq!(key_at(&doc, s.start).as_deref(), Some("control.posture.k_s1"));
+        assert_eq!(
+            key_at(&doc, s.start).as_deref(),
+            Some("control.posture.k_s1")
+        );
         let d = span_of(&doc, "world.doors[1].y_m").unwrap();
         assert_eq!(&DOC[d.clone()], "7.5");
         assert_eq!(key_at(&doc, d.start).as_deref(), Some("world.doors[1].y_m"));
@@ -150,7 +167,10 @@ mod tests {
     fn overrides_replace_and_create() {
         let out = apply_overrides(
             DOC,
-            &[("control.mode".into(), "flow".into()), ("run.tick_ms".into(), "100".into())],
+            &[
+                ("control.mode".into(), "flow".into()),
+                ("run.tick_ms".into(), "100".into()),
+            ],
         )
         .unwrap();
         let v: toml::Table = toml::from_str(&out).unwrap();

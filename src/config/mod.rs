@@ -53,7 +53,13 @@ pub struct RunConfig {
 
 impl Default for RunConfig {
     fn default() -> Self {
-        RunConfig { tick_ms: 200, max_estimate_age_ms: 600, duration_s: 0.0, seed: 1, realtime: false }
+        RunConfig {
+            tick_ms: 200,
+            max_estimate_age_ms: 600,
+            duration_s: 0.0,
+            seed: 1,
+            realtime: false,
+        }
     }
 }
 
@@ -84,7 +90,10 @@ pub struct ControlConfig {
 
 impl Default for ControlConfig {
     fn default() -> Self {
-        ControlConfig { mode: ControlMode::Fused, forward_speed_m_s: 0.2 }
+        ControlConfig {
+            mode: ControlMode::Fused,
+            forward_speed_m_s: 0.2,
+        }
     }
 }
 
@@ -181,7 +190,9 @@ pub struct TelemetryConfig {
 
 impl Default for TelemetryConfig {
     fn default() -> Self {
-        TelemetryConfig { csv: PathBuf::from("agvd-telemetry.csv") }
+        TelemetryConfig {
+            csv: PathBuf::from("agvd-telemetry.csv"),
+        }
     }
 }
 
@@ -198,7 +209,12 @@ impl Config {
             &format!("must be within [run.tick_ms = {}, 10000]", r.tick_ms),
         );
         c.non_negative("run.duration_s", r.duration_s);
-        c.within("control.forward_speed_m_s", self.control.forward_speed_m_s, 1e-3, 1.0);
+        c.within(
+            "control.forward_speed_m_s",
+            self.control.forward_speed_m_s,
+            1e-3,
+            1.0,
+        );
         let l = &self.link;
         c.check(
             [9600, 19200, 38400, 57600, 115200].contains(&l.baud),
@@ -222,7 +238,12 @@ impl Config {
             LinkKind::Sim => {}
         }
         let cam = &self.camera;
-        c.check(cam.fps.is_finite() && cam.fps > 0.0 && cam.fps <= 60.0, "camera.fps", cam.fps, "must be within (0, 60]");
+        c.check(
+            cam.fps.is_finite() && cam.fps > 0.0 && cam.fps <= 60.0,
+            "camera.fps",
+            cam.fps,
+            "must be within (0, 60]",
+        );
         match cam.source {
             CameraSourceKind::Video | CameraSourceKind::Images => c.check(
                 cam.path.exists(),
@@ -273,7 +294,12 @@ pub fn load(path: Option<&Path>, sets: &[String]) -> Result<Config, Vec<ConfigEr
         None => (PathBuf::from(EMBEDDED_NAME), SIM_TOML.to_string()),
         Some(p) => match std::fs::read_to_string(p) {
             Ok(t) => (p.to_path_buf(), t),
-            Err(e) => return Err(vec![ConfigError::Read { path: p.to_path_buf(), reason: e.to_string() }]),
+            Err(e) => {
+                return Err(vec![ConfigError::Read {
+                    path: p.to_path_buf(),
+                    reason: e.to_string(),
+                }]);
+            }
         },
     };
     from_text(&name, &text, sets)
@@ -284,7 +310,9 @@ pub fn from_text(name: &Path, text: &str, sets: &[String]) -> Result<Config, Vec
     let mut pairs = Vec::with_capacity(sets.len());
     for s in sets {
         match s.split_once('=') {
-            Some((k, v)) if !k.trim().is_empty() => pairs.push((k.trim().to_string(), v.trim().to_string())),
+            Some((k, v)) if !k.trim().is_empty() => {
+                pairs.push((k.trim().to_string(), v.trim().to_string()))
+            }
             _ => {
                 return Err(vec![ConfigError::BadOverride {
                     arg: s.clone(),
@@ -293,7 +321,11 @@ pub fn from_text(name: &Path, text: &str, sets: &[String]) -> Result<Config, Vec
             }
         }
     }
-    let file_origin = |line, column| Origin::File { path: name.to_path_buf(), line, column };
+    let file_origin = |line, column| Origin::File {
+        path: name.to_path_buf(),
+        line,
+        column,
+    };
     let orig = match ImDocument::parse(text) {
         Ok(d) => d,
         Err(e) => {
@@ -306,14 +338,22 @@ pub fn from_text(name: &Path, text: &str, sets: &[String]) -> Result<Config, Vec
         }
     };
     let locate_key = |key: &str| -> Origin {
-        if pairs.iter().any(|(k, _)| k == key || key.starts_with(&format!("{k}."))) {
+        if pairs
+            .iter()
+            .any(|(k, _)| k == key || key.starts_with(&format!("{k}.")))
+        {
             return Origin::CommandLine;
         }
-        let (line, column) = locate::span_of(&orig, key).map(|s| locate::line_col(text, s.start)).unzip();
+        let (line, column) = locate::span_of(&orig, key)
+            .map(|s| locate::line_col(text, s.start))
+            .unzip();
         file_origin(line, column)
     };
     let merged = locate::apply_overrides(text, &pairs).map_err(|reason| {
-        vec![ConfigError::BadOverride { arg: sets.join(" "), reason }]
+        vec![ConfigError::BadOverride {
+            arg: sets.join(" "),
+            reason,
+        }]
     })?;
     let config: Config = match toml::from_str(&merged) {
         Ok(c) => c,
@@ -325,17 +365,23 @@ pub fn from_text(name: &Path, text: &str, sets: &[String]) -> Result<Config, Vec
             let origin = match &key {
                 Some(k) => match locate_key(k) {
                     Origin::File { line: None, .. } => {
-                        let (line, column) = e.span().map(|s| locate::line_col(&merged, s.start)).unzip();
+                        let (line, column) =
+                            e.span().map(|s| locate::line_col(&merged, s.start)).unzip();
                         file_origin(line, column)
                     }
                     o => o,
                 },
                 None => {
-                    let (line, column) = e.span().map(|s| locate::line_col(&merged, s.start)).unzip();
+                    let (line, column) =
+                        e.span().map(|s| locate::line_col(&merged, s.start)).unzip();
                     file_origin(line, column)
                 }
             };
-            return Err(vec![ConfigError::Parse { origin, key, message: e.message().to_string() }]);
+            return Err(vec![ConfigError::Parse {
+                origin,
+                key,
+                message: e.message().to_string(),
+            }]);
         }
     };
     let violations = config.violations();
@@ -344,6 +390,11 @@ pub fn from_text(name: &Path, text: &str, sets: &[String]) -> Result<Config, Vec
     }
     Err(violations
         .into_iter()
-        .map(|v| ConfigError::Invalid { origin: locate_key(&v.key), key: v.key, value: v.value, rule: v.rule })
+        .map(|v| ConfigError::Invalid {
+            origin: locate_key(&v.key),
+            key: v.key,
+            value: v.value,
+            rule: v.rule,
+        })
         .collect())
 }

@@ -94,10 +94,19 @@ pub fn channel<T: Send + 'static>(
 ) -> (Sender<T>, Receiver<T>) {
     let capacity = capacity.max(1);
     let (tx, rx) = cb::bounded(capacity);
-    let counts = Arc::new(Counts { senders: AtomicUsize::new(1), receivers: AtomicUsize::new(1) });
+    let counts = Arc::new(Counts {
+        senders: AtomicUsize::new(1),
+        receivers: AtomicUsize::new(1),
+    });
     let st = stats.register_channel(name, capacity, policy);
-    let can_recv: Arc<dyn Ready> = Arc::new(CanRecv { rx: rx.clone(), counts: counts.clone() });
-    let can_send: Arc<dyn Ready> = Arc::new(CanSend { tx: tx.clone(), counts: counts.clone() });
+    let can_recv: Arc<dyn Ready> = Arc::new(CanRecv {
+        rx: rx.clone(),
+        counts: counts.clone(),
+    });
+    let can_send: Arc<dyn Ready> = Arc::new(CanSend {
+        tx: tx.clone(),
+        counts: counts.clone(),
+    });
     let sender = Sender {
         tx,
         evict: rx.clone(),
@@ -107,7 +116,13 @@ pub fn channel<T: Send + 'static>(
         clock: clock.clone(),
         can_send,
     };
-    let receiver = Receiver { rx, counts, stats: st, clock: clock.clone(), can_recv };
+    let receiver = Receiver {
+        rx,
+        counts,
+        stats: st,
+        clock: clock.clone(),
+        can_recv,
+    };
     (sender, receiver)
 }
 
@@ -174,7 +189,8 @@ impl<T: Send + 'static> Sender<T> {
                         }
                         Policy::Backpressure => {
                             if self.clock.is_virtual() {
-                                if self.clock.wait_virtual(&[&self.can_send], None) == Wake::Halted {
+                                if self.clock.wait_virtual(&[&self.can_send], None) == Wake::Halted
+                                {
                                     return Err(Closed(msg));
                                 }
                             } else {
@@ -189,7 +205,9 @@ impl<T: Send + 'static> Sender<T> {
                                             return Err(Closed(msg));
                                         }
                                     }
-                                    Err(cb::SendTimeoutError::Disconnected(m)) => return Err(Closed(m)),
+                                    Err(cb::SendTimeoutError::Disconnected(m)) => {
+                                        return Err(Closed(m));
+                                    }
                                 }
                             }
                         }

@@ -38,7 +38,9 @@ impl std::fmt::Display for StopReason {
         match self {
             StopReason::Duration => write!(f, "duration elapsed"),
             StopReason::Signal(s) => write!(f, "signal {s}"),
-            StopReason::StageFailed { stage, error } => write!(f, "stage `{stage}` failed: {error}"),
+            StopReason::StageFailed { stage, error } => {
+                write!(f, "stage `{stage}` failed: {error}")
+            }
             StopReason::EndOfInput => write!(f, "end of input"),
             StopReason::Collision => write!(f, "collision with a wall"),
         }
@@ -75,7 +77,10 @@ impl StopSignal {
 
     /// The first reason given, if any.
     pub fn reason(&self) -> Option<StopReason> {
-        self.reason.lock().unwrap_or_else(|e| e.into_inner()).clone()
+        self.reason
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
     }
 
     /// The flag itself, for signal handlers (`signal_hook::flag::register`).
@@ -98,7 +103,11 @@ pub struct Ctx {
 impl Ctx {
     /// A context on `clock` with fresh counters and stop signal.
     pub fn new(clock: Clock) -> Ctx {
-        Ctx { clock, stats: Stats::new(), stop: StopSignal::new() }
+        Ctx {
+            clock,
+            stats: Stats::new(),
+            stop: StopSignal::new(),
+        }
     }
 }
 
@@ -125,7 +134,11 @@ fn panic_message(p: &(dyn Any + Send)) -> String {
 impl Supervisor {
     /// A supervisor for stages sharing `ctx`.
     pub fn new(ctx: Ctx) -> Supervisor {
-        Supervisor { ctx, handles: Vec::new(), errors: Arc::default() }
+        Supervisor {
+            ctx,
+            handles: Vec::new(),
+            errors: Arc::default(),
+        }
     }
 
     /// The shared context.
@@ -153,8 +166,14 @@ impl Supervisor {
             };
             if let Err(e) = &outcome {
                 tracing::error!(stage = %stage, error = %e, "stage failed; stopping the robot");
-                errors.lock().unwrap_or_else(|e| e.into_inner()).push((stage.clone(), e.clone()));
-                stop.request(StopReason::StageFailed { stage: stage.clone(), error: e.clone() });
+                errors
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .push((stage.clone(), e.clone()));
+                stop.request(StopReason::StageFailed {
+                    stage: stage.clone(),
+                    error: e.clone(),
+                });
             }
             outcome
         })?;
@@ -176,8 +195,8 @@ impl Supervisor {
                     .push((name, "panicked while unwinding".to_string()));
             }
         }
-        let errors = self.errors.lock().unwrap_or_else(|e| e.into_inner()).clone();
-        errors
+        let mut guard = self.errors.lock().unwrap_or_else(|e| e.into_inner());
+        std::mem::take(&mut *guard)
     }
 }
 
@@ -195,11 +214,18 @@ impl Ticker {
     /// A ticker of `period` whose first tick is at `start`; overruns go to counter `ticks.overrun`.
     pub fn new(ctx: &Ctx, start: Time, period: Duration) -> Ticker {
         let period = period.max(Duration::from_micros(1));
-        Ticker { period, start, k: 0, overruns: ctx.stats.counter("ticks.overrun") }
+        Ticker {
+            period,
+            start,
+            k: 0,
+            overruns: ctx.stats.counter("ticks.overrun"),
+        }
     }
 
     fn at(&self, k: u64) -> Time {
-        let ns = u64::try_from(self.period.as_nanos()).unwrap_or(u64::MAX).saturating_mul(k);
+        let ns = u64::try_from(self.period.as_nanos())
+            .unwrap_or(u64::MAX)
+            .saturating_mul(k);
         self.start + Duration::from_nanos(ns)
     }
 
@@ -273,10 +299,16 @@ impl<T: Stamped + Send + 'static> Latest<T> {
 
     /// The newest value if it is at most `max_age` old at `now`.
     pub fn fresh(&mut self, now: Time) -> Option<&T> {
-        let fresh = self.value.as_ref().is_some_and(|v| now.saturating_since(v.stamp()) <= self.max_age);
+        let fresh = self
+            .value
+            .as_ref()
+            .is_some_and(|v| now.saturating_since(v.stamp()) <= self.max_age);
         if self.was_fresh && !fresh {
             self.stale.fetch_add(1, Ordering::Relaxed);
-            tracing::warn!(counter = "stale", "an estimate aged out; treating it as absent");
+            tracing::warn!(
+                counter = "stale",
+                "an estimate aged out; treating it as absent"
+            );
         }
         self.was_fresh = fresh;
         if fresh { self.value.as_ref() } else { None }

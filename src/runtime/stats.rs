@@ -73,7 +73,12 @@ impl Stats {
         self.inner.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    pub(crate) fn register_channel(&self, name: &str, capacity: usize, policy: Policy) -> Arc<ChannelStats> {
+    pub(crate) fn register_channel(
+        &self,
+        name: &str,
+        capacity: usize,
+        policy: Policy,
+    ) -> Arc<ChannelStats> {
         let st = Arc::new(ChannelStats {
             name: name.to_string(),
             capacity,
@@ -137,7 +142,11 @@ impl Stats {
 
     /// Every named counter and its value, in creation order.
     pub fn counters(&self) -> Vec<(String, u64)> {
-        self.lock().counters.iter().map(|(n, c)| (n.clone(), c.load(Ordering::Relaxed))).collect()
+        self.lock()
+            .counters
+            .iter()
+            .map(|(n, c)| (n.clone(), c.load(Ordering::Relaxed)))
+            .collect()
     }
 
     /// A human-readable table of every channel and counter.

@@ -1,0 +1,620 @@
+//! The stage graph: one thread per stage, the bounded channels between them, and the safe stop.
+//!
+//! ```text
+//!  camera ──frames.flow (2, latest-wins)──▶ flow  ──flow (4, latest-wins)───┐
+//!     └────frames.lines (2, latest-wins)──▶ lines ──lines (4, latest-wins)──┤
+//!  link ──robot (16, latest-wins)───────────────────────────────────────────┼─▶ control ──telemetry (64, backpressure)──▶ telemetry
+//!   ▲                                                                        │
+//!   └──────────────────────────commands (1, supersede)──────────────────────┘
+//! ```
+//!
+//! Frames and estimates are latest-wins: a slow consumer never slows its producer, and every discarded
+//! message is counted. Commands are never dropped, only superseded by a newer one. Telemetry applies
+//! backpressure (every row is written). The control stage runs on the tick, takes the newest estimate of
+//! each source, treats one older than the configured age as absent and never waits for a late stage.
+//!
+//! Safe stop: whatever ends the run (duration, signal, a failed or panicking stage, end of input), the
+//! control stage's last command is a stop, and the link stage commands zero velocity, disables the motors
+//! and closes the link before it exits; then every thread is joined and telemetry is flushed.
+
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use crate::clock::{Time, Wake};
+use crate::runtime::chan::{Policy, Receiver, RecvError, Sender, channel};
+use crate::runtime::stage::{Ctx, Latest, StageResult, StopReason, Supervisor, Ticker};
+use crate::telemetry::TelemetryRow;
+use crate::vision::Frame;
+
+use super::msg::{Command, FlowSample, PostureSample, RobotSample, TruthSample};
+use super::ports::{
+    Camera, CameraFault, Controller, FrameEstimator, LinkEvent, RobotPort, TelemetrySink,
+    TickInputs,
+};
+
+/// Stage priorities under the virtual clock: at one instant, lower runs first, so the simulated world
+/// moves, then the robot reports, then the camera captures, then the estimators run, then control
+/// decides, then telemetry records.
+pub mod priority {
+    /// The simulator's world and robot emulator.
+    pub const WORLD: u32 = 0;
+    /// The robot link.
+    pub const LINK: u32 = 10;
+    /// The camera.
+    pub const CAMERA: u32 = 20;
+    /// The optical flow.
+    pub const FLOW: u32 = 30;
+    /// The perspective lines.
+    pub const LINES: u32 = 31;
+    /// Fusion and control.
+    pub const CONTROL: u32 = 40;
+    /// The telemetry writer.
+    pub const TELEMETRY: u32 = 50;
+}
+
+/// Channel capacities (documented in ARCHITECTURE.md).
+pub mod capacity {
+    /// Frames to each estimator.
+    pub const FRAMES: usize = 2;
+    /// Estimates to control.
+    pub const ESTIMATES: usize = 4;
+    /// Robot samples to control (a 200 ms tick sees two SIPs; 16 absorbs a stalled control stage).
+    pub const ROBOT: usize = 16;
+    /// Commands to the link: one slot, a newer command supersedes.
+    pub const COMMANDS: usize = 1;
+    /// Telemetry rows to the writer.
+    pub const TELEMETRY: usize = 64;
+}
+
+/// The run's timing, from the config.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Settings {
+    /// The control tick.
+    pub tick: Duration,
+    /// An estimate older than this is absent.
+    pub max_age: Duration,
+    /// A command older than this is not sent: the link sends a stop instead.
+    pub command_max_age: Duration,
+    /// Stop after this long (None: until stopped).
+    pub duration: Option<Duration>,
+    /// The camera's frame period.
+    pub frame_period: Duration,
+    /// How long the link stage waits for robot data before it looks at commands again.
+    pub link_poll: Duration,
+    /// The first wait after a camera fault; doubles up to `camera_backoff_max`.
+    pub camera_backoff: Duration,
+    /// The longest wait between camera reopen attempts.
+    pub camera_backoff_max: Duration,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            tick: Duration::from_millis(200),
+            max_age: Duration::from_millis(600),
+            command_max_age: Duration::from_millis(600),
+            duration: None,
+            frame_period: Duration::from_millis(200),
+            link_poll: Duration::from_millis(10),
+            camera_backoff: Duration::from_millis(500),
+            camera_backoff_max: Duration::from_secs(5),
+        }
+    }
+}
+
+/// A stage the caller adds to the graph (the simulator's world, a replay source).
+pub struct ExtraStage {
+    /// Thread name.
+    pub name: String,
+    /// Virtual-clock priority (see [`priority`]).
+    pub priority: u32,
+    /// The stage body.
+    pub body: Box<dyn FnOnce(Ctx) -> StageResult + Send>,
+}
+
+/// Everything the graph runs.
+pub struct Parts {
+    /// The camera; `None` runs sonar-only.
+    pub camera: Option<Box<dyn Camera>>,
+    /// The optical-flow estimator.
+    pub flow: Box<dyn FrameEstimator<FlowSample>>,
+    /// The perspective-lines estimator.
+    pub lines: Box<dyn FrameEstimator<PostureSample>>,
+    /// The robot.
+    pub robot: Box<dyn RobotPort>,
+    /// Fusion and control.
+    pub controller: Box<dyn Controller>,
+    /// The telemetry sink.
+    pub telemetry: Box<dyn TelemetrySink>,
+    /// Ground truth for telemetry (simulation only).
+    pub truth: Option<Receiver<TruthSample>>,
+    /// More stages (the simulator).
+    pub extra: Vec<ExtraStage>,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunReport {
+    /// Why it stopped.
+    pub reason: Option<StopReason>,
+    /// Control ticks run.
+    pub ticks: u64,
+    /// Rows written to telemetry.
+    pub telemetry_rows: u64,
+    /// Commands the link sent to the robot.
+    pub commands_sent: u64,
+    /// The last command the link sent before shutting down (a stop, always).
+    pub last_command: Option<Command>,
+    /// Stages that failed, with their errors.
+    pub errors: Vec<(String, String)>,
+    /// The virtual or real time at which the run ended.
+    pub ended_at: Time,
+}
+
+/// Runs the graph until it stops; joins every thread.
+pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, String> {
+    let clock = ctx.clock.clone();
+    let stats = ctx.stats.clone();
+    let mut sup = Supervisor::new(ctx.clone());
+    let spawn_err = |e: std::io::Error| format!("cannot start a stage thread: {e}");
+
+    let (cmd_tx, cmd_rx) = channel::<Command>(
+        &clock,
+        &stats,
+        "commands",
+        capacity::COMMANDS,
+        Policy::Supersede,
+    );
+    let (robot_tx, robot_rx) =
+        channel::<RobotSample>(&clock, &stats, "robot", capacity::ROBOT, Policy::LatestWins);
+    let (flow_tx, flow_rx) = channel::<FlowSample>(
+        &clock,
+        &stats,
+        "flow",
+        capacity::ESTIMATES,
+        Policy::LatestWins,
+    );
+    let (lines_tx, lines_rx) = channel::<PostureSample>(
+        &clock,
+        &stats,
+        "lines",
+        capacity::ESTIMATES,
+        Policy::LatestWins,
+    );
+    let (tele_tx, tele_rx) = channel::<TelemetryRow>(
+        &clock,
+        &stats,
+        "telemetry",
+        capacity::TELEMETRY,
+        Policy::Backpressure,
+    );
+
+    for extra in parts.extra {
+        sup.spawn(&extra.name, extra.priority, extra.body)
+            .map_err(spawn_err)?;
+    }
+
+    let link_report = std::sync::Arc::new(std::sync::Mutex::new((0u64, None::<Command>)));
+    {
+        let s = settings.clone();
+        let report = link_report.clone();
+        let mut port = parts.robot;
+        sup.spawn("link", priority::LINK, move |ctx| {
+            link_stage(&ctx, &s, port.as_mut(), cmd_rx, robot_tx, &report)
+        })
+        .map_err(spawn_err)?;
+    }
+
+    match parts.camera {
+        Some(cam) => {
+            let (ff_tx, ff_rx) = channel::<Frame>(
+                &clock,
+                &stats,
+                "frames.flow",
+                capacity::FRAMES,
+                Policy::LatestWins,
+            );
+            let (fl_tx, fl_rx) = channel::<Frame>(
+                &clock,
+                &stats,
+                "frames.lines",
+                capacity::FRAMES,
+                Policy::LatestWins,
+            );
+            let s = settings.clone();
+            let mut cam = cam;
+            sup.spawn("camera", priority::CAMERA, move |ctx| {
+                camera_stage(&ctx, &s, cam.as_mut(), &[ff_tx, fl_tx])
+            })
+            .map_err(spawn_err)?;
+            let mut flow = parts.flow;
+            sup.spawn("flow", priority::FLOW, move |ctx| {
+                estimator_stage(&ctx, flow.as_mut(), ff_rx, flow_tx)
+            })
+            .map_err(spawn_err)?;
+            let mut lines = parts.lines;
+            sup.spawn("lines", priority::LINES, move |ctx| {
+                estimator_stage(&ctx, lines.as_mut(), fl_rx, lines_tx)
+            })
+            .map_err(spawn_err)?;
+        }
+        None => {
+            drop(flow_tx);
+            drop(lines_tx);
+        }
+    }
+
+    let ticks = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    {
+        let s = settings.clone();
+        let mut controller = parts.controller;
+        let truth = parts.truth;
+        let ticks = ticks.clone();
+        sup.spawn("control", priority::CONTROL, move |ctx| {
+            let inputs = ControlInputs {
+                flow: flow_rx,
+                lines: lines_rx,
+                robot: robot_rx,
+                truth,
+            };
+            control_stage(
+                &ctx,
+                &s,
+                controller.as_mut(),
+                inputs,
+                cmd_tx,
+                tele_tx,
+                &ticks,
+            )
+        })
+        .map_err(spawn_err)?;
+    }
+
+    let rows = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    {
+        let mut sink = parts.telemetry;
+        let rows = rows.clone();
+        sup.spawn("telemetry", priority::TELEMETRY, move |_| {
+            telemetry_stage(sink.as_mut(), tele_rx, &rows)
+        })
+        .map_err(spawn_err)?;
+    }
+
+    let errors = sup.join();
+    let (commands_sent, last_command) = *link_report.lock().unwrap_or_else(|e| e.into_inner());
+    Ok(RunReport {
+        reason: ctx.stop.reason(),
+        ticks: ticks.load(Ordering::Relaxed),
+        telemetry_rows: rows.load(Ordering::Relaxed),
+        commands_sent,
+        last_command,
+        errors,
+        ended_at: clock.now(),
+    })
+}
+
+/// Frame a frame's content cheaply, to see a frozen camera (identical frames).
+fn fingerprint(frame: &Frame) -> u64 {
+    let data = frame.image.data();
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let step = (data.len() / 4096).max(1);
+    for b in data.iter().step_by(step) {
+        h = (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// Identical frames in a row that make a frozen camera.
+const FROZEN_AFTER: u32 = 10;
+/// A frame whose mean grey level is below this is black (lens covered, camera dead).
+const BLACK_MEAN: f64 = 4.0;
+
+fn camera_stage(
+    ctx: &Ctx,
+    s: &Settings,
+    cam: &mut dyn Camera,
+    outs: &[Sender<Frame>],
+) -> StageResult {
+    let clock = &ctx.clock;
+    let faults = ctx.stats.counter("camera.faults");
+    let frozen = ctx.stats.counter("camera.frozen");
+    let black = ctx.stats.counter("camera.black");
+    let mut ticker = Ticker::new(ctx, clock.now(), s.frame_period);
+    let mut backoff = s.camera_backoff;
+    let mut last_print = None;
+    let mut same = 0u32;
+    while !ctx.stop.is_requested() {
+        let Some(now) = ticker.wait(clock) else { break };
+        if ctx.stop.is_requested() {
+            break;
+        }
+        let fault = match cam.grab(now) {
+            Ok(frame) => {
+                let fp = fingerprint(&frame);
+                same = if last_print == Some(fp) { same + 1 } else { 0 };
+                last_print = Some(fp);
+                if same >= FROZEN_AFTER {
+                    frozen.fetch_add(1, Ordering::Relaxed);
+                    Some("frozen: identical frames".to_string())
+                } else if frame.image.mean() < BLACK_MEAN {
+                    black.fetch_add(1, Ordering::Relaxed);
+                    Some("black frames".to_string())
+                } else {
+                    backoff = s.camera_backoff;
+                    let mut open = 0;
+                    for out in outs {
+                        if out.send(frame.clone()).is_ok() {
+                            open += 1;
+                        }
+                    }
+                    if open == 0 {
+                        return Ok(());
+                    }
+                    None
+                }
+            }
+            Err(CameraFault::EndOfInput) => {
+                tracing::info!("camera: end of the recorded frames");
+                return Ok(());
+            }
+            Err(CameraFault::Failed(e)) => Some(e),
+        };
+        if let Some(why) = fault {
+            faults.fetch_add(1, Ordering::Relaxed);
+            tracing::warn!(fault = %why, retry_in = ?backoff, "camera fault: vision invalid, reopening");
+            loop {
+                if clock.sleep(backoff) == Wake::Halted || ctx.stop.is_requested() {
+                    return Ok(());
+                }
+                backoff = (backoff * 2).min(s.camera_backoff_max);
+                match cam.reopen(clock.now()) {
+                    Ok(()) => {
+                        tracing::info!("camera reopened");
+                        same = 0;
+                        last_print = None;
+                        break;
+                    }
+                    Err(CameraFault::EndOfInput) => return Ok(()),
+                    Err(CameraFault::Failed(e)) => {
+                        faults.fetch_add(1, Ordering::Relaxed);
+                        tracing::warn!(error = %e, retry_in = ?backoff, "camera reopen failed");
+                    }
+                }
+            }
+            ticker = Ticker::new(ctx, clock.now(), s.frame_period);
+        }
+    }
+    Ok(())
+}
+
+fn estimator_stage<T: Send + 'static>(
+    ctx: &Ctx,
+    est: &mut dyn FrameEstimator<T>,
+    frames: Receiver<Frame>,
+    out: Sender<T>,
+) -> StageResult {
+    loop {
+        if ctx.stop.is_requested() {
+            return Ok(());
+        }
+        match frames.recv() {
+            Ok(frame) => {
+                let _span = tracing::debug_span!("frame", seq = frame.seq).entered();
+                if out.send(est.process(&frame)).is_err() {
+                    return Ok(());
+                }
+            }
+            Err(RecvError::Timeout) => {}
+            Err(RecvError::Disconnected | RecvError::Halted) => return Ok(()),
+        }
+    }
+}
+
+/// How long the link waits for control's last command after a stop is requested.
+const STOP_GRACE: Duration = Duration::from_secs(1);
+
+fn link_stage(
+    ctx: &Ctx,
+    s: &Settings,
+    port: &mut dyn RobotPort,
+    commands: Receiver<Command>,
+    robot: Sender<RobotSample>,
+    report: &std::sync::Mutex<(u64, Option<Command>)>,
+) -> StageResult {
+    let clock = &ctx.clock;
+    let lost = ctx.stats.counter("link.lost");
+    let restored = ctx.stats.counter("link.restored");
+    let stale = ctx.stats.counter("link.stale_commands");
+    let mut events = Vec::with_capacity(16);
+    let mut last: Option<Command> = None;
+    let mut sent = 0u64;
+    let mut outcome = Ok(());
+    let note = |cmd: Command, sent: &mut u64| {
+        *sent += 1;
+        let mut r = report.lock().unwrap_or_else(|e| e.into_inner());
+        *r = (*sent, Some(cmd));
+    };
+    let mut stop_seen: Option<Time> = None;
+    loop {
+        let now = clock.now();
+        match commands.latest() {
+            Ok(Some((cmd, _))) => {
+                if let Err(e) = port.command(now, &cmd) {
+                    outcome = Err(format!("sending a command: {e}"));
+                    break;
+                }
+                note(cmd, &mut sent);
+                last = Some(cmd);
+            }
+            Ok(None) => {}
+            Err(_) => break,
+        }
+        // The watchdog: a command older than its age limit never keeps the robot moving.
+        if let Some(cmd) = last
+            && !cmd.is_stop()
+            && now.saturating_since(cmd.stamp) > s.command_max_age
+        {
+            stale.fetch_add(1, Ordering::Relaxed);
+            tracing::warn!(age = ?now.saturating_since(cmd.stamp), "no fresh command: stopping the robot");
+            let stop = Command::stop(now);
+            if let Err(e) = port.command(now, &stop) {
+                outcome = Err(format!("sending a stop: {e}"));
+                break;
+            }
+            note(stop, &mut sent);
+            last = Some(stop);
+        }
+        // Control's last command is a stop and then it hangs up (the `Err` above); a control stage that
+        // does not hang up within the grace period is not waited for.
+        if ctx.stop.is_requested() {
+            let seen = *stop_seen.get_or_insert(now);
+            if now.saturating_since(seen) > STOP_GRACE {
+                tracing::warn!("control did not finish within the stop grace period");
+                break;
+            }
+        }
+        events.clear();
+        if let Err(e) = port.poll(clock, now + s.link_poll, &mut events) {
+            outcome = Err(format!("robot link: {e}"));
+            break;
+        }
+        for ev in events.drain(..) {
+            match ev {
+                LinkEvent::Sample(sample) => {
+                    // Control may have gone (shutdown): the samples are simply not needed any more.
+                    let _ = robot.send(sample);
+                }
+                LinkEvent::Lost(why) => {
+                    lost.fetch_add(1, Ordering::Relaxed);
+                    tracing::warn!(reason = %why, "robot link lost; reconnecting");
+                    last = None;
+                }
+                LinkEvent::Restored => {
+                    restored.fetch_add(1, Ordering::Relaxed);
+                    tracing::info!("robot link restored");
+                }
+            }
+        }
+        if clock.is_virtual() && clock.now() == now {
+            // A port that did not wait (nothing to read) must not spin the virtual clock in place.
+            if clock.sleep_until(now + s.link_poll) == Wake::Halted {
+                break;
+            }
+        }
+    }
+    let now = clock.now();
+    let stop = Command::stop(now);
+    let stopped = port.command(now, &stop);
+    if stopped.is_ok() {
+        note(stop, &mut sent);
+    }
+    let shut = port.shutdown(now);
+    tracing::info!(commands = sent, "robot stopped, disabled and link closed");
+    outcome?;
+    stopped.map_err(|e| format!("commanding the final stop: {e}"))?;
+    shut.map_err(|e| format!("closing the link: {e}"))
+}
+
+struct ControlInputs {
+    flow: Receiver<FlowSample>,
+    lines: Receiver<PostureSample>,
+    robot: Receiver<RobotSample>,
+    truth: Option<Receiver<TruthSample>>,
+}
+
+fn control_stage(
+    ctx: &Ctx,
+    s: &Settings,
+    controller: &mut dyn Controller,
+    inputs: ControlInputs,
+    commands: Sender<Command>,
+    telemetry: Sender<TelemetryRow>,
+    ticks: &std::sync::atomic::AtomicU64,
+) -> StageResult {
+    let clock = &ctx.clock;
+    let start = clock.now();
+    let mut ticker = Ticker::new(ctx, start, s.tick);
+    let mut flow: Latest<FlowSample> = Latest::new(ctx, "flow", s.max_age);
+    let mut lines: Latest<PostureSample> = Latest::new(ctx, "lines", s.max_age);
+    let mut robot: Latest<RobotSample> = Latest::new(ctx, "robot", s.max_age);
+    let mut truth: Latest<TruthSample> = Latest::new(ctx, "truth", s.max_age);
+    let end = s.duration.map(|d| start + d);
+    let mut last_tick = start;
+    while let Some(now) = ticker.wait(clock) {
+        last_tick = now;
+        if ctx.stop.is_requested() {
+            break;
+        }
+        if end.is_some_and(|e| now > e) {
+            ctx.stop.request(StopReason::Duration);
+            break;
+        }
+        let _span = tracing::debug_span!("tick", n = ticker.count()).entered();
+        flow.update(&inputs.flow);
+        lines.update(&inputs.lines);
+        while let Ok(Some(sample)) = inputs.robot.try_recv() {
+            controller.on_robot(&sample);
+            robot.set(sample);
+        }
+        if let Some(t) = &inputs.truth {
+            truth.update(t);
+        }
+        let tick = ticker.count() - 1;
+        let ins = TickInputs {
+            now,
+            tick,
+            flow: flow.fresh(now).copied(),
+            vision: lines.fresh(now).copied(),
+            robot: robot.fresh(now).copied(),
+        };
+        let mut row = TelemetryRow {
+            time_s: now.saturating_since(start).as_secs_f64(),
+            tick,
+            flow_fresh: ins.flow.is_some(),
+            vision_fresh: ins.vision.is_some(),
+            sonar_fresh: ins.robot.is_some(),
+            ..TelemetryRow::default()
+        };
+        if let Some(t) = truth.fresh(now) {
+            row.true_lateral_m = Some(t.lateral_m);
+            row.true_heading_rad = Some(t.heading_rad);
+            row.true_along_m = Some(t.along_m);
+        }
+        let cmd = controller.tick(&ins, &mut row);
+        ticks.fetch_add(1, Ordering::Relaxed);
+        if commands.send(cmd).is_err() {
+            return Err("the robot link stage is gone".to_string());
+        }
+        if telemetry.send(row).is_err() {
+            return Err("the telemetry stage is gone".to_string());
+        }
+    }
+    // The last word to the robot is always a stop.
+    let _ = commands.send(Command::stop(last_tick.max(clock.now())));
+    Ok(())
+}
+
+fn telemetry_stage(
+    sink: &mut dyn TelemetrySink,
+    rows: Receiver<TelemetryRow>,
+    written: &std::sync::atomic::AtomicU64,
+) -> StageResult {
+    let mut result = Ok(());
+    loop {
+        match rows.recv() {
+            Ok(row) => {
+                if result.is_ok() {
+                    result = sink.write(&row);
+                    if result.is_ok() {
+                        written.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            }
+            Err(RecvError::Timeout) => {}
+            Err(RecvError::Disconnected | RecvError::Halted) => break,
+        }
+    }
+    let flushed = sink.flush();
+    result?;
+    flushed
+}

@@ -1,0 +1,13 @@
+//! The daemon's stage graph: the messages between stages, the ports that hardware, simulation and
+//! replay plug into, and the threads, channels, tick and safe stop that run them.
+
+pub mod graph;
+pub mod msg;
+pub mod ports;
+
+pub use graph::{ExtraStage, Parts, RunReport, Settings, run};
+pub use msg::{Command, FlowSample, PostureSample, RobotSample, TruthSample};
+pub use ports::{
+    Camera, CameraFault, Controller, FrameEstimator, LinkEvent, RobotPort, TelemetrySink,
+    TickInputs,
+};

@@ -1,0 +1,184 @@
+//! Telemetry: the per-tick record of everything the daemon saw and decided, and its CSV form.
+//!
+//! The column names are a public contract (other tools read them): each carries its unit, an invalid or
+//! absent value is an empty cell, and numbers are written in Rust's shortest round-trip form so that a
+//! deterministic run gives byte-identical files.
+
+mod csv;
+
+pub use csv::CsvWriter;
+
+/// Declares [`TelemetryRow`] and its column list from one table, so names and values cannot drift.
+macro_rules! telemetry_row {
+    ($( $(#[$doc:meta])* $field:ident : $ty:ty => $col:literal ),* $(,)?) => {
+        /// One control tick's record. `None` is written as an empty cell.
+        #[derive(Debug, Clone, Copy, PartialEq, Default)]
+        pub struct TelemetryRow {
+            $( $(#[$doc])* pub $field: $ty, )*
+        }
+
+        /// The CSV header's column names, in order.
+        pub const COLUMNS: &[&str] = &[$($col),*];
+
+        impl TelemetryRow {
+            /// Appends the row's cells, comma-separated, without the line end.
+            pub fn write_cells(&self, out: &mut String) {
+                let mut first = true;
+                $(
+                    if !first { out.push(','); }
+                    first = false;
+                    Cell::write(&self.$field, out);
+                )*
+                let _ = first;
+            }
+        }
+    };
+}
+
+/// A value that can be written as one CSV cell.
+trait Cell {
+    fn write(&self, out: &mut String);
+}
+
+impl Cell for f64 {
+    fn write(&self, out: &mut String) {
+        use std::fmt::Write;
+        if self.is_finite() {
+            let _ = write!(out, "{self}");
+        }
+    }
+}
+
+impl Cell for u64 {
+    fn write(&self, out: &mut String) {
+        use std::fmt::Write;
+        let _ = write!(out, "{self}");
+    }
+}
+
+impl Cell for bool {
+    fn write(&self, out: &mut String) {
+        out.push(if *self { '1' } else { '0' });
+    }
+}
+
+impl<T: Cell> Cell for Option<T> {
+    fn write(&self, out: &mut String) {
+        if let Some(v) = self {
+            v.write(out);
+        }
+    }
+}
+
+telemetry_row! {
+    /// Tick time, s since the run started.
+    time_s: f64 => "time_s",
+    /// Tick number.
+    tick: u64 => "tick",
+    /// True lateral offset x̃ (simulation only), m.
+    true_lateral_m: Option<f64> => "true_lateral_m",
+    /// True heading θ (simulation only), rad.
+    true_heading_rad: Option<f64> => "true_heading_rad",
+    /// Distance driven along the corridor (simulation only), m.
+    true_along_m: Option<f64> => "true_along_m",
+    /// Sonar lateral estimate x̃₁, m (empty when invalid or stale).
+    sonar_lateral_m: Option<f64> => "sonar_lateral_m",
+    /// Sonar heading estimate θ₁, rad.
+    sonar_heading_rad: Option<f64> => "sonar_heading_rad",
+    /// Running variance of x̃₁, m².
+    sonar_lateral_var_m2: Option<f64> => "sonar_lateral_var_m2",
+    /// Running variance of θ₁, rad².
+    sonar_heading_var_rad2: Option<f64> => "sonar_heading_var_rad2",
+    /// Vision (perspective lines) lateral estimate x̃₂, m.
+    vision_lateral_m: Option<f64> => "vision_lateral_m",
+    /// Vision heading estimate θ₂, rad.
+    vision_heading_rad: Option<f64> => "vision_heading_rad",
+    /// Running variance of x̃₂, m².
+    vision_lateral_var_m2: Option<f64> => "vision_lateral_var_m2",
+    /// Running variance of θ₂, rad².
+    vision_heading_var_rad2: Option<f64> => "vision_heading_var_rad2",
+    /// Flow in window 1, sensor m/s.
+    flow_left_m_s: Option<f64> => "flow_left_m_s",
+    /// Flow in window 2, sensor m/s.
+    flow_right_m_s: Option<f64> => "flow_right_m_s",
+    /// Fused lateral offset x̂, m.
+    fused_lateral_m: Option<f64> => "fused_lateral_m",
+    /// Fused heading θ̂, rad.
+    fused_heading_rad: Option<f64> => "fused_heading_rad",
+    /// Fused covariance, lateral, m².
+    fused_lateral_var_m2: Option<f64> => "fused_lateral_var_m2",
+    /// Fused covariance, heading, rad².
+    fused_heading_var_rad2: Option<f64> => "fused_heading_var_rad2",
+    /// Flow controller's command ω_R1, rad/s (paper sign).
+    omega_flow_rad_s: Option<f64> => "omega_flow_rad_s",
+    /// Running variance of ω_R1, rad²/s².
+    omega_flow_var: Option<f64> => "omega_flow_var_rad2_s2",
+    /// Posture controller's command ω_R2, rad/s.
+    omega_posture_rad_s: Option<f64> => "omega_posture_rad_s",
+    /// Running variance of ω_R2, rad²/s².
+    omega_posture_var: Option<f64> => "omega_posture_var_rad2_s2",
+    /// Fused command ω sent to the robot, rad/s.
+    omega_cmd_rad_s: Option<f64> => "omega_cmd_rad_s",
+    /// Forward speed command, m/s.
+    speed_cmd_m_s: Option<f64> => "speed_cmd_m_s",
+    /// Measured ω from odometry, rad/s.
+    omega_meas_rad_s: Option<f64> => "omega_meas_rad_s",
+    /// The command was saturated to the robot's limits.
+    saturated: bool => "saturated",
+    /// Control requested a stop (no valid source, link down, shutdown).
+    stop: bool => "stop",
+    /// The sonar estimate was fresh this tick.
+    sonar_fresh: bool => "sonar_fresh",
+    /// The vision estimate was fresh this tick.
+    vision_fresh: bool => "vision_fresh",
+    /// The flow estimate was fresh this tick.
+    flow_fresh: bool => "flow_fresh",
+}
+
+impl TelemetryRow {
+    /// The CSV header line, without the line end.
+    pub fn header() -> String {
+        COLUMNS.join(",")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_and_cells_line_up() {
+        let row = TelemetryRow {
+            time_s: 0.2,
+            tick: 1,
+            true_lateral_m: Some(-0.25),
+            sonar_lateral_m: Some(f64::NAN),
+            saturated: true,
+            ..TelemetryRow::default()
+        };
+        let mut s = String::new();
+        row.write_cells(&mut s);
+        let cells: Vec<&str> = s.split(',').collect();
+        assert_eq!(cells.len(), COLUMNS.len());
+        assert_eq!(&cells[..6], ["0.2", "1", "-0.25", "", "", ""]);
+        let sat = COLUMNS.iter().position(|c| *c == "saturated").unwrap();
+        assert_eq!(cells[sat], "1");
+        for required in [
+            "time_s",
+            "true_lateral_m",
+            "true_heading_rad",
+            "sonar_lateral_m",
+            "sonar_heading_rad",
+            "vision_lateral_m",
+            "vision_heading_rad",
+            "fused_lateral_m",
+            "fused_heading_rad",
+            "omega_flow_rad_s",
+            "omega_posture_rad_s",
+            "omega_cmd_rad_s",
+            "speed_cmd_m_s",
+        ] {
+            assert!(COLUMNS.contains(&required), "missing column {required}");
+        }
+    }
+}
