@@ -12,6 +12,7 @@
 pub mod clock;
 pub mod config;
 pub mod control;
+pub mod daemon;
 pub mod fusion;
 pub mod p2os;
 pub mod pipeline;

@@ -575,6 +575,10 @@ fn control_stage(
             sonar_fresh: ins.robot.is_some(),
             ..TelemetryRow::default()
         };
+        if let Some(r) = &ins.robot {
+            row.omega_meas_rad_s = Some(r.omega_rad_s);
+            row.speed_meas_m_s = Some(r.speed_m_s);
+        }
         if let Some(t) = truth.fresh(now) {
             row.true_lateral_m = Some(t.lateral_m);
             row.true_heading_rad = Some(t.heading_rad);

@@ -3,3 +3,4 @@
 //! daemon runs is the same as on the robot.
 
 pub mod plant;
+pub mod sonar;

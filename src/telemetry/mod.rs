@@ -123,6 +123,8 @@ telemetry_row! {
     speed_cmd_m_s: Option<f64> => "speed_cmd_m_s",
     /// Measured ω from odometry, rad/s.
     omega_meas_rad_s: Option<f64> => "omega_meas_rad_s",
+    /// Measured forward speed from odometry, m/s.
+    speed_meas_m_s: Option<f64> => "speed_meas_m_s",
     /// The command was saturated to the robot's limits.
     saturated: bool => "saturated",
     /// Control requested a stop (no valid source, link down, shutdown).

@@ -1,0 +1,227 @@
+//! The end-of-run summary: distance driven, lateral error, how long each source was valid, drops and
+//! the stop reason. Accumulated row by row by a telemetry sink wrapper, so it costs nothing per tick.
+
+use std::fmt;
+use std::sync::{Arc, Mutex};
+
+use crate::pipeline::{RunReport, TelemetrySink};
+use crate::runtime::stage::StopReason;
+use crate::telemetry::TelemetryRow;
+
+/// Running totals over the telemetry rows.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Totals {
+    /// Rows seen.
+    pub rows: u64,
+    /// The tick period, s.
+    pub tick_s: f64,
+    /// Distance driven (odometry speed integrated over the ticks), m.
+    pub distance_m: f64,
+    /// Distance along the corridor from the simulator's truth, m (simulation only).
+    pub true_distance_m: Option<f64>,
+    /// Σ x̃² and max |x̃| of the true lateral offset (simulation) or the fused one (robot).
+    pub sum_sq_lateral: f64,
+    /// Rows with a lateral value.
+    pub lateral_rows: u64,
+    /// Max |x̃|, m.
+    pub max_abs_lateral_m: f64,
+    /// True when the lateral error is the simulator's truth, false when it is the fused estimate.
+    pub lateral_is_truth: bool,
+    /// Rows with a valid sonar estimate.
+    pub sonar_rows: u64,
+    /// Rows with a valid vision (lines) estimate.
+    pub vision_rows: u64,
+    /// Rows with a valid flow command.
+    pub flow_rows: u64,
+    /// Rows where control requested a stop.
+    pub stop_rows: u64,
+    /// Rows where the command was saturated.
+    pub saturated_rows: u64,
+}
+
+impl Totals {
+    /// Adds one row.
+    pub fn add(&mut self, r: &TelemetryRow) {
+        self.rows += 1;
+        if let Some(v) = r.speed_meas_m_s {
+            self.distance_m += v.abs() * self.tick_s;
+        }
+        if let Some(y) = r.true_along_m {
+            self.true_distance_m = Some(y);
+        }
+        let lateral = r.true_lateral_m.or(r.fused_lateral_m);
+        self.lateral_is_truth |= r.true_lateral_m.is_some();
+        if let Some(x) = lateral {
+            self.sum_sq_lateral += x * x;
+            self.lateral_rows += 1;
+            self.max_abs_lateral_m = self.max_abs_lateral_m.max(x.abs());
+        }
+        self.sonar_rows += u64::from(r.sonar_lateral_m.is_some());
+        self.vision_rows += u64::from(r.vision_lateral_m.is_some());
+        self.flow_rows += u64::from(r.omega_flow_rad_s.is_some());
+        self.stop_rows += u64::from(r.stop);
+        self.saturated_rows += u64::from(r.saturated);
+    }
+
+    /// RMS of the lateral offset, m.
+    pub fn rms_lateral_m(&self) -> Option<f64> {
+        (self.lateral_rows > 0).then(|| (self.sum_sq_lateral / self.lateral_rows as f64).sqrt())
+    }
+}
+
+/// A telemetry sink that keeps [`Totals`] and passes rows on.
+pub struct SummarySink {
+    inner: Box<dyn TelemetrySink>,
+    totals: Arc<Mutex<Totals>>,
+}
+
+impl SummarySink {
+    /// Wraps `inner`; the totals are shared with the caller.
+    pub fn new(inner: Box<dyn TelemetrySink>, tick_s: f64) -> (SummarySink, Arc<Mutex<Totals>>) {
+        let totals = Arc::new(Mutex::new(Totals {
+            tick_s,
+            ..Totals::default()
+        }));
+        (
+            SummarySink {
+                inner,
+                totals: totals.clone(),
+            },
+            totals,
+        )
+    }
+}
+
+impl TelemetrySink for SummarySink {
+    fn write(&mut self, row: &TelemetryRow) -> Result<(), String> {
+        self.totals
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .add(row);
+        self.inner.write(row)
+    }
+    fn flush(&mut self) -> Result<(), String> {
+        self.inner.flush()
+    }
+}
+
+/// What `agvd` prints at the end of a run.
+#[derive(Debug, Clone)]
+pub struct Summary {
+    /// The graph's report.
+    pub report: RunReport,
+    /// Totals over the telemetry.
+    pub totals: Totals,
+    /// Every channel's and counter's figures.
+    pub stats: String,
+    /// Where telemetry went.
+    pub telemetry: String,
+    /// Files written after the run (figures).
+    pub outputs: Vec<String>,
+}
+
+impl Summary {
+    /// True when the run ended by a failure (a stage error, a collision), not by its duration, a
+    /// signal or the end of its input.
+    pub fn failed(&self) -> bool {
+        !self.report.errors.is_empty()
+            || matches!(
+                self.report.reason,
+                Some(StopReason::StageFailed { .. } | StopReason::Collision)
+            )
+    }
+}
+
+impl fmt::Display for Summary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let t = &self.totals;
+        let secs = |rows: u64| rows as f64 * t.tick_s;
+        let pct = |rows: u64| {
+            if t.rows == 0 {
+                0.0
+            } else {
+                100.0 * rows as f64 / t.rows as f64
+            }
+        };
+        writeln!(f, "agvd run summary")?;
+        match &self.report.reason {
+            Some(r) => writeln!(f, "  stopped by:        {r}")?,
+            None => writeln!(f, "  stopped by:        all stages finished")?,
+        }
+        writeln!(
+            f,
+            "  ran for:           {:.1} s ({} ticks)",
+            secs(t.rows),
+            self.report.ticks
+        )?;
+        writeln!(f, "  distance driven:   {:.2} m (odometry)", t.distance_m)?;
+        if let Some(d) = t.true_distance_m {
+            writeln!(f, "  along corridor:    {d:.2} m (simulator truth)")?;
+        }
+        let which = if t.lateral_is_truth {
+            "true"
+        } else {
+            "fused estimate"
+        };
+        match t.rms_lateral_m() {
+            Some(rms) => writeln!(
+                f,
+                "  lateral |x̃|:       RMS {rms:.3} m, max {:.3} m ({which})",
+                t.max_abs_lateral_m
+            )?,
+            None => writeln!(f, "  lateral |x̃|:       no value")?,
+        }
+        writeln!(
+            f,
+            "  sonar valid:       {:.1} s ({:.0} %)",
+            secs(t.sonar_rows),
+            pct(t.sonar_rows)
+        )?;
+        writeln!(
+            f,
+            "  vision valid:      {:.1} s ({:.0} %)",
+            secs(t.vision_rows),
+            pct(t.vision_rows)
+        )?;
+        writeln!(
+            f,
+            "  flow valid:        {:.1} s ({:.0} %)",
+            secs(t.flow_rows),
+            pct(t.flow_rows)
+        )?;
+        writeln!(
+            f,
+            "  stop requested:    {:.1} s; saturated: {:.1} s",
+            secs(t.stop_rows),
+            secs(t.saturated_rows)
+        )?;
+        writeln!(
+            f,
+            "  collision:         {}",
+            if self.report.reason == Some(StopReason::Collision) {
+                "YES"
+            } else {
+                "none"
+            }
+        )?;
+        for (stage, error) in &self.report.errors {
+            writeln!(f, "  stage error:       {stage}: {error}")?;
+        }
+        writeln!(
+            f,
+            "  telemetry:         {} ({} rows)",
+            self.telemetry, self.report.telemetry_rows
+        )?;
+        for o in &self.outputs {
+            writeln!(f, "  wrote:             {o}")?;
+        }
+        writeln!(
+            f,
+            "  channels and counters (drops are counted, never silent):"
+        )?;
+        for line in self.stats.lines() {
+            writeln!(f, "    {line}")?;
+        }
+        Ok(())
+    }
+}
