@@ -234,7 +234,10 @@ fn hundred_thousand_random_streams() {
         total_intact += s.intact.len() as u64;
         total_bytes += s.bytes.len() as u64;
     }
-    assert!(coincidences <= 20, "{coincidences} coincidental valid packets");
+    assert!(
+        coincidences <= 20,
+        "{coincidences} coincidental valid packets"
+    );
     assert!(total_intact > 100_000, "{total_intact}");
     assert!(total_bytes > 10_000_000, "{total_bytes}");
 }
@@ -267,7 +270,7 @@ fn header_bytes_inside_valid_data_do_not_split_it() {
     b[n - 1] ^= 1;
     let mut d = StreamDecoder::default();
     assert_eq!(d.decode(Time::ZERO, &b).count(), 0);
-    assert_eq!(d.finish().count() > 0, true);
+    assert!(d.finish().count() > 0);
     assert_eq!(reference(&b).1, d.stats());
     assert!(d.stats().dropped() >= 1);
 }

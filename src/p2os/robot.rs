@@ -59,6 +59,36 @@ impl RobotParams {
             ..RobotParams::default()
         }
     }
+
+    /// Pushes a violation for every bad range, keys prefixed by `prefix`.
+    pub fn check(&self, prefix: &str, c: &mut crate::config::Checker) {
+        for (name, v) in [
+            ("angle_conv_factor", self.angle_conv_factor),
+            ("dist_conv_factor", self.dist_conv_factor),
+            ("vel_conv_factor", self.vel_conv_factor),
+            ("range_conv_factor", self.range_conv_factor),
+            ("diff_conv_factor", self.diff_conv_factor),
+            ("vel2_divisor", self.vel2_divisor),
+            ("robot_radius_mm", self.robot_radius_mm),
+            ("robot_width_mm", self.robot_width_mm),
+            ("robot_length_mm", self.robot_length_mm),
+            ("sonar_max_range_mm", self.sonar_max_range_mm),
+        ] {
+            c.positive(&format!("{prefix}.{name}"), v);
+        }
+        for (name, v) in [
+            ("max_velocity_mm_s", self.max_velocity_mm_s),
+            ("max_rot_velocity_deg_s", self.max_rot_velocity_deg_s),
+        ] {
+            let key = format!("{prefix}.{name}");
+            c.check(
+                v.is_finite() && v > 0.0 && v <= 32767.0,
+                &key,
+                v,
+                "must be within (0, 32767]",
+            );
+        }
+    }
 }
 
 /// The paper's angular velocity ω (rad/s, positive clockwise seen from above) as a P2OS RVEL value
@@ -136,6 +166,21 @@ mod tests {
                 (paper_omega_from_rvel_deg_s(rvel_deg_s_from_paper_omega(w)) - w).abs() < 1e-12
             );
         }
+    }
+
+    #[test]
+    fn params_check_names_keys() {
+        let mut c = crate::config::Checker::default();
+        RobotParams::default().check("robot", &mut c);
+        assert!(c.violations.is_empty());
+        let bad = RobotParams {
+            range_conv_factor: 0.0,
+            max_velocity_mm_s: 40000.0,
+            ..RobotParams::default()
+        };
+        bad.check("robot", &mut c);
+        let keys: Vec<_> = c.violations.iter().map(|v| v.key.as_str()).collect();
+        assert_eq!(keys, ["robot.range_conv_factor", "robot.max_velocity_mm_s"]);
     }
 
     #[test]
