@@ -8,6 +8,7 @@ pub mod command;
 pub mod packet;
 pub mod robot;
 pub mod sip;
+pub mod transport;
 
 pub use command::Command;
 
