@@ -42,7 +42,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::dynamics::{AngularRates, DesiredRotation, LoopGains, RobotDynamics, compensate, inverse_dynamics};
+use super::dynamics::{
+    AngularRates, DesiredRotation, LoopGains, RobotDynamics, compensate, inverse_dynamics,
+};
 
 /// Which flow law to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

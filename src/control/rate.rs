@@ -185,6 +185,9 @@ impl RateEstimator {
     /// Standard deviations of the current (`ω`, `ω̇`) estimate at the last sample, rad/s and rad/s².
     pub fn std_dev(&self) -> Option<(f64, f64)> {
         self.last?;
-        Some((self.p[(0, 0)].max(0.0).sqrt(), self.p[(1, 1)].max(0.0).sqrt()))
+        Some((
+            self.p[(0, 0)].max(0.0).sqrt(),
+            self.p[(1, 1)].max(0.0).sqrt(),
+        ))
     }
 }

@@ -346,8 +346,12 @@ mod tests {
             Err(FusionError::NotPositiveDefinite(_))
         ));
         assert!(
-            z.predict(&Matrix2::identity(), &Vector2::zeros(), &Matrix2::identity())
-                .is_err()
+            z.predict(
+                &Matrix2::identity(),
+                &Vector2::zeros(),
+                &Matrix2::identity()
+            )
+            .is_err()
         );
         // A singular (rank-1) covariance is refused.
         let p = Matrix2::new(1.0, 1.0, 1.0, 1.0);
