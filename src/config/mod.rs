@@ -33,6 +33,12 @@ pub struct Config {
     pub camera: CameraConfig,
     /// Where telemetry goes.
     pub telemetry: TelemetryConfig,
+    /// The robot: P2DX conversion factors and limits.
+    pub robot: crate::p2os::robot::RobotParams,
+    /// The sonar posture estimate: corridor width, reading age, validity limits.
+    pub sonar: crate::sonar::SonarParams,
+    /// The simulated world (link.kind = "sim"): corridor, start pose, sonar model, odometry noise.
+    pub world: crate::sim::world::WorldConfig,
 }
 
 /// The run's timing and reproducibility.
@@ -265,6 +271,20 @@ impl Config {
                 "control.mode",
                 format!("{:?}", self.control.mode),
                 "without a camera (camera.source = \"none\") only \"sonar-posture\" can run",
+            );
+        }
+        self.robot.check("robot", &mut c);
+        self.sonar.check("sonar", &mut c);
+        if l.kind == LinkKind::Sim {
+            self.world.check("world", &mut c);
+            c.check(
+                (self.sonar.corridor_width_m - self.world.corridor.width_m).abs() < 1e-9,
+                "sonar.corridor_width_m",
+                self.sonar.corridor_width_m,
+                &format!(
+                    "must equal the simulated corridor's width (world.corridor.width_m = {})",
+                    self.world.corridor.width_m
+                ),
             );
         }
         c.violations

@@ -4,3 +4,4 @@
 
 pub mod plant;
 pub mod sonar;
+pub mod world;

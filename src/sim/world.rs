@@ -1,0 +1,286 @@
+//! The simulated world: the corridor, the robot's plant in it, its sonar ring, its odometry, and the
+//! collision check. The robot emulator drives it with the velocities agvd commanded over P2OS; the
+//! renderer draws the corridor from its pose; its ground truth goes to telemetry only.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::Checker;
+use crate::control::RobotDynamics;
+use crate::p2os::robot::{P2DX_SONAR_RING, SONAR_COUNT};
+use crate::sim::plant::{Plant, PlantState};
+use crate::sim::sonar::SonarModel;
+use crate::vision::RobotPose;
+use crate::vision::render::SplitMix64;
+use crate::vision::scene::CorridorScene;
+
+/// The `[world]` config section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WorldConfig {
+    /// The robot's starting lateral offset x̃, m (positive right of centre).
+    pub start_lateral_m: f64,
+    /// The robot's starting heading θ, degrees (positive toward the right wall). In [−45, 45].
+    pub start_heading_deg: f64,
+    /// The robot's starting distance along the corridor, m. ≥ 0.5 (the start wall is at 0).
+    pub start_along_m: f64,
+    /// The plant's integration step, ms. In [0.1, 20].
+    pub fine_step_ms: f64,
+    /// Odometry noise: relative standard deviation of the measured speeds. In [0, 0.2].
+    pub odometry_noise: f64,
+    /// The robot's footprint for the collision check: width, m (P2DX: 0.381). In (0, 1).
+    pub robot_width_m: f64,
+    /// The robot's footprint: length, m (P2DX: 0.455). In (0, 1).
+    pub robot_length_m: f64,
+    /// The corridor: walls, surfaces, doors, lighting, camera noise.
+    pub corridor: CorridorScene,
+    /// The sonar model.
+    pub sonar: SonarModel,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        WorldConfig {
+            start_lateral_m: 0.3,
+            start_heading_deg: 0.0,
+            start_along_m: 1.0,
+            fine_step_ms: 2.0,
+            odometry_noise: 0.01,
+            robot_width_m: 0.381,
+            robot_length_m: 0.455,
+            corridor: CorridorScene::paper_experiment(40.0),
+            sonar: SonarModel::default(),
+        }
+    }
+}
+
+impl WorldConfig {
+    /// Pushes a violation for every bad field or relation, keys under `prefix`.
+    pub fn check(&self, prefix: &str, c: &mut Checker) {
+        let k = |f: &str| format!("{prefix}.{f}");
+        let half = self.corridor.width_m / 2.0;
+        c.check(
+            self.start_lateral_m.is_finite()
+                && self.start_lateral_m.abs() + self.robot_width_m / 2.0 < half,
+            &k("start_lateral_m"),
+            self.start_lateral_m,
+            &format!("the robot must start inside the corridor: |x̃| + width/2 < {half} m"),
+        );
+        c.within(&k("start_heading_deg"), self.start_heading_deg, -45.0, 45.0);
+        c.check(
+            self.start_along_m.is_finite()
+                && self.start_along_m >= 0.5
+                && self.start_along_m < self.corridor.length_m - 0.5,
+            &k("start_along_m"),
+            self.start_along_m,
+            "must be within [0.5, corridor.length_m − 0.5]",
+        );
+        c.within(&k("fine_step_ms"), self.fine_step_ms, 0.1, 20.0);
+        c.within(&k("odometry_noise"), self.odometry_noise, 0.0, 0.2);
+        c.check(
+            self.robot_width_m > 0.0
+                && self.robot_width_m < 1.0
+                && self.robot_width_m < self.corridor.width_m,
+            &k("robot_width_m"),
+            self.robot_width_m,
+            "must be within (0, 1) and narrower than the corridor",
+        );
+        c.check(
+            self.robot_length_m > 0.0 && self.robot_length_m < 1.0,
+            &k("robot_length_m"),
+            self.robot_length_m,
+            "must be within (0, 1)",
+        );
+        if let Err(e) = self.corridor.validate() {
+            c.check(false, &k("corridor"), "(section)", &e);
+        }
+        self.sonar.check(&k("sonar"), c);
+    }
+}
+
+/// The world's ground truth at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Truth {
+    /// Pose in the world frame (x from the left wall).
+    pub pose: RobotPose,
+    /// Lateral offset x̃ = x − d/2, m.
+    pub lateral_m: f64,
+    /// True angular velocity ω (paper sign), rad/s.
+    pub omega_rad_s: f64,
+    /// True forward speed, m/s.
+    pub speed_m_s: f64,
+}
+
+/// The simulated robot in its corridor.
+pub struct World {
+    config: WorldConfig,
+    plant: Plant,
+    speed: f64,
+    rng: SplitMix64,
+    collided: bool,
+}
+
+impl World {
+    /// The world at its start pose; `seed` drives odometry noise and sonar noise.
+    pub fn new(config: &WorldConfig, dynamics: &RobotDynamics, seed: u64) -> Result<World, String> {
+        let mut c = Checker::default();
+        config.check("world", &mut c);
+        if let Some(v) = c.violations.first() {
+            return Err(format!("world config: {} = {}: {}", v.key, v.value, v.rule));
+        }
+        let start = PlantState {
+            x: config.start_lateral_m,
+            y: config.start_along_m,
+            theta: config.start_heading_deg.to_radians(),
+            omega: 0.0,
+            omega_dot: 0.0,
+        };
+        let plant = Plant::new(dynamics.clone(), config.fine_step_ms / 1000.0, start)
+            .map_err(|e| format!("the robot plant: {e:?}"))?;
+        Ok(World {
+            config: config.clone(),
+            plant,
+            speed: 0.0,
+            rng: SplitMix64::new(seed ^ 0x574F_524C_4400),
+            collided: false,
+        })
+    }
+
+    /// The corridor.
+    pub fn scene(&self) -> &CorridorScene {
+        &self.config.corridor
+    }
+
+    /// Advances `dt` seconds with forward speed `v` (m/s) and commanded angular velocity `omega_ref`
+    /// (paper sign, rad/s), as the robot's drives receive them. A robot that has hit a wall stays put.
+    pub fn step(&mut self, v: f64, omega_ref: f64, dt: f64) -> Result<(), String> {
+        if self.collided || dt <= 0.0 {
+            return Ok(());
+        }
+        self.plant
+            .step(v, omega_ref, dt)
+            .map_err(|e| format!("the robot plant: {e:?}"))?;
+        self.speed = v;
+        if self.touches_wall() {
+            self.collided = true;
+            tracing::error!(
+                lateral_m = self.plant.state().x,
+                "simulated robot hit a wall"
+            );
+        }
+        Ok(())
+    }
+
+    /// True once the robot's footprint has touched a wall.
+    pub fn collided(&self) -> bool {
+        self.collided
+    }
+
+    fn touches_wall(&self) -> bool {
+        let s = self.plant.state();
+        let half = self.config.corridor.width_m / 2.0;
+        let (sn, cs) = s.theta.sin_cos();
+        let (hl, hw) = (
+            self.config.robot_length_m / 2.0,
+            self.config.robot_width_m / 2.0,
+        );
+        // Corner offsets across the corridor: forward axis (sin θ, cos θ), left axis (−cos θ, sin θ).
+        [(hl, hw), (hl, -hw), (-hl, hw), (-hl, -hw)]
+            .iter()
+            .any(|&(f, l)| (s.x + f * sn - l * cs).abs() >= half)
+    }
+
+    /// The ground truth now.
+    pub fn truth(&self) -> Truth {
+        let s = self.plant.state();
+        Truth {
+            pose: RobotPose {
+                x: s.x + self.config.corridor.width_m / 2.0,
+                y: s.y,
+                theta: s.theta,
+            },
+            lateral_m: s.x,
+            omega_rad_s: s.omega,
+            speed_m_s: self.speed,
+        }
+    }
+
+    /// Odometry as the robot's encoders would report it: speed and angular velocity with relative noise.
+    pub fn odometry(&mut self) -> (f64, f64) {
+        let t = self.truth();
+        let n = self.config.odometry_noise;
+        let v = t.speed_m_s * (1.0 + n * self.rng.next_gaussian());
+        let w = t.omega_rad_s * (1.0 + n * self.rng.next_gaussian());
+        (v, w)
+    }
+
+    /// One firing of sonar `i` (0..16), mm, or `None` (no echo).
+    pub fn fire_sonar(&mut self, i: usize) -> Option<f64> {
+        if i >= SONAR_COUNT {
+            return None;
+        }
+        let pose = self.truth().pose;
+        self.config.sonar.fire(
+            &self.config.corridor,
+            &pose,
+            &P2DX_SONAR_RING[i],
+            &mut self.rng,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn driving_straight_keeps_the_offset_and_covers_the_distance() {
+        let cfg = WorldConfig {
+            start_lateral_m: 0.2,
+            ..WorldConfig::default()
+        };
+        let mut w = World::new(&cfg, &RobotDynamics::default(), 1).unwrap();
+        for _ in 0..100 {
+            w.step(0.2, 0.0, 0.1).unwrap();
+        }
+        let t = w.truth();
+        assert!((t.lateral_m - 0.2).abs() < 1e-12);
+        assert!((t.pose.y - 3.0).abs() < 1e-9, "{}", t.pose.y);
+        assert!((t.pose.x - 1.2).abs() < 1e-12);
+        assert!(!w.collided());
+    }
+
+    #[test]
+    fn heading_into_a_wall_is_a_collision_at_the_footprint_not_the_centre() {
+        let cfg = WorldConfig {
+            start_lateral_m: 0.0,
+            start_heading_deg: 30.0,
+            ..WorldConfig::default()
+        };
+        let mut w = World::new(&cfg, &RobotDynamics::default(), 1).unwrap();
+        let mut t = 0.0;
+        while !w.collided() && t < 60.0 {
+            w.step(0.2, 0.0, 0.01).unwrap();
+            t += 0.01;
+        }
+        assert!(w.collided());
+        // At θ = 30° the front-right corner reaches x̃ = 1 m when the centre is at
+        // 1 − (l/2 sin θ + w/2 cos θ) = 1 − (0.2275·0.5 + 0.1905·0.866) = 0.7212 m.
+        let x = w.truth().lateral_m;
+        assert!((x - 0.7212).abs() < 0.005, "{x}");
+        // A collided robot does not move on.
+        w.step(0.2, 0.0, 1.0).unwrap();
+        assert_eq!(w.truth().lateral_m, x);
+    }
+
+    #[test]
+    fn bad_start_is_rejected_with_the_key() {
+        let cfg = WorldConfig {
+            start_lateral_m: 0.95,
+            ..WorldConfig::default()
+        };
+        let e = World::new(&cfg, &RobotDynamics::default(), 1)
+            .err()
+            .unwrap();
+        assert!(e.contains("world.start_lateral_m"), "{e}");
+    }
+}
