@@ -52,6 +52,44 @@ impl Default for CameraParams {
 }
 
 impl CameraParams {
+    /// Pushes a violation for every field out of its range (keys `{prefix}.field`).
+    pub fn check(&self, prefix: &str, c: &mut crate::config::Checker) {
+        c.positive(&format!("{prefix}.alpha_x_px_per_m"), self.alpha_x_px_per_m);
+        c.positive(&format!("{prefix}.alpha_y_px_per_m"), self.alpha_y_px_per_m);
+        c.positive(&format!("{prefix}.lambda_m"), self.lambda_m);
+        c.check(
+            self.gamma_deg.is_finite() && self.gamma_deg.abs() < 45.0,
+            &format!("{prefix}.gamma_deg"),
+            self.gamma_deg,
+            "must be within (-45, 45)",
+        );
+        c.positive(&format!("{prefix}.mount_height_m"), self.mount_height_m);
+        c.within_u64(
+            &format!("{prefix}.image_width_px"),
+            u64::from(self.image_width_px),
+            16,
+            8192,
+        );
+        c.within_u64(
+            &format!("{prefix}.image_height_px"),
+            u64::from(self.image_height_px),
+            16,
+            8192,
+        );
+        c.within(
+            &format!("{prefix}.principal_x_px"),
+            self.principal_x_px,
+            0.0,
+            f64::from(self.image_width_px),
+        );
+        c.within(
+            &format!("{prefix}.principal_y_px"),
+            self.principal_y_px,
+            0.0,
+            f64::from(self.image_height_px),
+        );
+    }
+
     /// The same camera with its image scaled by `s` (e.g. 0.5 for 320×240): α, image size and principal point.
     pub fn scaled(&self, s: f64) -> CameraParams {
         CameraParams {

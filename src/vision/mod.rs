@@ -13,11 +13,15 @@
 pub mod camera;
 pub mod error;
 pub mod image;
+pub mod lines;
+pub mod params;
 pub mod render;
 pub mod scene;
 
 pub use camera::{CameraModel, CameraParams, RobotPose};
 pub use error::VisionError;
 pub use image::{Frame, GrayImage};
+pub use lines::{LineDetector, LineEstimate, LineMeasurement, LineParams, LineStatus};
+pub use params::VisionParams;
 pub use render::Renderer;
 pub use scene::CorridorScene;

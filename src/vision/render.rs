@@ -225,7 +225,7 @@ impl Renderer {
                 1.0 + scene.light_variation as f32 * (TAU * i as f32 / LIGHT_TABLE as f32).cos()
             })
             .collect();
-        let mut rng = SplitMix64::new(seed ^ 0x6E6F_6973_65);
+        let mut rng = SplitMix64::new(seed ^ 0x006E_6F69_7365);
         let noise = (0..NOISE_TABLE)
             .map(|_| (rng.next_gaussian() * scene.noise_sigma) as f32)
             .collect();
