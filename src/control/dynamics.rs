@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::config::Checker;
+
 /// The identified model `ω̈ + b ω̇ + a ω = k a ω_R` from the commanded reference `ω_R` to the measured
 /// angular velocity `ω` (paper eq. 2). Note the static gain `k`: a constant command reaches only `k` of
 /// itself.
@@ -31,6 +33,13 @@ impl RobotDynamics {
     /// `k a`, the input gain of the model; the parameters are usable when this is finite and > 0.
     pub fn input_gain(&self) -> f64 {
         self.k * self.a
+    }
+
+    /// Pushes a violation for every out-of-range field, keys `{prefix}.k`, `.a`, `.b`.
+    pub fn check(&self, prefix: &str, c: &mut Checker) {
+        c.positive(&format!("{prefix}.k"), self.k);
+        c.positive(&format!("{prefix}.a"), self.a);
+        c.non_negative(&format!("{prefix}.b"), self.b);
     }
 
     /// All parameters finite, `k > 0`, `a > 0`, `b ≥ 0`.

@@ -42,6 +42,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::config::Checker;
+
 use super::dynamics::{
     AngularRates, DesiredRotation, LoopGains, RobotDynamics, compensate, inverse_dynamics,
 };
@@ -148,6 +150,13 @@ pub struct FlowCommand {
 }
 
 impl FlowGains {
+    /// Pushes a violation for every out-of-range field, keys `{prefix}.field`.
+    pub fn check(&self, prefix: &str, c: &mut Checker) {
+        c.positive(&format!("{prefix}.k_p"), self.k_p);
+        c.positive(&format!("{prefix}.k_d"), self.k_d);
+        c.positive(&format!("{prefix}.damping_ratio"), self.damping_ratio);
+    }
+
     /// The loop gains of the inverse dynamics.
     pub fn loop_gains(&self) -> LoopGains {
         LoopGains {

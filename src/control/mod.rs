@@ -1,16 +1,27 @@
 //! Control: the posture and optical-flow controllers behind inverse-dynamics compensation of the
 //! robot's identified dynamics, the odometry rate estimator, the stage 2 fusion of the two controllers'
-//! commands, their parameters, and the per-tick step the runtime calls. Pure maths; no I/O, no
-//! allocation per tick.
+//! commands, their parameters, and the per-tick step the runtime calls ([`ControlLoop`]). Pure maths; no
+//! I/O, no allocation per tick.
 
+mod command;
 mod dynamics;
 mod flow;
+mod params;
 mod posture;
 mod rate;
+mod tick;
 
+pub use command::{
+    CommandFusion, CommandFusionParams, Controller, ControllerCommand, ControllerReport,
+    FusedCommand,
+};
 pub use dynamics::{
     AngularRates, DesiredRotation, LoopGains, RobotDynamics, compensate, inverse_dynamics,
 };
 pub use flow::{FlowCommand, FlowGains, FlowLaw, FlowMeasurement};
+pub use params::{ControllerParams, SpeedParams};
 pub use posture::{PostureGains, sinc, sinc_derivative};
 pub use rate::{RateError, RateEstimator, RateParams};
+pub use tick::{
+    ControlCounters, ControlError, ControlLoop, ControlMode, StopReason, TickInputs, TickOutput,
+};

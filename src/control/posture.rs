@@ -7,6 +7,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::config::Checker;
+
 use super::dynamics::{AngularRates, DesiredRotation, LoopGains, RobotDynamics, inverse_dynamics};
 
 /// Gains of the posture controller and of its inverse-dynamics loop.
@@ -59,6 +61,16 @@ pub fn sinc_derivative(theta: f64) -> f64 {
 }
 
 impl PostureGains {
+    /// Pushes a violation for every out-of-range field, keys `{prefix}.field`.
+    pub fn check(&self, prefix: &str, c: &mut Checker) {
+        c.positive(&format!("{prefix}.k_p"), self.k_p);
+        c.positive(&format!("{prefix}.k_d"), self.k_d);
+        c.positive(&format!("{prefix}.k_s1"), self.k_s1);
+        c.positive(&format!("{prefix}.a1"), self.a1);
+        c.positive(&format!("{prefix}.k_s2"), self.k_s2);
+        c.positive(&format!("{prefix}.a2"), self.a2);
+    }
+
     /// The loop gains of the inverse dynamics.
     pub fn loop_gains(&self) -> LoopGains {
         LoopGains {

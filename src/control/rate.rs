@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use super::dynamics::AngularRates;
 use crate::clock::Time;
+use crate::config::Checker;
 use crate::fusion::FusionError;
 
 /// Standard deviation of the initial `ω̇` (rad/s²) when the filter (re)starts: uninformative, so the
@@ -44,6 +45,25 @@ impl Default for RateParams {
             max_extrapolation: 0.1,
             max_age: 0.5,
         }
+    }
+}
+
+impl RateParams {
+    /// Pushes a violation for every out-of-range field, keys `{prefix}.field`.
+    pub fn check(&self, prefix: &str, c: &mut Checker) {
+        c.positive(&format!("{prefix}.measurement_std"), self.measurement_std);
+        c.positive(&format!("{prefix}.jerk_density"), self.jerk_density);
+        c.non_negative(
+            &format!("{prefix}.max_extrapolation"),
+            self.max_extrapolation,
+        );
+        c.positive(&format!("{prefix}.max_age"), self.max_age);
+        c.check(
+            self.max_extrapolation.is_nan() || self.max_extrapolation <= self.max_age,
+            &format!("{prefix}.max_extrapolation"),
+            self.max_extrapolation,
+            &format!("must be <= {prefix}.max_age = {}", self.max_age),
+        );
     }
 }
 

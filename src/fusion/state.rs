@@ -21,6 +21,8 @@
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
+use crate::config::Checker;
+
 use super::info::{Estimate, FusionError, Information, Observation, combine};
 use super::variance::RecursiveVariance;
 
@@ -54,7 +56,7 @@ pub struct FusionParams {
     /// Initial standard deviation of θ, rad; > 0. Default 0.5.
     pub initial_std_theta: f64,
     /// Ticks without any fresh measurement after which the state counts as stale and the posture
-    /// controller is switched off; ≥ 1. Default 10 (2 s at 200 ms ticks, 0.4 m of travel at 0.2 m/s).
+    /// controller is switched off; in [1, 10000]. Default 10 (2 s at 200 ms ticks, 0.4 m of travel at 0.2 m/s).
     pub max_stale_ticks: u32,
 }
 
@@ -84,7 +86,34 @@ fn positive(v: f64, what: &'static str) -> Result<(), FusionError> {
 }
 
 impl FusionParams {
-    fn check(&self) -> Result<(), FusionError> {
+    /// Pushes a violation for every out-of-range field, keys `{prefix}.field`.
+    pub fn check(&self, prefix: &str, c: &mut Checker) {
+        let key = |f: &str| format!("{prefix}.{f}");
+        c.check(
+            self.variance_damping.is_finite()
+                && self.variance_damping > 0.0
+                && self.variance_damping <= 1.0,
+            &key("variance_damping"),
+            self.variance_damping,
+            "must be within (0, 1]",
+        );
+        c.positive(&key("process_noise_x"), self.process_noise_x);
+        c.positive(&key("process_noise_theta"), self.process_noise_theta);
+        c.positive(&key("sonar_floor_x"), self.sonar_floor_x);
+        c.positive(&key("sonar_floor_theta"), self.sonar_floor_theta);
+        c.positive(&key("vision_floor_x"), self.vision_floor_x);
+        c.positive(&key("vision_floor_theta"), self.vision_floor_theta);
+        c.positive(&key("initial_std_x"), self.initial_std_x);
+        c.positive(&key("initial_std_theta"), self.initial_std_theta);
+        c.within_u64(
+            &key("max_stale_ticks"),
+            u64::from(self.max_stale_ticks),
+            1,
+            10_000,
+        );
+    }
+
+    fn validate(&self) -> Result<(), FusionError> {
         positive(self.process_noise_x, "process_noise_x")?;
         positive(self.process_noise_theta, "process_noise_theta")?;
         positive(self.sonar_floor_x, "sonar_floor_x")?;
@@ -172,7 +201,7 @@ const VISION: usize = 1;
 impl StateFusion {
     /// A filter at x̂ = 0, θ̂ = 0 with the initial covariance of `params`; fails on out-of-range params.
     pub fn new(params: &FusionParams) -> Result<Self, FusionError> {
-        params.check()?;
+        params.validate()?;
         let v = RecursiveVariance::new(params.variance_damping)?;
         Ok(StateFusion {
             info: Self::initial(params)?,
@@ -231,7 +260,8 @@ impl StateFusion {
 
     /// One tick: predict over `dt` (s, ≥ 0) with forward speed `v` (m/s) and odometric angular velocity
     /// `omega` (rad/s, clockwise positive), then fuse whichever measurements are present and finite.
-    /// A non-finite or negative `dt`, `v` or `omega` skips the prediction and is reported as an error.
+    /// A negative or non-finite `dt`, or a non-finite `v` or `omega`, skips the prediction and is
+    /// reported as an error.
     pub fn step(
         &mut self,
         dt: f64,

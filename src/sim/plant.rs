@@ -11,11 +11,12 @@
 //!
 //! The inputs (`v`, `ω_R`) are held constant over each [`Plant::step`] (zero-order hold), which is split
 //! into equal substeps no longer than the configured fine step. The simulator adds wheel limits and
-//! odometry noise on top.
+//! odometry noise on top. [`corridor_flow`] gives the exact optical flow of eq. (7) at a plant state in a
+//! straight corridor, for closed-loop tests of the flow controller.
 
 use nalgebra::SVector;
 
-use crate::control::RobotDynamics;
+use crate::control::{FlowMeasurement, RobotDynamics};
 
 /// The plant's full state.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -157,5 +158,103 @@ impl Plant {
         self.state = PlantState::from_vec(&s);
         self.time += dt;
         Ok(())
+    }
+}
+
+/// The horizontal optical flow of eq. (7), `ṙ_x = r_x v/Z − ω (λ + r_x²/λ)`, at the two image columns
+/// `r_x1 = +r` (window 1, seeing the right wall) and `r_x2 = −r` (window 2, the left wall) of a camera on
+/// the robot's axis, for the plant state `s` at forward speed `v` in a straight corridor of half-width
+/// `half_width` (m). `r` (sensor m, > 0) and the focal length `λ` (m, > 0) are the camera's.
+///
+/// The depth along the optical axis of the wall point seen at column `±r` (ray at `atan(r/λ)` from the
+/// axis) is `1/Z_R = (sin θ + ρ cos θ)/(D − x̃)` and `1/Z_L = (ρ cos θ − sin θ)/(D + x̃)`, `ρ = r/λ`.
+/// `None` when an argument is out of range or a window's ray does not hit its wall ahead (|θ| too
+/// large, or the robot outside the corridor).
+pub fn corridor_flow(
+    s: &PlantState,
+    v: f64,
+    half_width: f64,
+    r: f64,
+    focal_length: f64,
+) -> Option<FlowMeasurement> {
+    let ok = |x: f64| x.is_finite() && x > 0.0;
+    if !(ok(half_width) && ok(r) && ok(focal_length) && v.is_finite()) {
+        return None;
+    }
+    let rho = r / focal_length;
+    let (sin, cos) = s.theta.sin_cos();
+    let (dr, dl) = (half_width - s.x, half_width + s.x);
+    let (nr, nl) = (sin + rho * cos, rho * cos - sin);
+    if !(dr > 0.0 && dl > 0.0 && nr > 0.0 && nl > 0.0) {
+        return None;
+    }
+    let (inv_zr, inv_zl) = (nr / dr, nl / dl);
+    let k = focal_length + r * r / focal_length;
+    let m = FlowMeasurement {
+        rdot_x1: r * v * inv_zr - s.omega * k,
+        rdot_x2: -r * v * inv_zl - s.omega * k,
+        r_x1: r,
+        focal_length,
+    };
+    (m.is_valid()).then_some(m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flow_at_the_centreline_is_symmetric_and_rotation_is_recovered() {
+        // On the centreline heading straight, the flows are opposite and ω_f = ω exactly.
+        let s = PlantState {
+            omega: 0.05,
+            ..PlantState::default()
+        };
+        let f = corridor_flow(&s, 0.2, 1.0, 1.2e-3, 5.4e-3).unwrap();
+        let k = 5.4e-3 + 1.2e-3 * 1.2e-3 / 5.4e-3;
+        assert!((f.rdot_x1 + f.rdot_x2 + 2.0 * 0.05 * k).abs() < 1e-15);
+        assert!((f.omega_f().unwrap() - 0.05).abs() < 1e-12);
+        // Right of centre the right wall is nearer: positive imbalance I = ω − ω_f.
+        let s = PlantState {
+            x: 0.3,
+            ..PlantState::default()
+        };
+        let f = corridor_flow(&s, 0.2, 1.0, 1.2e-3, 5.4e-3).unwrap();
+        let rho: f64 = 1.2e-3 / 5.4e-3;
+        // 1/Z_R − 1/Z_L = ρ (1/0.7 − 1/1.3).
+        let expected = 1.2e-3 * 0.2 * rho * (1.0 / 0.7 - 1.0 / 1.3) / (2.0 * k);
+        assert!((f.imbalance(0.0).unwrap() - expected).abs() < 1e-15);
+        assert!(expected > 0.0);
+        // A ray that cannot reach its wall gives no measurement.
+        let s = PlantState {
+            theta: 0.5,
+            ..PlantState::default()
+        };
+        assert!(corridor_flow(&s, 0.2, 1.0, 1.2e-3, 5.4e-3).is_none());
+    }
+
+    #[test]
+    fn rk4_matches_the_analytic_step_response() {
+        // ω̈ + b ω̇ + a ω = k a ω_R from rest, ω_R = 1: ω(t) = k (1 − e^{−ζω_n t}(cos ω_d t +
+        // ζ/√(1−ζ²) sin ω_d t)), ω_n = √a, ζ = b/(2√a), ω_d = ω_n √(1−ζ²).
+        let m = RobotDynamics::default();
+        let mut p = Plant::new(m.clone(), 1e-3, PlantState::default()).unwrap();
+        p.step(0.0, 1.0, 0.5).unwrap();
+        let wn = m.a.sqrt();
+        let z = m.b / (2.0 * wn);
+        let wd = wn * (1.0 - z * z).sqrt();
+        let t: f64 = 0.5;
+        let expected = m.k
+            * (1.0
+                - (-z * wn * t).exp()
+                    * ((wd * t).cos() + z / (1.0 - z * z).sqrt() * (wd * t).sin()));
+        assert!(
+            (p.state().omega - expected).abs() < 1e-9,
+            "{} vs {expected}",
+            p.state().omega
+        );
+        assert!((p.time() - 0.5).abs() < 1e-15);
+        assert!(p.step(f64::NAN, 0.0, 0.1).is_err());
+        assert!(p.step(0.0, 0.0, -0.1).is_err());
     }
 }

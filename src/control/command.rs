@@ -1,0 +1,324 @@
+//! Stage 2 of the paper's fusion (section V): the two controllers' angular-velocity commands fused by
+//! the decentralized information filter, with a time-varying variance per controller, then saturated to
+//! the robot's limit.
+//!
+//! Both controllers are inverse-dynamics laws `ω_Ri = (η_i + b ω̇ + a ω)/(k a)` (section V.A): they share
+//! the compensation term `(b ω̇ + a ω)/(k a)` and differ only in their own part `u_i = η_i/(k a)`. The
+//! paper's stability argument is about the fused `η̂`, so the fusion is done on `u_i`:
+//!
+//! ```text
+//! R_i = σ²_i + floor_i              σ²_i: recursive variance (section III.C, λ) of u_i
+//! û   = DIF(u_i, R_i)               flat prior: Y(k|k−1) = 0, H = 1, i_i = u_i/R_i, I_i = 1/R_i
+//! ω̂_R = û + (b ω̇ + a ω)/(k a),     var(ω̂_R) = 1/Σ I_i
+//! ```
+//!
+//! Fusing `u_i` or `ω_Ri` gives the same weighted mean (the weights sum to 1); using the variance of `u_i`
+//! keeps the odometry noise that both commands share out of the weights. The prior carries no
+//! information because every tick's commands are recomputed from fresh measurements; with it the
+//! appendix's global combination reduces to inverse-variance weighting. A controller whose inputs are
+//! invalid contributes nothing and its variance estimator is left untouched (it resumes where it was);
+//! with no valid controller the result is a stop request.
+
+use nalgebra::{Matrix1, Vector1};
+use serde::{Deserialize, Serialize};
+
+use super::dynamics::{AngularRates, RobotDynamics};
+use crate::config::Checker;
+use crate::fusion::{FusionError, Information, Observation, RecursiveVariance, combine};
+
+/// Parameters of the stage 2 command fusion.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CommandFusionParams {
+    /// Damping factor λ of each controller's recursive variance (section III.C), dimensionless; in
+    /// (0, 1]. Paper: 0.1.
+    pub variance_damping: f64,
+    /// Floor added to the flow controller's variance, (rad/s)²; > 0. Default 1e-6 (σ = 1 mrad/s): keeps
+    /// a steady command from claiming unbounded confidence.
+    pub flow_floor: f64,
+    /// Floor added to the posture controller's variance, (rad/s)²; > 0. Default 1e-6.
+    pub posture_floor: f64,
+}
+
+impl Default for CommandFusionParams {
+    fn default() -> Self {
+        CommandFusionParams {
+            variance_damping: 0.1,
+            flow_floor: 1e-6,
+            posture_floor: 1e-6,
+        }
+    }
+}
+
+impl CommandFusionParams {
+    /// Pushes a violation for every out-of-range field, keys `{prefix}.field`.
+    pub fn check(&self, prefix: &str, c: &mut Checker) {
+        c.check(
+            self.variance_damping.is_finite()
+                && self.variance_damping > 0.0
+                && self.variance_damping <= 1.0,
+            &format!("{prefix}.variance_damping"),
+            self.variance_damping,
+            "must be within (0, 1]",
+        );
+        c.positive(&format!("{prefix}.flow_floor"), self.flow_floor);
+        c.positive(&format!("{prefix}.posture_floor"), self.posture_floor);
+    }
+}
+
+/// The two controllers, in the order the fusion reports them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Controller {
+    /// The optical-flow controller (eq. 29, centring form), command `ω_R1`.
+    Flow,
+    /// The posture controller (eq. 30), command `ω_R2`.
+    Posture,
+}
+
+/// What one controller contributed in one tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct ControllerReport {
+    /// The controller's inputs were valid and its command took part in the fusion.
+    pub valid: bool,
+    /// Its command `ω_Ri`, rad/s (paper convention); `None` when not valid.
+    pub command: Option<f64>,
+    /// Its own part `u_i = η_i/(k a)`, rad/s; `None` when not valid.
+    pub own_part: Option<f64>,
+    /// The running variance of `u_i` (section III.C), (rad/s)², without the floor. Reported even when
+    /// the controller is not valid (it is then the value it will resume with).
+    pub variance: f64,
+    /// Its weight in the fused command, `I_i / Σ I_j` (0 when not valid).
+    pub weight: f64,
+}
+
+/// The fused command of one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FusedCommand {
+    /// The command sent, after saturation, rad/s (paper convention); 0 on a stop request.
+    pub command: f64,
+    /// The fused command before saturation, rad/s; `None` on a stop request.
+    pub unsaturated: Option<f64>,
+    /// Variance of the fused command, (rad/s)²: `1/Σ I_i`; `None` on a stop request.
+    pub variance: Option<f64>,
+    /// The fused command exceeded the limit and was clipped to it.
+    pub saturated: bool,
+    /// No controller was valid (or the fusion failed numerically): the robot must stop.
+    pub stop: bool,
+    /// The flow controller's part.
+    pub flow: ControllerReport,
+    /// The posture controller's part.
+    pub posture: ControllerReport,
+    /// A numerical failure of the fusion (then `stop` is set).
+    pub error: Option<FusionError>,
+}
+
+/// One controller's command offered to the fusion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControllerCommand {
+    /// Its command `ω_Ri`, rad/s.
+    pub command: f64,
+}
+
+/// The stage 2 fusion: one recursive variance per controller, and the DIF combination.
+#[derive(Debug, Clone)]
+pub struct CommandFusion {
+    params: CommandFusionParams,
+    variance: [RecursiveVariance; 2],
+}
+
+const FLOW: usize = 0;
+const POSTURE: usize = 1;
+
+impl CommandFusion {
+    /// A fusion with fresh variance estimators; fails on a bad damping or floor.
+    pub fn new(params: &CommandFusionParams) -> Result<Self, FusionError> {
+        if !(params.flow_floor.is_finite() && params.flow_floor > 0.0) {
+            return Err(FusionError::BadParameter("flow_floor"));
+        }
+        if !(params.posture_floor.is_finite() && params.posture_floor > 0.0) {
+            return Err(FusionError::BadParameter("posture_floor"));
+        }
+        let v = RecursiveVariance::new(params.variance_damping)?;
+        Ok(CommandFusion {
+            params: params.clone(),
+            variance: [v; 2],
+        })
+    }
+
+    /// Clears both variance estimators.
+    pub fn reset(&mut self) {
+        self.variance.iter_mut().for_each(RecursiveVariance::reset);
+    }
+
+    /// The running variance of one controller's own part, (rad/s)².
+    pub fn variance(&self, which: Controller) -> f64 {
+        self.variance[index(which)].variance()
+    }
+
+    /// Fuses the commands of the valid controllers (`None`: invalid, contributes nothing) measured
+    /// against the same odometric `rates`, and saturates the result to `±max_command` (rad/s, > 0).
+    pub fn fuse(
+        &mut self,
+        model: &RobotDynamics,
+        rates: &AngularRates,
+        flow: Option<ControllerCommand>,
+        posture: Option<ControllerCommand>,
+        max_command: f64,
+    ) -> FusedCommand {
+        let offset = (model.b * rates.omega_dot + model.a * rates.omega) / model.input_gain();
+        let floors = [self.params.flow_floor, self.params.posture_floor];
+        let mut reports = [ControllerReport::default(); 2];
+        let mut locals: [Option<Information<1>>; 2] = [None, None];
+        let mut info = [0.0f64; 2];
+        let mut error = None;
+        let prior = Information::<1>::zero();
+        for (idx, cmd) in [(FLOW, flow), (POSTURE, posture)] {
+            let rep = &mut reports[idx];
+            if let Some(c) = cmd {
+                let u = c.command - offset;
+                if c.command.is_finite()
+                    && u.is_finite()
+                    && let Ok(var) = self.variance[idx].update(u)
+                {
+                    let obs = Observation::<1, 1> {
+                        h: Matrix1::new(1.0),
+                        r: Matrix1::new(var + floors[idx]),
+                        z: Vector1::new(u),
+                    };
+                    match obs.local_update(&prior) {
+                        Ok(l) => {
+                            info[idx] = l.matrix[(0, 0)];
+                            locals[idx] = Some(l);
+                            rep.valid = true;
+                            rep.command = Some(c.command);
+                            rep.own_part = Some(u);
+                        }
+                        Err(e) => error = Some(e),
+                    }
+                }
+            }
+            rep.variance = self.variance[idx].variance();
+        }
+        let fused = if locals.iter().any(Option::is_some) {
+            match combine(&prior, &locals).and_then(|c| c.information.estimate()) {
+                Ok(e) => Some((e.state[0], e.covariance[(0, 0)])),
+                Err(e) => {
+                    error = Some(e);
+                    None
+                }
+            }
+        } else {
+            None
+        };
+        let Some((u_hat, var)) = fused else {
+            reports.iter_mut().for_each(|r| r.weight = 0.0);
+            return FusedCommand {
+                command: 0.0,
+                unsaturated: None,
+                variance: None,
+                saturated: false,
+                stop: true,
+                flow: reports[FLOW],
+                posture: reports[POSTURE],
+                error,
+            };
+        };
+        let total: f64 = info.iter().sum();
+        for (rep, i) in reports.iter_mut().zip(info) {
+            rep.weight = if rep.valid { i / total } else { 0.0 };
+        }
+        let unsaturated = u_hat + offset;
+        let limit = if max_command.is_finite() && max_command > 0.0 {
+            max_command
+        } else {
+            0.0
+        };
+        let command = unsaturated.clamp(-limit, limit);
+        FusedCommand {
+            command,
+            unsaturated: Some(unsaturated),
+            variance: Some(var),
+            saturated: command != unsaturated,
+            stop: false,
+            flow: reports[FLOW],
+            posture: reports[POSTURE],
+            error,
+        }
+    }
+}
+
+fn index(which: Controller) -> usize {
+    match which {
+        Controller::Flow => FLOW,
+        Controller::Posture => POSTURE,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rates() -> AngularRates {
+        AngularRates {
+            omega: 0.1,
+            omega_dot: -0.2,
+        }
+    }
+
+    #[test]
+    fn fuses_by_inverse_variance_of_the_own_parts() {
+        let model = RobotDynamics::default();
+        let r = rates();
+        let offset = (model.b * r.omega_dot + model.a * r.omega) / (model.k * model.a);
+        let p = CommandFusionParams::default();
+        let mut f = CommandFusion::new(&p).unwrap();
+        // First samples by hand: u_flow = 0.5 → σ² = 0.1·0.45² = 0.02025; u_posture = 0.1 →
+        // σ² = 0.1·0.09² = 0.00081. R = σ² + 1e-6.
+        let flow = ControllerCommand {
+            command: offset + 0.5,
+        };
+        let posture = ControllerCommand {
+            command: offset + 0.1,
+        };
+        let out = f.fuse(&model, &r, Some(flow), Some(posture), 10.0);
+        let (r1, r2) = (0.02025 + 1e-6, 0.00081 + 1e-6);
+        let u = (0.5 / r1 + 0.1 / r2) / (1.0 / r1 + 1.0 / r2);
+        assert!((out.command - (offset + u)).abs() < 1e-12);
+        assert!((out.variance.unwrap() - 1.0 / (1.0 / r1 + 1.0 / r2)).abs() < 1e-15);
+        assert!((out.flow.weight - (1.0 / r1) / (1.0 / r1 + 1.0 / r2)).abs() < 1e-12);
+        assert!((out.flow.weight + out.posture.weight - 1.0).abs() < 1e-15);
+        assert!((out.flow.variance - 0.02025).abs() < 1e-15);
+        assert!(!out.stop && !out.saturated && out.error.is_none());
+    }
+
+    #[test]
+    fn invalid_controllers_contribute_nothing_and_none_means_stop() {
+        let model = RobotDynamics::default();
+        let r = rates();
+        let mut f = CommandFusion::new(&CommandFusionParams::default()).unwrap();
+        let posture = ControllerCommand { command: 0.3 };
+        let only = f.fuse(&model, &r, None, Some(posture), 10.0);
+        assert!((only.command - 0.3).abs() < 1e-12);
+        assert_eq!(only.posture.weight, 1.0);
+        assert!(!only.flow.valid && only.flow.command.is_none());
+        // A non-finite command is invalid too.
+        let nan = ControllerCommand { command: f64::NAN };
+        let o = f.fuse(&model, &r, Some(nan), Some(posture), 10.0);
+        assert!(!o.flow.valid && o.posture.valid && o.command.is_finite());
+        let none = f.fuse(&model, &r, None, None, 10.0);
+        assert!(none.stop && none.command == 0.0 && none.unsaturated.is_none());
+        // Saturation is reported.
+        let big = ControllerCommand { command: 3.0 };
+        let s = f.fuse(&model, &r, None, Some(big), 1.0);
+        assert!(s.saturated && s.command == 1.0 && s.unsaturated == Some(3.0));
+        let s = f.fuse(
+            &model,
+            &r,
+            Some(ControllerCommand { command: -4.0 }),
+            None,
+            1.0,
+        );
+        assert!(s.saturated && s.command == -1.0);
+    }
+}
