@@ -37,6 +37,14 @@ pub struct Config {
     pub robot: crate::p2os::robot::RobotParams,
     /// The sonar posture estimate: corridor width, reading age, validity limits.
     pub sonar: crate::sonar::SonarParams,
+    /// The vision pipeline: camera model (the paper's α, λ, γ, h, image size, principal point),
+    /// perspective lines and optical flow.
+    pub vision: crate::vision::VisionParams,
+    /// Stage 1 fusion: variance damping λ, process noise, variance floors.
+    pub fusion: crate::fusion::FusionParams,
+    /// The controllers: identified dynamics (k, a, b), posture and flow gains and saturation
+    /// constants, the odometry rate estimator, stage 2 command fusion, speed scaling and ω limits.
+    pub controllers: crate::control::ControllerParams,
     /// The simulated world (link.kind = "sim"): corridor, start pose, sonar model, odometry noise.
     pub world: crate::sim::world::WorldConfig,
 }
@@ -69,20 +77,7 @@ impl Default for RunConfig {
     }
 }
 
-/// Which controller set drives the robot.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum ControlMode {
-    /// Both controllers, their commands fused (the paper's system).
-    #[default]
-    Fused,
-    /// The optical-flow controller alone.
-    Flow,
-    /// The posture controller alone, on the fused sonar and vision state.
-    Posture,
-    /// The posture controller alone, on the sonar state only.
-    SonarPosture,
-}
+pub use crate::control::ControlMode;
 
 /// The control section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -274,6 +269,9 @@ impl Config {
             );
         }
         self.robot.check("robot", &mut c);
+        self.vision.check("vision", &mut c);
+        self.fusion.check("fusion", &mut c);
+        self.controllers.check("controllers", &mut c);
         self.sonar.check("sonar", &mut c);
         if l.kind == LinkKind::Sim {
             self.world.check("world", &mut c);

@@ -2,6 +2,7 @@
 //! the simulator, the camera, the estimators, fusion and control, telemetry), handles signals, and
 //! produces the end-of-run summary.
 
+pub mod adapters;
 pub mod signals;
 pub mod summary;
 

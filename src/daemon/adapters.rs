@@ -1,0 +1,109 @@
+//! Adapters from the library's components to the stage graph's ports: the control loop as the
+//! [`Controller`], the line detector and flow tracker as [`FrameEstimator`]s.
+
+use crate::control::{ControlLoop, ControlMode, TickInputs as ControlInputs};
+use crate::fusion::PostureMeasurement;
+use crate::pipeline::{
+    Command, Controller, FrameEstimator, PostureSample, RobotSample, TickInputs,
+};
+use crate::telemetry::TelemetryRow;
+use crate::vision::{Frame, LineDetector};
+
+/// The fusion-and-control step of `control`, behind the [`Controller`] port.
+pub struct ControlStage {
+    ctl: ControlLoop,
+    mode: ControlMode,
+    speed: f64,
+    rejected_odometry: u64,
+}
+
+impl ControlStage {
+    /// Wraps a control loop running `mode` at nominal forward speed `speed` (m/s).
+    pub fn new(ctl: ControlLoop, mode: ControlMode, speed: f64) -> ControlStage {
+        ControlStage {
+            ctl,
+            mode,
+            speed,
+            rejected_odometry: 0,
+        }
+    }
+}
+
+impl Controller for ControlStage {
+    fn on_robot(&mut self, sample: &RobotSample) {
+        if let Err(e) = self.ctl.push_odometry(sample.stamp, sample.omega_rad_s) {
+            self.rejected_odometry += 1;
+            tracing::debug!(error = %e, total = self.rejected_odometry, "odometry sample rejected");
+        }
+    }
+
+    fn tick(&mut self, inputs: &TickInputs, row: &mut TelemetryRow) -> Command {
+        let sonar = inputs.robot.and_then(|r| r.sonar.posture);
+        let vision = inputs.vision.and_then(|v| v.posture);
+        let flow = inputs.flow.and_then(|f| f.flow);
+        let out = self.ctl.step(&ControlInputs {
+            now: inputs.now,
+            sonar,
+            vision,
+            flow,
+            mode: self.mode,
+            forward_speed: self.speed,
+        });
+        let put = |m: Option<PostureMeasurement>| (m.map(|p| p.x), m.map(|p| p.theta));
+        (row.sonar_lateral_m, row.sonar_heading_rad) = put(sonar);
+        (row.vision_lateral_m, row.vision_heading_rad) = put(vision);
+        if out.state.sonar.present {
+            row.sonar_lateral_var_m2 = Some(out.state.sonar.variance[0]);
+            row.sonar_heading_var_rad2 = Some(out.state.sonar.variance[1]);
+        }
+        if out.state.vision.present {
+            row.vision_lateral_var_m2 = Some(out.state.vision.variance[0]);
+            row.vision_heading_var_rad2 = Some(out.state.vision.variance[1]);
+        }
+        if let Some(f) = flow {
+            row.flow_left_m_s = Some(f.rdot_x1);
+            row.flow_right_m_s = Some(f.rdot_x2);
+        }
+        if !out.state.stale {
+            row.fused_lateral_m = Some(out.state.state[0]);
+            row.fused_heading_rad = Some(out.state.state[1]);
+            row.fused_lateral_var_m2 = Some(out.state.covariance[(0, 0)]);
+            row.fused_heading_var_rad2 = Some(out.state.covariance[(1, 1)]);
+        }
+        row.omega_flow_rad_s = out.flow.command;
+        row.omega_flow_var = Some(out.flow.variance);
+        row.omega_posture_rad_s = out.posture.command;
+        row.omega_posture_var = Some(out.posture.variance);
+        row.omega_cmd_rad_s = Some(out.omega_command);
+        row.speed_cmd_m_s = Some(out.forward_speed);
+        row.saturated = out.saturated;
+        row.stop = out.stop_requested();
+        if let Some(why) = out.stop {
+            tracing::debug!(reason = why.as_str(), "control requests a stop");
+        }
+        Command {
+            stamp: inputs.now,
+            speed_m_s: out.forward_speed,
+            omega_rad_s: out.omega_command,
+        }
+    }
+}
+
+/// The perspective-line detector behind the [`FrameEstimator`] port.
+pub struct LinesStage(pub LineDetector);
+
+impl FrameEstimator<PostureSample> for LinesStage {
+    fn process(&mut self, frame: &Frame) -> PostureSample {
+        let e = self.0.process(frame);
+        let m = e.measurement;
+        PostureSample {
+            stamp: e.stamp,
+            seq: e.seq,
+            posture: m.map(|m| PostureMeasurement {
+                x: m.lateral_offset_m,
+                theta: m.heading_rad,
+            }),
+            quality: m.map_or(0.0, |m| m.quality),
+        }
+    }
+}
