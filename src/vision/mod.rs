@@ -12,6 +12,7 @@
 
 pub mod camera;
 pub mod error;
+pub mod flow;
 pub mod image;
 pub mod lines;
 pub mod params;
@@ -20,6 +21,7 @@ pub mod scene;
 
 pub use camera::{CameraModel, CameraParams, RobotPose};
 pub use error::VisionError;
+pub use flow::{FlowEstimate, FlowParams, FlowStatus, FlowTracker, WindowFlow};
 pub use image::{Frame, GrayImage};
 pub use lines::{LineDetector, LineEstimate, LineMeasurement, LineParams, LineStatus};
 pub use params::VisionParams;

@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Checker;
 use crate::vision::camera::CameraParams;
+use crate::vision::flow::FlowParams;
 use crate::vision::lines::LineParams;
 
 /// The vision pipeline's parameters: the camera model, the perspective-line stage and the flow stage.
@@ -15,12 +16,15 @@ pub struct VisionParams {
     pub camera: CameraParams,
     /// The perspective-line stage.
     pub lines: LineParams,
+    /// The optical-flow stage.
+    pub flow: FlowParams,
 }
 
 impl VisionParams {
-    /// Pushes a violation for every field out of its range (keys `{prefix}.camera.…`, `{prefix}.lines.…`).
+    /// Pushes a violation for every field out of its range (keys `{prefix}.camera.…`, `{prefix}.lines.…`, `{prefix}.flow.…`).
     pub fn check(&self, prefix: &str, c: &mut Checker) {
         self.camera.check(&format!("{prefix}.camera"), c);
         self.lines.check(&format!("{prefix}.lines"), c);
+        self.flow.check(&format!("{prefix}.flow"), c);
     }
 }
