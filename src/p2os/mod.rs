@@ -5,6 +5,9 @@
 //! server touch the operating system.
 
 pub mod command;
+pub mod dump;
+pub mod emulator;
+pub mod link;
 pub mod packet;
 pub mod robot;
 pub mod sip;

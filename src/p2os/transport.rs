@@ -478,7 +478,7 @@ pub fn mock_pair() -> (MockTransport, MockTransport, MockControl) {
 }
 
 impl MockControl {
-    /// Cuts the connection: both ends see [`TransportError::Closed`]; bytes in flight are lost.
+    /// Cuts the connection abruptly: both ends see [`TransportError::Closed`]; bytes in flight are lost.
     pub fn cut(&self) {
         let mut s = self.shared.lock();
         s.connected = false;
@@ -513,7 +513,8 @@ impl Transport for MockTransport {
                 .map(|(g, _)| g)
                 .unwrap_or_else(|e| e.into_inner().0);
         }
-        if !s.connected {
+        // Bytes written before a graceful close are still delivered, then the close is seen.
+        if !s.connected && s.to[self.end].is_empty() {
             return Err(TransportError::Closed {
                 endpoint: "mock".to_string(),
             });
@@ -553,9 +554,11 @@ impl Transport for MockTransport {
     }
 
     fn close(&mut self) {
+        // Graceful: what this end wrote is still delivered to the other end; what it had not read is
+        // discarded.
         let mut s = self.shared.lock();
         s.connected = false;
-        s.to.iter_mut().for_each(VecDeque::clear);
+        s.to[self.end].clear();
         self.shared.cond.notify_all();
     }
 

@@ -1,0 +1,438 @@
+//! agvd's link against the robot emulator over the in-process mock transport, on a virtual timeline
+//! (zero read timeout: no test here sleeps). Truth is the emulator's own state and command log, and the
+//! corridor world's pose.
+
+use std::time::Duration;
+
+use agvd::clock::Time;
+use agvd::p2os::Command;
+use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
+use agvd::p2os::link::{Link, LinkEvent, LinkParams, LossReason};
+use agvd::p2os::robot::RobotParams;
+use agvd::p2os::transport::{MockControl, MockTransport, Transport, mock_pair};
+use agvd::sonar::{SonarParams, estimate};
+
+/// How the robot side reacts when the link closes the mock: a serial robot does not notice (it stays
+/// open), a TCP simulator drops the client.
+#[derive(Clone, Copy, PartialEq)]
+enum Semantics {
+    Serial,
+    Tcp,
+}
+
+struct Rig {
+    link: Link,
+    emu: Emulator<CorridorWorld>,
+    robot_end: MockTransport,
+    ctl: MockControl,
+    t: Time,
+    events: Vec<(Time, LinkEvent)>,
+    /// While set, bytes in both directions are lost (cable unplugged, robot powered off).
+    severed: bool,
+    /// While set, the robot's bytes are lost but the link's reach it.
+    robot_mute: bool,
+    semantics: Semantics,
+    out: Vec<u8>,
+}
+
+fn params() -> LinkParams {
+    LinkParams {
+        read_timeout_ms: 0,
+        ..LinkParams::default()
+    }
+}
+
+impl Rig {
+    fn new(world: CorridorWorld, semantics: Semantics) -> Rig {
+        let (link_end, robot_end, ctl) = mock_pair();
+        let mut emu = Emulator::new(world, EmulatorParams::default(), Time::ZERO);
+        emu.set_logging(true);
+        let link = Link::connect(
+            Box::new(link_end),
+            &RobotParams::default(),
+            &params(),
+            Time::ZERO,
+        );
+        Rig {
+            link,
+            emu,
+            robot_end,
+            ctl,
+            t: Time::ZERO,
+            events: Vec::new(),
+            severed: false,
+            robot_mute: false,
+            semantics,
+            out: Vec::new(),
+        }
+    }
+
+    /// One 10 ms tick: the robot reads and answers, then the link polls.
+    fn tick(&mut self) {
+        self.t += Duration::from_millis(10);
+        let mut buf = [0u8; 2048];
+        let n = match self.robot_end.read(&mut buf, Duration::ZERO) {
+            Ok(n) => n,
+            Err(_) => {
+                // The link closed the mock (it reopens it itself). A TCP simulator drops the client; a
+                // serial robot notices nothing.
+                if self.semantics == Semantics::Tcp {
+                    self.emu.disconnect();
+                }
+                0
+            }
+        };
+        let input = if self.severed { &[][..] } else { &buf[..n] };
+        self.out.clear();
+        self.emu.handle(self.t, input, &mut self.out);
+        if !self.severed && !self.robot_mute && !self.out.is_empty() {
+            let _ = self.robot_end.write_all(&self.out);
+        }
+        let mut ev = Vec::new();
+        self.link.poll(self.t, &mut ev);
+        self.events.extend(ev.into_iter().map(|e| (self.t, e)));
+    }
+
+    fn run_ms(&mut self, ms: u64) {
+        for _ in 0..ms / 10 {
+            self.tick();
+        }
+    }
+
+    /// Runs until `pred` holds on a new event, at most `ms`; returns the event's time.
+    fn run_until(&mut self, ms: u64, pred: impl Fn(&LinkEvent) -> bool) -> Option<Time> {
+        let start = self.events.len();
+        for _ in 0..ms / 10 {
+            self.tick();
+            if let Some((t, _)) = self.events[start..].iter().find(|(_, e)| pred(e)) {
+                return Some(*t);
+            }
+        }
+        None
+    }
+
+    /// Runs until connected, then until the robot has obeyed the opening commands.
+    fn connect(&mut self) -> Time {
+        let t = self
+            .run_until(2000, |e| matches!(e, LinkEvent::Connected(_)))
+            .expect("no Connected within 2 s");
+        self.tick();
+        t
+    }
+
+    fn last_update(&self) -> Option<&agvd::p2os::link::RobotUpdate> {
+        self.events.iter().rev().find_map(|(_, e)| match e {
+            LinkEvent::Robot(u) => Some(u),
+            _ => None,
+        })
+    }
+}
+
+#[test]
+fn connects_names_the_robot_and_opens_it() {
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    let t = rig.connect();
+    assert!(t <= Time::from_millis(50), "handshake took until {t}");
+    let id = rig.link.robot_id().unwrap().clone();
+    assert_eq!(
+        (id.name.as_str(), id.class.as_str(), id.subclass.as_str()),
+        ("agvd-sim", "Pioneer", "P2DX")
+    );
+    let s = rig.emu.status();
+    assert!(s.open && s.motors_enabled && s.sonar_on);
+    // The exact sequence the robot obeyed: stop-first (ignored while unsynced), SYNC0/1/2, OPEN,
+    // ENABLE 1, SONAR 1, zero velocity.
+    let log: Vec<Command> = rig.emu.take_log().into_iter().map(|(_, c)| c).collect();
+    assert_eq!(
+        log,
+        [
+            Command::Vel(0),
+            Command::RVel(0),
+            Command::Pulse,
+            Command::Open,
+            Command::Close,
+            Command::Open,
+            Command::Enable(1),
+            Command::Sonar(1),
+            Command::Vel(0),
+            Command::RVel(0),
+        ]
+    );
+    // SIPs stream at 10 Hz.
+    rig.run_ms(1000);
+    let n = rig
+        .events
+        .iter()
+        .filter(|(_, e)| matches!(e, LinkEvent::Robot(_)))
+        .count();
+    assert!((9..=11).contains(&n), "{n} SIPs in ~1 s");
+    assert_eq!(rig.link.stats().decode.dropped(), 0);
+}
+
+#[test]
+fn drives_with_the_paper_sign_and_reads_the_sonar_posture() {
+    // Start 0.2 m right of centre, straight.
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.2, 0.0), Semantics::Tcp);
+    rig.connect();
+    rig.run_ms(600);
+    // Standing still: the sonar estimate from the link's table is the world's pose.
+    let table = *rig.link.sonar();
+    let e = estimate(&table, rig.t, &SonarParams::default()).expect("sonar valid");
+    assert!((e.x_tilde_m - 0.2).abs() < 0.002, "{e:?}");
+    assert!(e.theta_rad.abs() < 0.005, "{e:?}");
+    // Every transducer was read; only the side ones see the walls (the others are beyond 17°).
+    for i in 0..16 {
+        let s = table.get(i).expect("every transducer reported");
+        assert_eq!(
+            s.range_mm.is_some(),
+            [0, 7, 8, 15].contains(&i),
+            "sonar {i}"
+        );
+    }
+    // The paper's ω > 0 turns clockwise, toward the right wall: θ grows, RVEL is negative.
+    let m = rig.link.command(0.2, 0.1, rig.t).unwrap();
+    assert_eq!((m.vel_mm_s, m.rvel_deg_s), (200, -6));
+    rig.run_ms(1500);
+    let w = rig.emu.world();
+    assert!(w.theta_rad > 0.05, "θ = {}", w.theta_rad);
+    assert!(w.y_m > 0.15, "y = {}", w.y_m);
+    let s = rig.emu.status();
+    assert_eq!((s.target_v_mm_s, s.target_w_deg_s), (200.0, -6.0));
+    // The link's odometry and velocities agree with the robot's.
+    let u = rig.last_update().unwrap();
+    assert!((u.state.v_mm_s - 200.0).abs() <= 1.0, "{:?}", u.state);
+    assert!(
+        (u.state.omega_paper_rad_s - 6f64.to_radians()).abs() < 0.01,
+        "{:?}",
+        u.state
+    );
+    assert!(
+        (u.state.x_mm - s.x_mm).abs() < 25.0,
+        "{} {}",
+        u.state.x_mm,
+        s.x_mm
+    );
+    // Back on a straight course: stop turning, the sonar sees the heading.
+    rig.link.command(0.0, 0.0, rig.t).unwrap();
+    rig.run_ms(1500);
+    let w = rig.emu.world().clone();
+    let e = estimate(rig.link.sonar(), rig.t, &SonarParams::default()).expect("sonar valid");
+    assert!(
+        (e.theta_rad - w.theta_rad).abs() < 0.01,
+        "{e:?} vs {}",
+        w.theta_rad
+    );
+    assert!(
+        (e.x_tilde_m - w.x_tilde_m()).abs() < 0.005,
+        "{e:?} vs {}",
+        w.x_tilde_m()
+    );
+}
+
+#[test]
+fn keep_alive_feeds_the_watchdog_without_commands() {
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    rig.connect();
+    rig.emu.take_log();
+    rig.run_ms(10_000);
+    let log = rig.emu.take_log();
+    assert_eq!(rig.emu.stats().watchdog_trips, 0);
+    let mut last = Time::ZERO;
+    let mut worst = Duration::ZERO;
+    for (t, c) in &log {
+        assert_eq!(*c, Command::Pulse);
+        if last != Time::ZERO {
+            worst = worst.max(t.saturating_since(last));
+        }
+        last = *t;
+    }
+    assert!(log.len() >= 20, "{} keep-alives in 10 s", log.len());
+    assert!(worst <= Duration::from_millis(500), "gap {worst:?}");
+    // With a command in force, the keep-alive re-sends it.
+    rig.link.command(0.1, 0.0, rig.t);
+    rig.emu.take_log();
+    rig.run_ms(2000);
+    let log = rig.emu.take_log();
+    assert!(
+        log.iter()
+            .all(|(_, c)| matches!(c, Command::Vel(100) | Command::RVel(0)))
+    );
+    assert!(log.len() >= 8);
+}
+
+#[test]
+fn silence_is_a_loss_within_one_second_and_reconnect_stops_first() {
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Serial);
+    rig.connect();
+    rig.link.command(0.3, 0.05, rig.t).unwrap();
+    rig.run_ms(1000);
+    // The cable is pulled: nothing either way. The robot stays open with its last command.
+    rig.severed = true;
+    let cut_at = rig.t;
+    let lost = rig
+        .run_until(3000, |e| matches!(e, LinkEvent::Lost { .. }))
+        .expect("loss not detected");
+    let delay = lost.saturating_since(cut_at);
+    println!("silence detected after {delay:?}");
+    assert!(delay <= Duration::from_millis(700), "{delay:?}");
+    assert!(matches!(
+        rig.events.last().unwrap().1,
+        LinkEvent::Lost {
+            reason: LossReason::Silence,
+            ..
+        }
+    ));
+    // Commands while down are dropped, not queued.
+    assert!(rig.link.command(0.5, 0.0, rig.t).is_none());
+    assert_eq!(rig.link.motion(), None);
+    // The robot's watchdog stops it after 2 s.
+    rig.run_ms(2500);
+    assert!(rig.emu.status().watchdog_tripped);
+    assert!(rig.emu.status().v_mm_s.abs() < 1.0);
+    assert_eq!(rig.emu.status().target_v_mm_s, 300.0, "stale target kept");
+    // Plugged back in: the robot is still open (it streams SIPs into the sync), so the link must stop
+    // it, CLOSE it and sync again. The stale 300 mm/s must never drive the robot.
+    rig.emu.take_log();
+    rig.severed = false;
+    let plugged = rig.t;
+    let back = rig
+        .run_until(10_000, |e| matches!(e, LinkEvent::Reconnected(_)))
+        .expect("no reconnect");
+    rig.tick();
+    println!(
+        "reconnected {:?} after the cable came back",
+        back.saturating_since(plugged)
+    );
+    let log: Vec<Command> = rig.emu.take_log().into_iter().map(|(_, c)| c).collect();
+    // The first packet the robot gets stops it: a zero VEL (sent ahead of every SYNC0) or a CLOSE.
+    assert!(
+        matches!(log[0], Command::Vel(0) | Command::Close),
+        "{log:?}"
+    );
+    assert!(log.contains(&Command::Close), "{log:?}");
+    assert!(rig.link.stats().closes_during_sync >= 1);
+    assert!(
+        !log.iter()
+            .any(|c| matches!(c, Command::Vel(v) if *v != 0)
+                || matches!(c, Command::RVel(w) if *w != 0)),
+        "a non-zero velocity was sent across the reconnect: {log:?}"
+    );
+    let s = rig.emu.status();
+    assert_eq!((s.target_v_mm_s, s.target_w_deg_s), (0.0, 0.0));
+    assert!(s.open && s.motors_enabled);
+    assert_eq!(rig.link.motion(), None);
+    // The robot's peak speed after the cable came back stays near zero (it resumed for at most the
+    // few ms between the first PULSE and the stop).
+    rig.run_ms(500);
+    assert!(rig.emu.status().v_mm_s.abs() < 1e-9);
+    // New commands drive it again.
+    rig.link.command(0.2, 0.0, rig.t).unwrap();
+    rig.run_ms(500);
+    assert!(rig.emu.status().v_mm_s > 100.0);
+    assert_eq!(rig.link.stats().losses, 1);
+    assert_eq!(rig.link.stats().connects, 2);
+}
+
+#[test]
+fn a_robot_left_open_is_closed_and_resynced() {
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Serial);
+    rig.connect();
+    // A new agvd process takes over the same port: the robot is open and streaming.
+    let (link_end, robot_end, ctl) = mock_pair();
+    rig.robot_end = robot_end;
+    rig.ctl = ctl;
+    rig.link = Link::connect(
+        Box::new(link_end),
+        &RobotParams::default(),
+        &params(),
+        rig.t,
+    );
+    rig.events.clear();
+    let t0 = rig.t;
+    let t = rig
+        .run_until(5000, |e| matches!(e, LinkEvent::Connected(_)))
+        .expect("no connect to a robot left open");
+    assert!(rig.link.stats().closes_during_sync >= 1);
+    assert!(t.saturating_since(t0) < Duration::from_secs(2));
+    assert!(rig.ctl.is_connected());
+}
+
+#[test]
+fn a_silent_robot_fails_sync_and_is_retried_with_backoff() {
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    rig.robot_mute = true;
+    rig.run_ms(20_000);
+    let s = rig.link.stats();
+    assert!(
+        !rig.events
+            .iter()
+            .any(|(_, e)| matches!(e, LinkEvent::Connected(_)))
+    );
+    // Each attempt: 3 SYNC0s 500 ms apart, failed 1.5 s after it started; then a backoff of 250, 500,
+    // 1000, 2000, 4000 ms. Attempts start at 0, 1.75, 3.75, 6.25, 9.75 and 15.25 s and fail at 1.5,
+    // 3.25, 5.25, 7.75, 11.25 and 16.75 s; the seventh starts at 20.75 s.
+    assert_eq!(s.sync_failures, 6, "{s:?}");
+    assert_eq!(s.sync_timeouts, 6 * 3, "{s:?}");
+    assert!(rig.link.command(0.1, 0.0, rig.t).is_none());
+    // Once the robot answers, the link connects at the next attempt.
+    rig.robot_mute = false;
+    rig.run_until(10_000, |e| matches!(e, LinkEvent::Connected(_)))
+        .expect("no connect");
+}
+
+#[test]
+fn socket_close_is_a_loss_at_once_and_the_link_reconnects() {
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    rig.connect();
+    rig.link.command(0.2, 0.0, rig.t).unwrap();
+    rig.run_ms(500);
+    rig.ctl.cut();
+    rig.emu.disconnect();
+    let cut_at = rig.t;
+    let lost = rig
+        .run_until(2000, |e| matches!(e, LinkEvent::Lost { .. }))
+        .unwrap();
+    assert!(lost.saturating_since(cut_at) <= Duration::from_millis(20));
+    let back = rig
+        .run_until(5000, |e| matches!(e, LinkEvent::Reconnected(_)))
+        .expect("no reconnect");
+    // First retry after the 250 ms backoff, then a 4-packet handshake.
+    assert!(
+        back.saturating_since(lost) <= Duration::from_millis(400),
+        "{back} {lost}"
+    );
+    assert_eq!(rig.emu.status().target_v_mm_s, 0.0);
+}
+
+#[test]
+fn shutdown_stops_disables_and_closes() {
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Serial);
+    rig.connect();
+    rig.link.command(0.2, -0.1, rig.t).unwrap();
+    rig.run_ms(300);
+    rig.emu.take_log();
+    rig.link.shutdown(rig.t).unwrap();
+    // The bytes written before the close still reach the robot.
+    rig.tick();
+    let log: Vec<Command> = rig.emu.take_log().into_iter().map(|(_, c)| c).collect();
+    assert_eq!(
+        log,
+        [
+            Command::Vel(0),
+            Command::RVel(0),
+            Command::Enable(0),
+            Command::Close
+        ]
+    );
+    let s = rig.emu.status();
+    assert!(!s.open && !s.motors_enabled);
+    // Idempotent and inert afterwards.
+    rig.link.shutdown(rig.t).unwrap();
+    assert!(rig.link.command(0.1, 0.0, rig.t).is_none());
+    rig.run_ms(2000);
+    assert!(
+        rig.events
+            .iter()
+            .all(|(_, e)| !matches!(e, LinkEvent::Reconnected(_)))
+    );
+}
