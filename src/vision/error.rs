@@ -50,6 +50,9 @@ pub enum VisionError {
         /// Brightest pixel of the frame.
         max: u8,
     },
+    /// A recording (video file or image directory) has no more frames.
+    #[error("end of the recorded frames")]
+    EndOfStream,
     /// A frame whose size differs from the one expected.
     #[error("frame is {got_w}x{got_h}, expected {want_w}x{want_h}")]
     SizeMismatch {

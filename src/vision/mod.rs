@@ -18,6 +18,7 @@ pub mod lines;
 pub mod params;
 pub mod render;
 pub mod scene;
+pub mod source;
 
 pub use camera::{CameraModel, CameraParams, RobotPose};
 pub use error::VisionError;
@@ -27,3 +28,7 @@ pub use lines::{LineDetector, LineEstimate, LineMeasurement, LineParams, LineSta
 pub use params::VisionParams;
 pub use render::Renderer;
 pub use scene::CorridorScene;
+pub use source::{
+    FaultMonitor, FaultParams, FrameSource, ImageDir, RenderSource, ReopenBackoff, V4l2Camera,
+    VideoFile,
+};

@@ -7,6 +7,7 @@ use crate::config::Checker;
 use crate::vision::camera::CameraParams;
 use crate::vision::flow::FlowParams;
 use crate::vision::lines::LineParams;
+use crate::vision::source::FaultParams;
 
 /// The vision pipeline's parameters: the camera model, the perspective-line stage and the flow stage.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -18,13 +19,16 @@ pub struct VisionParams {
     pub lines: LineParams,
     /// The optical-flow stage.
     pub flow: FlowParams,
+    /// Camera fault detection and reopening.
+    pub faults: FaultParams,
 }
 
 impl VisionParams {
-    /// Pushes a violation for every field out of its range (keys `{prefix}.camera.…`, `{prefix}.lines.…`, `{prefix}.flow.…`).
+    /// Pushes a violation for every field out of its range (keys `{prefix}.camera.…`, `{prefix}.lines.…`, `{prefix}.flow.…`, `{prefix}.faults.…`).
     pub fn check(&self, prefix: &str, c: &mut Checker) {
         self.camera.check(&format!("{prefix}.camera"), c);
         self.lines.check(&format!("{prefix}.lines"), c);
         self.flow.check(&format!("{prefix}.flow"), c);
+        self.faults.check(&format!("{prefix}.faults"), c);
     }
 }

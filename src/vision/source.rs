@@ -1,0 +1,569 @@
+//! Frame sources: one trait, [`FrameSource`], for a V4L2 camera ([`V4l2Camera`]), a video file
+//! ([`VideoFile`]), a directory of images in name order ([`ImageDir`], recorded fixtures) and the corridor
+//! renderer ([`RenderSource`], a pose per grab). Every frame is stamped with the clock time passed to `grab`
+//! and numbered from 0.
+//!
+//! Faults are reported as errors the runtime can act on, never as panics: a camera that cannot be opened
+//! ([`VisionError::CameraMissing`]), one that stops delivering ([`VisionError::CameraDisappeared`]), frozen
+//! ([`VisionError::Frozen`], identical frames) or black ([`VisionError::Black`]) frames, the end of a
+//! recording ([`VisionError::EndOfStream`]). [`FaultMonitor`] does the frozen/black checks and
+//! [`ReopenBackoff`] schedules reopening attempts with exponential backoff.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use opencv::core::Mat;
+use opencv::prelude::*;
+use opencv::videoio;
+use serde::{Deserialize, Serialize};
+
+use crate::clock::Time;
+use crate::config::Checker;
+use crate::vision::camera::RobotPose;
+use crate::vision::render::{Renderer, mix64};
+use crate::vision::{Frame, GrayImage, VisionError};
+
+/// A source of grey frames.
+pub trait FrameSource: Send {
+    /// The next frame, stamped `now`; an error says why there is none (the source may be reopened).
+    fn grab(&mut self, now: Time) -> Result<Frame, VisionError>;
+    /// Closes and opens the source again (after a fault).
+    fn reopen(&mut self) -> Result<(), VisionError>;
+    /// What the source is, for logs.
+    fn describe(&self) -> String;
+}
+
+/// Fault-detection thresholds and the reopening backoff (config section `[vision.faults]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FaultParams {
+    /// Identical consecutive frames after which the camera counts as frozen, in [2, 1000].
+    pub frozen_after: u32,
+    /// A frame whose mean grey level is below this is black (with `black_max`), in [0, 255].
+    pub black_mean: f64,
+    /// … and whose brightest pixel is below this, in [0, 255].
+    pub black_max: u8,
+    /// First delay before reopening a failed camera, seconds, in (0, 60].
+    pub reopen_initial_s: f64,
+    /// Longest delay between reopening attempts (the delay doubles up to it), seconds, in [reopen_initial_s, 600].
+    pub reopen_max_s: f64,
+}
+
+impl Default for FaultParams {
+    fn default() -> Self {
+        FaultParams {
+            frozen_after: 5,
+            black_mean: 8.0,
+            black_max: 40,
+            reopen_initial_s: 0.5,
+            reopen_max_s: 8.0,
+        }
+    }
+}
+
+impl FaultParams {
+    /// Pushes a violation for every field out of its range (keys `{prefix}.field`).
+    pub fn check(&self, prefix: &str, c: &mut Checker) {
+        let k = |f: &str| format!("{prefix}.{f}");
+        c.within_u64(&k("frozen_after"), u64::from(self.frozen_after), 2, 1000);
+        c.within(&k("black_mean"), self.black_mean, 0.0, 255.0);
+        c.check(
+            self.reopen_initial_s > 0.0 && self.reopen_initial_s <= 60.0,
+            &k("reopen_initial_s"),
+            self.reopen_initial_s,
+            "must be within (0, 60]",
+        );
+        c.check(
+            self.reopen_max_s >= self.reopen_initial_s && self.reopen_max_s <= 600.0,
+            &k("reopen_max_s"),
+            self.reopen_max_s,
+            "must be within [reopen_initial_s, 600]",
+        );
+    }
+}
+
+/// Frozen- and black-frame detection over a stream of frames.
+#[derive(Debug, Clone)]
+pub struct FaultMonitor {
+    params: FaultParams,
+    last_hash: Option<u64>,
+    same: u32,
+}
+
+impl FaultMonitor {
+    /// A monitor with the given thresholds.
+    pub fn new(params: &FaultParams) -> FaultMonitor {
+        FaultMonitor {
+            params: params.clone(),
+            last_hash: None,
+            same: 0,
+        }
+    }
+
+    /// Forgets the previous frames (after reopening).
+    pub fn reset(&mut self) {
+        self.last_hash = None;
+        self.same = 0;
+    }
+
+    /// Checks one image: `Err(Black)` for a black frame, `Err(Frozen)` once `frozen_after` identical frames
+    /// have arrived in a row (and for every further identical one).
+    pub fn check(&mut self, img: &GrayImage) -> Result<(), VisionError> {
+        let h = image_hash(img);
+        if self.last_hash == Some(h) {
+            self.same = self.same.saturating_add(1);
+        } else {
+            self.same = 1;
+            self.last_hash = Some(h);
+        }
+        let max = img.data().iter().copied().max().unwrap_or(0);
+        let mean = img.mean();
+        if mean < self.params.black_mean && max < self.params.black_max {
+            return Err(VisionError::Black { mean, max });
+        }
+        if self.same >= self.params.frozen_after {
+            return Err(VisionError::Frozen { count: self.same });
+        }
+        Ok(())
+    }
+}
+
+/// A 64-bit hash of an image's size and pixels.
+fn image_hash(img: &GrayImage) -> u64 {
+    let mut h = mix64((img.width() as u64) << 32 | img.height() as u64);
+    let mut chunks = img.data().chunks_exact(8);
+    for c in &mut chunks {
+        let mut b = [0u8; 8];
+        b.copy_from_slice(c);
+        h = mix64(h ^ u64::from_le_bytes(b));
+    }
+    for &b in chunks.remainder() {
+        h = mix64(h ^ u64::from(b));
+    }
+    h
+}
+
+/// Exponential backoff for reopening a failed camera: `ready(now)` says when to try again.
+#[derive(Debug, Clone)]
+pub struct ReopenBackoff {
+    initial: Duration,
+    max: Duration,
+    delay: Duration,
+    next: Time,
+}
+
+impl ReopenBackoff {
+    /// A backoff starting at `reopen_initial_s`, doubling up to `reopen_max_s`.
+    pub fn new(params: &FaultParams) -> ReopenBackoff {
+        let initial = Duration::from_secs_f64(params.reopen_initial_s.clamp(1e-3, 600.0));
+        let max = Duration::from_secs_f64(params.reopen_max_s.clamp(1e-3, 600.0)).max(initial);
+        ReopenBackoff {
+            initial,
+            max,
+            delay: initial,
+            next: Time::ZERO,
+        }
+    }
+
+    /// Whether an attempt is due at `now`.
+    pub fn ready(&self, now: Time) -> bool {
+        now >= self.next
+    }
+
+    /// Records a failed attempt (or the fault itself) at `now`: the next attempt waits the current delay,
+    /// which then doubles.
+    pub fn failed(&mut self, now: Time) {
+        self.next = now.saturating_add(self.delay);
+        self.delay = (self.delay * 2).min(self.max);
+    }
+
+    /// Records a success: the delay returns to its initial value.
+    pub fn succeeded(&mut self) {
+        self.delay = self.initial;
+        self.next = Time::ZERO;
+    }
+
+    /// When the next attempt is due.
+    pub fn next_attempt(&self) -> Time {
+        self.next
+    }
+}
+
+/// Reads one frame from a capture into a grey image of the expected size.
+fn read_capture(
+    cap: &mut videoio::VideoCapture,
+    buf: &mut Mat,
+    want: (usize, usize),
+) -> Result<Option<GrayImage>, VisionError> {
+    let ok = cap.read(buf).map_err(VisionError::cv("reading a frame"))?;
+    if !ok || buf.empty() {
+        return Ok(None);
+    }
+    let img = GrayImage::from_mat(buf)?;
+    if (img.width(), img.height()) != want {
+        return Err(VisionError::SizeMismatch {
+            got_w: img.width(),
+            got_h: img.height(),
+            want_w: want.0,
+            want_h: want.1,
+        });
+    }
+    Ok(Some(img))
+}
+
+/// A V4L2 camera through OpenCV's `VideoCapture` (device path such as `/dev/video0`).
+pub struct V4l2Camera {
+    device: PathBuf,
+    size: (usize, usize),
+    fps: f64,
+    cap: Option<videoio::VideoCapture>,
+    buf: Mat,
+    seq: u64,
+    faults: FaultMonitor,
+}
+
+impl V4l2Camera {
+    /// Opens `device` at `width`×`height` and `fps`; a missing or unreadable device is
+    /// [`VisionError::CameraMissing`].
+    pub fn open(
+        device: &Path,
+        width: usize,
+        height: usize,
+        fps: f64,
+        faults: &FaultParams,
+    ) -> Result<V4l2Camera, VisionError> {
+        let mut cam = V4l2Camera {
+            device: device.to_path_buf(),
+            size: (width, height),
+            fps,
+            cap: None,
+            buf: Mat::default(),
+            seq: 0,
+            faults: FaultMonitor::new(faults),
+        };
+        cam.reopen()?;
+        Ok(cam)
+    }
+
+    fn missing(&self) -> VisionError {
+        VisionError::CameraMissing {
+            device: self.device.display().to_string(),
+        }
+    }
+}
+
+impl FrameSource for V4l2Camera {
+    fn grab(&mut self, now: Time) -> Result<Frame, VisionError> {
+        let device = self.device.display().to_string();
+        let cap = self
+            .cap
+            .as_mut()
+            .ok_or_else(|| VisionError::CameraDisappeared {
+                device: device.clone(),
+            })?;
+        let img = match read_capture(cap, &mut self.buf, self.size) {
+            Ok(Some(img)) => img,
+            Ok(None) | Err(VisionError::OpenCv { .. }) => {
+                self.cap = None;
+                return Err(VisionError::CameraDisappeared { device });
+            }
+            Err(e) => return Err(e),
+        };
+        self.faults.check(&img)?;
+        let frame = Frame {
+            seq: self.seq,
+            stamp: now,
+            image: std::sync::Arc::new(img),
+        };
+        self.seq += 1;
+        Ok(frame)
+    }
+
+    fn reopen(&mut self) -> Result<(), VisionError> {
+        if let Some(mut c) = self.cap.take() {
+            let _ = c.release();
+        }
+        self.faults.reset();
+        if !self.device.exists() {
+            return Err(self.missing());
+        }
+        let path = self.device.to_str().ok_or_else(|| self.missing())?;
+        let mut cap = videoio::VideoCapture::from_file(path, videoio::CAP_V4L2)
+            .map_err(|_| self.missing())?;
+        if !cap.is_opened().unwrap_or(false) {
+            return Err(self.missing());
+        }
+        // Requests; the driver may choose otherwise (a different size is reported by `grab`).
+        let _ = cap.set(videoio::CAP_PROP_FRAME_WIDTH, self.size.0 as f64);
+        let _ = cap.set(videoio::CAP_PROP_FRAME_HEIGHT, self.size.1 as f64);
+        let _ = cap.set(videoio::CAP_PROP_FPS, self.fps);
+        self.cap = Some(cap);
+        Ok(())
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "V4L2 camera {} ({}x{} at {} fps)",
+            self.device.display(),
+            self.size.0,
+            self.size.1,
+            self.fps
+        )
+    }
+}
+
+/// A video file, read frame by frame; its end is [`VisionError::EndOfStream`] (reopen rewinds).
+pub struct VideoFile {
+    path: PathBuf,
+    size: (usize, usize),
+    cap: Option<videoio::VideoCapture>,
+    buf: Mat,
+    seq: u64,
+}
+
+impl VideoFile {
+    /// Opens `path`, whose frames must be `width`×`height`.
+    pub fn open(path: &Path, width: usize, height: usize) -> Result<VideoFile, VisionError> {
+        let mut v = VideoFile {
+            path: path.to_path_buf(),
+            size: (width, height),
+            cap: None,
+            buf: Mat::default(),
+            seq: 0,
+        };
+        v.reopen()?;
+        Ok(v)
+    }
+}
+
+impl FrameSource for VideoFile {
+    fn grab(&mut self, now: Time) -> Result<Frame, VisionError> {
+        let cap = self.cap.as_mut().ok_or(VisionError::EndOfStream)?;
+        match read_capture(cap, &mut self.buf, self.size)? {
+            Some(img) => {
+                let frame = Frame {
+                    seq: self.seq,
+                    stamp: now,
+                    image: std::sync::Arc::new(img),
+                };
+                self.seq += 1;
+                Ok(frame)
+            }
+            None => Err(VisionError::EndOfStream),
+        }
+    }
+
+    fn reopen(&mut self) -> Result<(), VisionError> {
+        self.cap = None;
+        let bad = |what: &str| VisionError::Codec {
+            path: self.path.clone(),
+            what: what.to_string(),
+        };
+        if !self.path.is_file() {
+            return Err(VisionError::Io {
+                path: self.path.clone(),
+                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such video file"),
+            });
+        }
+        let p = self.path.to_str().ok_or_else(|| bad("path is not UTF-8"))?;
+        let cap = videoio::VideoCapture::from_file(p, videoio::CAP_ANY)
+            .map_err(|e| bad(&e.to_string()))?;
+        if !cap.is_opened().unwrap_or(false) {
+            return Err(bad("not a video OpenCV can decode"));
+        }
+        self.cap = Some(cap);
+        Ok(())
+    }
+
+    fn describe(&self) -> String {
+        format!("video file {}", self.path.display())
+    }
+}
+
+/// A directory of images (PNG, JPEG, …) delivered in file-name order; its end is
+/// [`VisionError::EndOfStream`]. `reopen` lists the directory again and restarts from the first image.
+#[derive(Debug)]
+pub struct ImageDir {
+    dir: PathBuf,
+    size: (usize, usize),
+    files: Vec<PathBuf>,
+    next: usize,
+    seq: u64,
+}
+
+impl ImageDir {
+    /// Lists the images (`.png`, `.jpg`, `.jpeg`, `.pgm`, `.bmp`) in `dir`, which must be `width`×`height`.
+    pub fn open(dir: &Path, width: usize, height: usize) -> Result<ImageDir, VisionError> {
+        let mut d = ImageDir {
+            dir: dir.to_path_buf(),
+            size: (width, height),
+            files: Vec::new(),
+            next: 0,
+            seq: 0,
+        };
+        d.reopen()?;
+        Ok(d)
+    }
+
+    /// The image files, in delivery order.
+    pub fn files(&self) -> &[PathBuf] {
+        &self.files
+    }
+}
+
+impl FrameSource for ImageDir {
+    fn grab(&mut self, now: Time) -> Result<Frame, VisionError> {
+        let path = self.files.get(self.next).ok_or(VisionError::EndOfStream)?;
+        self.next += 1;
+        let img = GrayImage::load(path)?;
+        if (img.width(), img.height()) != self.size {
+            return Err(VisionError::SizeMismatch {
+                got_w: img.width(),
+                got_h: img.height(),
+                want_w: self.size.0,
+                want_h: self.size.1,
+            });
+        }
+        let frame = Frame {
+            seq: self.seq,
+            stamp: now,
+            image: std::sync::Arc::new(img),
+        };
+        self.seq += 1;
+        Ok(frame)
+    }
+
+    fn reopen(&mut self) -> Result<(), VisionError> {
+        let io = |source| VisionError::Io {
+            path: self.dir.clone(),
+            source,
+        };
+        let mut files = Vec::new();
+        for entry in std::fs::read_dir(&self.dir).map_err(io)? {
+            let p = entry
+                .map_err(|source| VisionError::Io {
+                    path: self.dir.clone(),
+                    source,
+                })?
+                .path();
+            let ext = p
+                .extension()
+                .and_then(|e| e.to_str())
+                .map(str::to_ascii_lowercase);
+            if matches!(ext.as_deref(), Some("png" | "jpg" | "jpeg" | "pgm" | "bmp")) {
+                files.push(p);
+            }
+        }
+        files.sort();
+        if files.is_empty() {
+            return Err(VisionError::Invalid(format!(
+                "{}: no images (png, jpg, jpeg, pgm, bmp) in the directory",
+                self.dir.display()
+            )));
+        }
+        self.files = files;
+        self.next = 0;
+        Ok(())
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "image directory {} ({} images)",
+            self.dir.display(),
+            self.files.len()
+        )
+    }
+}
+
+/// The corridor renderer as a camera: each grab renders the pose the pose function gives for `now`.
+pub struct RenderSource {
+    renderer: Renderer,
+    pose: Box<dyn FnMut(Time) -> RobotPose + Send>,
+    seq: u64,
+}
+
+impl RenderSource {
+    /// A source rendering `renderer`'s corridor at `pose(now)` (e.g. the simulator's true pose).
+    pub fn new(renderer: Renderer, pose: Box<dyn FnMut(Time) -> RobotPose + Send>) -> RenderSource {
+        RenderSource {
+            renderer,
+            pose,
+            seq: 0,
+        }
+    }
+
+    /// The renderer (its scene and camera; ground truth through `hit_at` and `depth_map`).
+    pub fn renderer(&self) -> &Renderer {
+        &self.renderer
+    }
+}
+
+impl FrameSource for RenderSource {
+    fn grab(&mut self, now: Time) -> Result<Frame, VisionError> {
+        let pose = (self.pose)(now);
+        // The sequence number keys the sensor noise: every frame has fresh noise, deterministically.
+        let img = self.renderer.render(&pose, self.seq)?;
+        let frame = Frame {
+            seq: self.seq,
+            stamp: now,
+            image: std::sync::Arc::new(img),
+        };
+        self.seq += 1;
+        Ok(frame)
+    }
+
+    fn reopen(&mut self) -> Result<(), VisionError> {
+        Ok(())
+    }
+
+    fn describe(&self) -> String {
+        let (w, h) = self.renderer.camera().image_size();
+        format!("rendered corridor camera ({w}x{h})")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn backoff_doubles_up_to_the_maximum_and_resets() {
+        let mut b = ReopenBackoff::new(&FaultParams::default());
+        assert!(b.ready(Time::ZERO));
+        b.failed(Time::from_millis(1000));
+        assert_eq!(b.next_attempt(), Time::from_millis(1500));
+        assert!(!b.ready(Time::from_millis(1499)) && b.ready(Time::from_millis(1500)));
+        let mut t = 1500;
+        let mut delays = Vec::new();
+        for _ in 0..6 {
+            b.failed(Time::from_millis(t));
+            delays.push(b.next_attempt().as_nanos() / 1_000_000 - t);
+            t = b.next_attempt().as_nanos() / 1_000_000;
+        }
+        assert_eq!(delays, [1000, 2000, 4000, 8000, 8000, 8000]);
+        b.succeeded();
+        b.failed(Time::from_millis(t));
+        assert_eq!(b.next_attempt(), Time::from_millis(t + 500));
+    }
+
+    #[test]
+    fn monitor_flags_frozen_and_black_frames() {
+        let mut m = FaultMonitor::new(&FaultParams::default());
+        let a = GrayImage::new(4, 2, vec![10, 200, 30, 40, 50, 60, 70, 80]).unwrap();
+        for _ in 0..4 {
+            assert!(m.check(&a).is_ok());
+        }
+        assert!(matches!(m.check(&a), Err(VisionError::Frozen { count: 5 })));
+        let mut b = a.clone();
+        b.data_mut()[0] = 11;
+        assert!(m.check(&b).is_ok());
+        let black = GrayImage::new(4, 2, vec![0, 3, 1, 0, 20, 2, 0, 1]).unwrap();
+        assert!(matches!(
+            m.check(&black),
+            Err(VisionError::Black { max: 20, .. })
+        ));
+        // A dark but not black frame (a bright spot) passes.
+        let dark = GrayImage::new(4, 2, vec![0, 3, 1, 0, 250, 2, 0, 1]).unwrap();
+        assert!(m.check(&dark).is_ok());
+    }
+}
