@@ -12,6 +12,7 @@
 
 pub mod camera;
 pub mod error;
+pub mod fixtures;
 pub mod flow;
 pub mod image;
 pub mod lines;
@@ -22,6 +23,7 @@ pub mod source;
 
 pub use camera::{CameraModel, CameraParams, RobotPose};
 pub use error::VisionError;
+pub use fixtures::record_fixtures;
 pub use flow::{FlowEstimate, FlowParams, FlowStatus, FlowTracker, WindowFlow};
 pub use image::{Frame, GrayImage};
 pub use lines::{LineDetector, LineEstimate, LineMeasurement, LineParams, LineStatus};
