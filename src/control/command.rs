@@ -3,21 +3,33 @@
 //! the robot's limit.
 //!
 //! Both controllers are inverse-dynamics laws `ω_Ri = (η_i + b ω̇ + a ω)/(k a)` (section V.A): they share
-//! the compensation term `(b ω̇ + a ω)/(k a)` and differ only in their own part `u_i = η_i/(k a)`. The
-//! paper's stability argument is about the fused `η̂`, so the fusion is done on `u_i`:
+//! the compensation term `(b ω̇ + a ω)/(k a)` and differ in their own part `u_i = η_i/(k a)`, which is
+//! driven by each controller's desired rotation `ω_d,i`. The paper's stability argument is about the
+//! fused `η̂`, so the fusion combines the `u_i`, each weighted by the uncertainty of what it says about the
+//! robot's lateral error:
 //!
 //! ```text
-//! R_i = σ²_i + floor_i              σ²_i: recursive variance (section III.C, λ) of u_i
-//! û   = DIF(u_i, R_i)               flat prior: Y(k|k−1) = 0, H = 1, i_i = u_i/R_i, I_i = 1/R_i
-//! ω̂_R = û + (b ω̇ + a ω)/(k a),     var(ω̂_R) = 1/Σ I_i
+//! σ²_i  recursive variance (section III.C, λ) of ω_d,i                  (rad/s)²
+//! A_i   lateral authority ∂ω_d,i/∂x̃ at the centreline, per unit speed    1/m²
+//! R_i = σ²_i / A_i² + floor_i                                           (m·m/s)²: the variance of
+//!       the lateral correction the command stands for
+//! û   = DIF(u_i, R_i)     flat prior Y(k|k−1) = 0, H = 1, i_i = u_i/R_i, I_i = 1/R_i
+//! ω̂_R = û + (b ω̇ + a ω)/(k a)
 //! ```
 //!
-//! Fusing `u_i` or `ω_Ri` gives the same weighted mean (the weights sum to 1); using the variance of `u_i`
-//! keeps the odometry noise that both commands share out of the weights. The prior carries no
-//! information because every tick's commands are recomputed from fresh measurements; with it the
-//! appendix's global combination reduces to inverse-variance weighting. A controller whose inputs are
-//! invalid contributes nothing and its variance estimator is left untouched (it resumes where it was);
-//! with no valid controller the result is a stop request.
+//! Why the authority: a controller's command noise matters in proportion to how weakly it corrects the
+//! lateral error. The posture controller's authority is `K_s2/a₂` (eq. 30 at x̃ = 0), the centring flow
+//! controller's `g ρ²/(D² (1 + ρ²))` (see [`FlowGains::lateral_authority`](super::FlowGains::lateral_authority)):
+//! with the paper's gains and 2 m corridor the flow law corrects about 24× more weakly, so the same rad/s
+//! of command noise counts 24² times more against it. Weighting by the raw command variances instead
+//! (about equal for the two controllers) lands near a 50/50 blend, which raises the steady-state lateral
+//! error of the posture controller alone 1.8× under sensor noise (`any_fixed_flow_weight_adds_lateral_error`
+//! in `tests/control_closed_loop.rs`).
+//!
+//! The prior carries no information because every tick's commands are recomputed from fresh
+//! measurements; the appendix's global combination then reduces to inverse-variance weighting. A
+//! controller whose inputs are invalid contributes nothing and its variance estimator is left untouched
+//! (it resumes where it was); with no valid controller the result is a stop request.
 
 use nalgebra::{Matrix1, Vector1};
 use serde::{Deserialize, Serialize};
@@ -33,10 +45,10 @@ pub struct CommandFusionParams {
     /// Damping factor λ of each controller's recursive variance (section III.C), dimensionless; in
     /// (0, 1]. Paper: 0.1.
     pub variance_damping: f64,
-    /// Floor added to the flow controller's variance, (rad/s)²; > 0. Default 1e-6 (σ = 1 mrad/s): keeps
-    /// a steady command from claiming unbounded confidence.
+    /// Floor added to the flow controller's variance `R_1`, (m·m/s)²; > 0. Default 1e-6 (1 mm of
+    /// lateral correction per m/s): keeps a steady command from claiming unbounded confidence.
     pub flow_floor: f64,
-    /// Floor added to the posture controller's variance, (rad/s)²; > 0. Default 1e-6.
+    /// Floor added to the posture controller's variance `R_2`, (m·m/s)²; > 0. Default 1e-6.
     pub posture_floor: f64,
 }
 
@@ -85,9 +97,11 @@ pub struct ControllerReport {
     pub command: Option<f64>,
     /// Its own part `u_i = η_i/(k a)`, rad/s; `None` when not valid.
     pub own_part: Option<f64>,
-    /// The running variance of `u_i` (section III.C), (rad/s)², without the floor. Reported even when
-    /// the controller is not valid (it is then the value it will resume with).
+    /// The running variance `σ²_i` of its desired rotation (section III.C), (rad/s)². Reported even
+    /// when the controller is not valid (it is then the value it will resume with).
     pub variance: f64,
+    /// The variance `R_i = σ²_i/A_i² + floor_i` it was fused with, (m·m/s)²; `None` when not valid.
+    pub fusion_variance: Option<f64>,
     /// Its weight in the fused command, `I_i / Σ I_j` (0 when not valid).
     pub weight: f64,
 }
@@ -99,7 +113,7 @@ pub struct FusedCommand {
     pub command: f64,
     /// The fused command before saturation, rad/s; `None` on a stop request.
     pub unsaturated: Option<f64>,
-    /// Variance of the fused command, (rad/s)²: `1/Σ I_i`; `None` on a stop request.
+    /// Variance of the fused lateral correction, `1/Σ I_i`, (m·m/s)²; `None` on a stop request.
     pub variance: Option<f64>,
     /// The fused command exceeded the limit and was clipped to it.
     pub saturated: bool,
@@ -118,6 +132,10 @@ pub struct FusedCommand {
 pub struct ControllerCommand {
     /// Its command `ω_Ri`, rad/s.
     pub command: f64,
+    /// The desired rotation `ω_d,i` behind it, rad/s: the signal whose recursive variance is `σ²_i`.
+    pub desired: f64,
+    /// Its lateral authority `A_i = ∂ω_d,i/∂x̃` at the centreline per unit forward speed, 1/m² (> 0).
+    pub authority: f64,
 }
 
 /// The stage 2 fusion: one recursive variance per controller, and the DIF combination.
@@ -151,7 +169,7 @@ impl CommandFusion {
         self.variance.iter_mut().for_each(RecursiveVariance::reset);
     }
 
-    /// The running variance of one controller's own part, (rad/s)².
+    /// The running variance of one controller's desired rotation, (rad/s)².
     pub fn variance(&self, which: Controller) -> f64 {
         self.variance[index(which)].variance()
     }
@@ -179,11 +197,15 @@ impl CommandFusion {
                 let u = c.command - offset;
                 if c.command.is_finite()
                     && u.is_finite()
-                    && let Ok(var) = self.variance[idx].update(u)
+                    && c.authority.is_finite()
+                    && c.authority > 0.0
+                    && let Ok(var) = self.variance[idx].update(c.desired)
                 {
+                    let r = var / (c.authority * c.authority) + floors[idx];
+                    rep.fusion_variance = Some(r);
                     let obs = Observation::<1, 1> {
                         h: Matrix1::new(1.0),
-                        r: Matrix1::new(var + floors[idx]),
+                        r: Matrix1::new(r),
                         z: Vector1::new(u),
                     };
                     match obs.local_update(&prior) {
@@ -194,7 +216,10 @@ impl CommandFusion {
                             rep.command = Some(c.command);
                             rep.own_part = Some(u);
                         }
-                        Err(e) => error = Some(e),
+                        Err(e) => {
+                            rep.fusion_variance = None;
+                            error = Some(e);
+                        }
                     }
                 }
             }
@@ -266,29 +291,35 @@ mod tests {
         }
     }
 
+    fn cmd(command: f64, desired: f64, authority: f64) -> ControllerCommand {
+        ControllerCommand {
+            command,
+            desired,
+            authority,
+        }
+    }
+
     #[test]
-    fn fuses_by_inverse_variance_of_the_own_parts() {
+    fn fuses_own_parts_by_inverse_lateral_variance() {
         let model = RobotDynamics::default();
         let r = rates();
         let offset = (model.b * r.omega_dot + model.a * r.omega) / (model.k * model.a);
-        let p = CommandFusionParams::default();
-        let mut f = CommandFusion::new(&p).unwrap();
-        // First samples by hand: u_flow = 0.5 → σ² = 0.1·0.45² = 0.02025; u_posture = 0.1 →
-        // σ² = 0.1·0.09² = 0.00081. R = σ² + 1e-6.
-        let flow = ControllerCommand {
-            command: offset + 0.5,
-        };
-        let posture = ControllerCommand {
-            command: offset + 0.1,
-        };
+        let mut f = CommandFusion::new(&CommandFusionParams::default()).unwrap();
+        // First samples by hand (λ = 0.1, m(0) = 0): ω_d,flow = 0.05 → σ² = 0.1·0.045² = 2.025e-4,
+        // A = 0.2 → R₁ = 2.025e-4/0.04 + 1e-6 = 5.072e-3; ω_d,posture = 0.02 → σ² = 0.1·0.018² =
+        // 3.24e-5, A = 4.8 → R₂ = 3.24e-5/23.04 + 1e-6 = 2.40625e-6.
+        let flow = cmd(offset + 0.5, 0.05, 0.2);
+        let posture = cmd(offset + 0.1, 0.02, 4.8);
         let out = f.fuse(&model, &r, Some(flow), Some(posture), 10.0);
-        let (r1, r2) = (0.02025 + 1e-6, 0.00081 + 1e-6);
+        let (r1, r2) = (2.025e-4 / 0.04 + 1e-6, 3.24e-5 / 23.04 + 1e-6);
         let u = (0.5 / r1 + 0.1 / r2) / (1.0 / r1 + 1.0 / r2);
         assert!((out.command - (offset + u)).abs() < 1e-12);
         assert!((out.variance.unwrap() - 1.0 / (1.0 / r1 + 1.0 / r2)).abs() < 1e-15);
         assert!((out.flow.weight - (1.0 / r1) / (1.0 / r1 + 1.0 / r2)).abs() < 1e-12);
         assert!((out.flow.weight + out.posture.weight - 1.0).abs() < 1e-15);
-        assert!((out.flow.variance - 0.02025).abs() < 1e-15);
+        assert!((out.flow.variance - 2.025e-4).abs() < 1e-18);
+        assert!((out.flow.fusion_variance.unwrap() - r1).abs() < 1e-15);
+        assert_eq!(out.posture.own_part, Some(0.1 + offset - offset));
         assert!(!out.stop && !out.saturated && out.error.is_none());
     }
 
@@ -297,28 +328,28 @@ mod tests {
         let model = RobotDynamics::default();
         let r = rates();
         let mut f = CommandFusion::new(&CommandFusionParams::default()).unwrap();
-        let posture = ControllerCommand { command: 0.3 };
+        let posture = cmd(0.3, 0.01, 4.8);
         let only = f.fuse(&model, &r, None, Some(posture), 10.0);
         assert!((only.command - 0.3).abs() < 1e-12);
         assert_eq!(only.posture.weight, 1.0);
         assert!(!only.flow.valid && only.flow.command.is_none());
-        // A non-finite command is invalid too.
-        let nan = ControllerCommand { command: f64::NAN };
-        let o = f.fuse(&model, &r, Some(nan), Some(posture), 10.0);
+        // A non-finite command, or no authority, is invalid too.
+        let o = f.fuse(
+            &model,
+            &r,
+            Some(cmd(f64::NAN, 0.0, 1.0)),
+            Some(posture),
+            10.0,
+        );
         assert!(!o.flow.valid && o.posture.valid && o.command.is_finite());
+        let o = f.fuse(&model, &r, Some(cmd(0.1, 0.0, 0.0)), Some(posture), 10.0);
+        assert!(!o.flow.valid && (o.command - 0.3).abs() < 1e-12);
         let none = f.fuse(&model, &r, None, None, 10.0);
         assert!(none.stop && none.command == 0.0 && none.unsaturated.is_none());
         // Saturation is reported.
-        let big = ControllerCommand { command: 3.0 };
-        let s = f.fuse(&model, &r, None, Some(big), 1.0);
+        let s = f.fuse(&model, &r, None, Some(cmd(3.0, 0.0, 4.8)), 1.0);
         assert!(s.saturated && s.command == 1.0 && s.unsaturated == Some(3.0));
-        let s = f.fuse(
-            &model,
-            &r,
-            Some(ControllerCommand { command: -4.0 }),
-            None,
-            1.0,
-        );
+        let s = f.fuse(&model, &r, Some(cmd(-4.0, 0.0, 0.2)), None, 1.0);
         assert!(s.saturated && s.command == -1.0);
     }
 }

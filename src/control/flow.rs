@@ -72,6 +72,10 @@ pub struct FlowGains {
     pub damping_ratio: f64,
     /// The law: `centering` (default) or `literal`.
     pub law: FlowLaw,
+    /// Corridor half-width `D`, m; > 0. Used only to express the law's lateral authority for the stage 2
+    /// weights ([`FlowGains::lateral_authority`]); the law itself does not need it. Default 1.0 (the
+    /// 2 m corridor of `method.md`).
+    pub nominal_half_width: f64,
 }
 
 impl Default for FlowGains {
@@ -81,6 +85,7 @@ impl Default for FlowGains {
             k_d: 1.0,
             damping_ratio: 1.0,
             law: FlowLaw::Centering,
+            nominal_half_width: 1.0,
         }
     }
 }
@@ -155,6 +160,32 @@ impl FlowGains {
         c.positive(&format!("{prefix}.k_p"), self.k_p);
         c.positive(&format!("{prefix}.k_d"), self.k_d);
         c.positive(&format!("{prefix}.damping_ratio"), self.damping_ratio);
+        c.positive(
+            &format!("{prefix}.nominal_half_width"),
+            self.nominal_half_width,
+        );
+    }
+
+    /// The law's lateral authority `|∂ω_d/∂x̃|` at the centreline per unit forward speed, 1/m², for
+    /// windows at `ρ = r/λ`: from `I ≈ c (θ + ρ x̃/D)`, `c = v ρ/(D (1 + ρ²))` (module doc), the centring
+    /// law's `ω_d = −g I` gives `g ρ²/(D² (1 + ρ²))`; the literal law (which drives `ω → I`) is given the
+    /// magnitude with `g = 1`.
+    pub fn lateral_authority(&self, rho: f64) -> f64 {
+        let d = self.nominal_half_width;
+        let g = match self.law {
+            FlowLaw::Centering => self.centering_gain(rho),
+            FlowLaw::Literal => 1.0,
+        };
+        g * rho * rho / (d * d * (1.0 + rho * rho))
+    }
+
+    /// The rotation this law steers `ω` toward, rad/s: `ω_d = −g I` (centring) or `I` (literal, whose
+    /// `ω_d = 0` term acts on `ω_f = ω − I`). The stage 2 fusion tracks its variance.
+    pub fn effective_desired(&self, cmd: &FlowCommand) -> f64 {
+        match self.law {
+            FlowLaw::Centering => cmd.omega_d,
+            FlowLaw::Literal => cmd.imbalance,
+        }
     }
 
     /// The loop gains of the inverse dynamics.

@@ -79,6 +79,12 @@ impl PostureGains {
         }
     }
 
+    /// The lateral authority `|∂ω_d/∂x̃| = K_x(0) = K_s2/a₂` at the centreline (x̃ = θ = 0) per unit
+    /// forward speed, 1/m², for the stage 2 weights.
+    pub fn lateral_authority(&self) -> f64 {
+        self.k_s2 / self.a2
+    }
+
     /// `K_θ(θ) = K_s1 / (a₁ + |θ|)`.
     pub fn k_theta(&self, theta: f64) -> f64 {
         self.k_s1 / (self.a1 + theta.abs())

@@ -166,7 +166,8 @@ pub struct TickOutput {
     pub omega_command: f64,
     /// The fused command before saturation; `None` on a stop request.
     pub omega_unsaturated: Option<f64>,
-    /// Variance of the fused command, (rad/s)²; `None` on a stop request.
+    /// Variance of the fused lateral correction (see `command`'s module doc), (m·m/s)²; `None` on a
+    /// stop request.
     pub omega_variance: Option<f64>,
     /// The fused command was clipped to `±max_omega`.
     pub saturated: bool,
@@ -322,7 +323,11 @@ impl ControlLoop {
                 let c = inverse_dynamics(model, p.loop_gains(), &d, &r);
                 if c.is_finite() {
                     posture_desired = Some(d.omega);
-                    posture_cmd = Some(ControllerCommand { command: c });
+                    posture_cmd = Some(ControllerCommand {
+                        command: c,
+                        desired: d.omega,
+                        authority: p.lateral_authority(),
+                    });
                 }
             }
             if mode.uses_flow()
@@ -332,6 +337,8 @@ impl ControlLoop {
                 flow_detail = Some(fc);
                 flow_cmd = Some(ControllerCommand {
                     command: fc.command,
+                    desired: self.params.flow.effective_desired(&fc),
+                    authority: self.params.flow.lateral_authority(f.rho()),
                 });
             }
         }

@@ -162,14 +162,16 @@ impl Plant {
 }
 
 /// The horizontal optical flow of eq. (7), `ṙ_x = r_x v/Z − ω (λ + r_x²/λ)`, at the two image columns
-/// `r_x1 = +r` (window 1, seeing the right wall) and `r_x2 = −r` (window 2, the left wall) of a camera on
-/// the robot's axis, for the plant state `s` at forward speed `v` in a straight corridor of half-width
-/// `half_width` (m). `r` (sensor m, > 0) and the focal length `λ` (m, > 0) are the camera's.
+/// `r_x1 = +r` (window 1) and `r_x2 = −r` (window 2) of a camera on the robot's axis, for the plant state
+/// `s` at forward speed `v` in a straight, endless corridor of half-width `half_width` (m). `r` (sensor
+/// m, > 0) and the focal length `λ` (m, > 0) are the camera's.
 ///
-/// The depth along the optical axis of the wall point seen at column `±r` (ray at `atan(r/λ)` from the
-/// axis) is `1/Z_R = (sin θ + ρ cos θ)/(D − x̃)` and `1/Z_L = (ρ cos θ − sin θ)/(D + x̃)`, `ρ = r/λ`.
-/// `None` when an argument is out of range or a window's ray does not hit its wall ahead (|θ| too
-/// large, or the robot outside the corridor).
+/// The ray through column `±r` leaves at `β = θ ± φ` from the corridor axis, `φ = atan(r/λ)`; it meets
+/// the right wall (lateral distance `D − x̃`) when `sin β > 0` and the left wall (`D + x̃`) when
+/// `sin β < 0`, at depth along the optical axis `1/Z = |sin β| / (distance · cos φ)` (`1/Z = 0` along
+/// the axis). Near the centreline window 1 sees the right wall, `1/Z_R = (sin θ + ρ cos θ)/(D − x̃)`, and
+/// window 2 the left one, `1/Z_L = (ρ cos θ − sin θ)/(D + x̃)`, `ρ = r/λ`. `None` when an argument is out
+/// of range, the robot is outside the corridor, or a ray points backwards (`|β| ≥ π/2`).
 pub fn corridor_flow(
     s: &PlantState,
     v: f64,
@@ -178,25 +180,32 @@ pub fn corridor_flow(
     focal_length: f64,
 ) -> Option<FlowMeasurement> {
     let ok = |x: f64| x.is_finite() && x > 0.0;
-    if !(ok(half_width) && ok(r) && ok(focal_length) && v.is_finite()) {
+    if !(ok(half_width) && ok(r) && ok(focal_length) && v.is_finite() && s.theta.is_finite()) {
         return None;
     }
-    let rho = r / focal_length;
-    let (sin, cos) = s.theta.sin_cos();
     let (dr, dl) = (half_width - s.x, half_width + s.x);
-    let (nr, nl) = (sin + rho * cos, rho * cos - sin);
-    if !(dr > 0.0 && dl > 0.0 && nr > 0.0 && nl > 0.0) {
+    if !(dr > 0.0 && dl > 0.0) {
         return None;
     }
-    let (inv_zr, inv_zl) = (nr / dr, nl / dl);
+    let phi = (r / focal_length).atan();
+    let inv_depth = |beta: f64| -> Option<f64> {
+        if beta.abs() >= std::f64::consts::FRAC_PI_2 {
+            return None;
+        }
+        let sb = beta.sin();
+        let dist = if sb >= 0.0 { dr } else { dl };
+        Some(sb.abs() / (dist * phi.cos()))
+    };
+    let inv_z1 = inv_depth(s.theta + phi)?;
+    let inv_z2 = inv_depth(s.theta - phi)?;
     let k = focal_length + r * r / focal_length;
     let m = FlowMeasurement {
-        rdot_x1: r * v * inv_zr - s.omega * k,
-        rdot_x2: -r * v * inv_zl - s.omega * k,
+        rdot_x1: r * v * inv_z1 - s.omega * k,
+        rdot_x2: -r * v * inv_z2 - s.omega * k,
         r_x1: r,
         focal_length,
     };
-    (m.is_valid()).then_some(m)
+    m.is_valid().then_some(m)
 }
 
 #[cfg(test)]
@@ -225,12 +234,27 @@ mod tests {
         let expected = 1.2e-3 * 0.2 * rho * (1.0 / 0.7 - 1.0 / 1.3) / (2.0 * k);
         assert!((f.imbalance(0.0).unwrap() - expected).abs() < 1e-15);
         assert!(expected > 0.0);
-        // A ray that cannot reach its wall gives no measurement.
+        // Heading right by more than φ, window 2 sees the right wall too: 1/Z₂ = sin(θ − φ)/(0.7 cos φ).
         let s = PlantState {
+            x: 0.3,
             theta: 0.5,
             ..PlantState::default()
         };
-        assert!(corridor_flow(&s, 0.2, 1.0, 1.2e-3, 5.4e-3).is_none());
+        let f = corridor_flow(&s, 0.2, 1.0, 1.2e-3, 5.4e-3).unwrap();
+        let phi = rho.atan();
+        let inv_z2 = (0.5 - phi).sin() / (0.7 * phi.cos());
+        assert!((f.rdot_x2 - (-1.2e-3 * 0.2 * inv_z2)).abs() < 1e-15);
+        // Outside the corridor, or a ray pointing backwards: no measurement.
+        let out = PlantState {
+            x: 1.2,
+            ..PlantState::default()
+        };
+        assert!(corridor_flow(&out, 0.2, 1.0, 1.2e-3, 5.4e-3).is_none());
+        let back = PlantState {
+            theta: 1.5,
+            ..PlantState::default()
+        };
+        assert!(corridor_flow(&back, 0.2, 1.0, 1.2e-3, 5.4e-3).is_none());
     }
 
     #[test]
