@@ -12,18 +12,25 @@
 
 pub mod camera;
 pub mod error;
+pub mod fixtures;
 pub mod flow;
 pub mod image;
 pub mod lines;
 pub mod params;
 pub mod render;
 pub mod scene;
+pub mod source;
 
 pub use camera::{CameraModel, CameraParams, RobotPose};
 pub use error::VisionError;
+pub use fixtures::record_fixtures;
 pub use flow::{FlowEstimate, FlowParams, FlowStatus, FlowTracker, WindowFlow};
 pub use image::{Frame, GrayImage};
 pub use lines::{LineDetector, LineEstimate, LineMeasurement, LineParams, LineStatus};
 pub use params::VisionParams;
 pub use render::Renderer;
 pub use scene::CorridorScene;
+pub use source::{
+    FaultMonitor, FaultParams, FrameSource, ImageDir, RenderSource, ReopenBackoff, V4l2Camera,
+    VideoFile,
+};
