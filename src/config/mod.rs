@@ -123,6 +123,8 @@ pub struct LinkConfig {
     pub baud: u32,
     /// TCP address `host:port` (kind = tcp).
     pub tcp_address: String,
+    /// The link's timing: sync timeouts and retries, keep-alive, loss detection, reconnect backoff.
+    pub timing: crate::p2os::link::LinkParams,
 }
 
 impl Default for LinkConfig {
@@ -132,6 +134,7 @@ impl Default for LinkConfig {
             serial_port: PathBuf::from("/dev/ttyS0"),
             baud: 9600,
             tcp_address: "127.0.0.1:8101".to_string(),
+            timing: crate::p2os::link::LinkParams::default(),
         }
     }
 }
@@ -268,6 +271,7 @@ impl Config {
                 "without a camera (camera.source = \"none\") only \"sonar-posture\" can run",
             );
         }
+        self.link.timing.check("link.timing", &mut c);
         self.robot.check("robot", &mut c);
         self.vision.check("vision", &mut c);
         self.fusion.check("fusion", &mut c);

@@ -1,10 +1,11 @@
 //! Adapters from the library's components to the stage graph's ports: the control loop as the
 //! [`Controller`], the line detector and flow tracker as [`FrameEstimator`]s.
 
-use crate::control::{ControlLoop, ControlMode, TickInputs as ControlInputs};
+use crate::control::{ControlLoop, ControlMode, FlowMeasurement, TickInputs as ControlInputs};
 use crate::fusion::PostureMeasurement;
 use crate::pipeline::{
-    Command, Controller, FrameEstimator, PostureSample, RobotSample, TickInputs,
+    Camera, CameraFault, Command, Controller, FlowSample, FrameEstimator, PostureSample,
+    RobotSample, TickInputs,
 };
 use crate::telemetry::TelemetryRow;
 use crate::vision::{Frame, LineDetector};
@@ -105,5 +106,63 @@ impl FrameEstimator<PostureSample> for LinesStage {
             }),
             quality: m.map_or(0.0, |m| m.quality),
         }
+    }
+}
+
+/// The optical-flow tracker behind the [`FrameEstimator`] port: converts its per-window pixel flows to
+/// the controller's sensor-metre measurement.
+pub struct FlowStage {
+    tracker: crate::vision::flow::FlowTracker,
+    alpha_x: f64,
+    lambda: f64,
+}
+
+impl FlowStage {
+    /// Wraps `tracker`, with the camera's α_x (px/m) and λ (m).
+    pub fn new(
+        tracker: crate::vision::flow::FlowTracker,
+        camera: &crate::vision::CameraParams,
+    ) -> FlowStage {
+        FlowStage {
+            tracker,
+            alpha_x: camera.alpha_x_px_per_m,
+            lambda: camera.lambda_m,
+        }
+    }
+}
+
+impl FrameEstimator<FlowSample> for FlowStage {
+    fn process(&mut self, frame: &Frame) -> FlowSample {
+        let e = self.tracker.process(frame);
+        let flow = e.rdot_m_s.map(|[r1, r2]| FlowMeasurement {
+            rdot_x1: r1,
+            rdot_x2: r2,
+            r_x1: e.windows[0].r_x_px / self.alpha_x,
+            focal_length: self.lambda,
+        });
+        FlowSample {
+            stamp: e.stamp,
+            seq: e.seq,
+            flow,
+            tracks: [e.windows[0].tracks, e.windows[1].tracks],
+        }
+    }
+}
+
+/// A vision frame source (camera, video, images, renderer) behind the [`Camera`] port. Its own fault
+/// monitor reports frozen and black frames; every fault marks vision invalid until a reopen succeeds.
+pub struct SourceCamera(pub Box<dyn crate::vision::FrameSource>);
+
+impl Camera for SourceCamera {
+    fn grab(&mut self, now: crate::clock::Time) -> Result<Frame, CameraFault> {
+        self.0.grab(now).map_err(|e| match e {
+            crate::vision::VisionError::EndOfStream => CameraFault::EndOfInput,
+            e => CameraFault::Failed(format!("{}: {e}", self.0.describe())),
+        })
+    }
+    fn reopen(&mut self, _now: crate::clock::Time) -> Result<(), CameraFault> {
+        self.0
+            .reopen()
+            .map_err(|e| CameraFault::Failed(format!("{}: {e}", self.0.describe())))
     }
 }

@@ -1,9 +1,206 @@
-//! The daemon: turns a validated [`crate::config::Config`] into a running stage graph (the robot or
-//! the simulator, the camera, the estimators, fusion and control, telemetry), handles signals, and
-//! produces the end-of-run summary.
+//! The daemon: turns a validated [`Config`] into a running stage graph (the robot or the simulator,
+//! the camera, the estimators, fusion and control, telemetry), handles signals, and produces the
+//! end-of-run summary.
 
 pub mod adapters;
+pub mod robot;
 pub mod signals;
 pub mod summary;
 
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use crate::clock::Clock;
+use crate::config::{CameraSourceKind, Config, LinkKind};
+use crate::control::ControlLoop;
+use crate::p2os::link::Link;
+use crate::p2os::transport::{SerialTransport, TcpTransport, Transport};
+use crate::pipeline::{self, Camera, ExtraStage, Parts, Settings, TelemetrySink, TruthSample};
+use crate::runtime::chan::{Policy, channel};
+use crate::runtime::stage::Ctx;
+use crate::sim::pipe::pipe;
+use crate::sim::world::World;
+use crate::telemetry::CsvWriter;
+use crate::vision::{
+    CameraModel, FlowTracker, FrameSource, ImageDir, LineDetector, RenderSource, Renderer,
+    V4l2Camera, VideoFile, VisionError,
+};
+
+use adapters::{ControlStage, FlowStage, LinesStage, SourceCamera};
+use robot::{LinkPort, SharedPose, SimRobot};
+
 pub use summary::{Summary, SummarySink, Totals};
+
+/// The graph's timing from the config.
+pub fn settings(cfg: &Config) -> Settings {
+    let ms = Duration::from_millis;
+    Settings {
+        tick: ms(cfg.run.tick_ms),
+        max_age: ms(cfg.run.max_estimate_age_ms),
+        command_max_age: ms(cfg.run.max_estimate_age_ms),
+        duration: (cfg.run.duration_s > 0.0).then(|| Duration::from_secs_f64(cfg.run.duration_s)),
+        frame_period: Duration::from_secs_f64(1.0 / cfg.camera.fps),
+        camera_backoff: Duration::from_secs_f64(cfg.vision.faults.reopen_initial_s),
+        camera_backoff_max: Duration::from_secs_f64(cfg.vision.faults.reopen_max_s),
+        ..Settings::default()
+    }
+}
+
+/// The longest a connect or a write to the robot may block.
+const IO_TIMEOUT: Duration = Duration::from_millis(500);
+
+/// The simulated robot's step (the emulator and the world advance together).
+const SIM_STEP: Duration = Duration::from_millis(10);
+
+/// Runs the daemon described by `cfg` until it stops; returns the summary.
+pub fn run(cfg: &Config) -> Result<Summary, String> {
+    let clock = if cfg.uses_virtual_clock() {
+        Clock::virtual_clock()
+    } else {
+        Clock::real()
+    };
+    let ctx = Ctx::new(clock.clone());
+    let _signals = signals::install(ctx.stop.clone())?;
+    let tick_s = cfg.run.tick_ms as f64 / 1000.0;
+    let csv = CsvWriter::create(&cfg.telemetry.csv)?;
+    let (sink, totals) = SummarySink::new(Box::new(csv), tick_s);
+    let parts = assemble(cfg, &ctx, Box::new(sink))?;
+    tracing::info!(
+        link = ?cfg.link.kind,
+        camera = ?cfg.camera.source,
+        mode = cfg.control.mode.as_str(),
+        clock = if clock.is_virtual() { "virtual" } else { "real" },
+        "agvd starting"
+    );
+    let report = pipeline::run(ctx.clone(), &settings(cfg), parts)?;
+    let totals = totals.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    Ok(Summary {
+        report,
+        totals,
+        stats: ctx.stats.report(),
+        telemetry: cfg.telemetry.csv.display().to_string(),
+        outputs: Vec::new(),
+    })
+}
+
+/// Builds every part of the graph from the config, with `telemetry` as its sink.
+pub fn assemble(
+    cfg: &Config,
+    ctx: &Ctx,
+    telemetry: Box<dyn TelemetrySink>,
+) -> Result<Parts, String> {
+    let clock = &ctx.clock;
+    let camera_model =
+        CameraModel::new(&cfg.vision.camera).map_err(|e| format!("vision.camera: {e}"))?;
+    let mut extra = Vec::new();
+    let mut truth = None;
+    let mut pose = None;
+
+    let transport: Box<dyn Transport> = match cfg.link.kind {
+        LinkKind::Serial => Box::new(
+            SerialTransport::open(
+                &cfg.link.serial_port.display().to_string(),
+                cfg.link.baud,
+                IO_TIMEOUT,
+            )
+            .map_err(|e| format!("link.serial_port: {e}"))?,
+        ),
+        LinkKind::Tcp => Box::new(
+            TcpTransport::connect(&cfg.link.tcp_address, IO_TIMEOUT, IO_TIMEOUT)
+                .map_err(|e| format!("link.tcp_address: {e}"))?,
+        ),
+        LinkKind::Sim => {
+            let world = World::new(&cfg.world, &cfg.controllers.dynamics, cfg.run.seed)?;
+            let start = world.truth().pose;
+            let world = Arc::new(Mutex::new(world));
+            let (client, robot_end) = pipe(clock, &ctx.stats, "serial", 64);
+            let (truth_tx, truth_rx) =
+                channel::<TruthSample>(clock, &ctx.stats, "truth", 4, Policy::LatestWins);
+            let shared = SharedPose(Arc::new(Mutex::new(start)));
+            let sim = SimRobot {
+                world,
+                emulator: Default::default(),
+                pipe: robot_end,
+                truth: truth_tx,
+                pose: shared.clone(),
+                step: SIM_STEP,
+            };
+            extra.push(ExtraStage {
+                name: "sim-robot".to_string(),
+                priority: pipeline::graph::priority::WORLD,
+                body: Box::new(move |ctx| sim.run(&ctx)),
+            });
+            truth = Some(truth_rx);
+            pose = Some(shared);
+            Box::new(client)
+        }
+    };
+    let link = Link::connect(transport, &cfg.robot, &cfg.link.timing, clock.now());
+    let robot = LinkPort::new(link, &cfg.sonar);
+
+    let camera = open_camera(cfg, &camera_model, pose)?;
+
+    let lines = LineDetector::new(&cfg.vision.lines, &camera_model)
+        .map_err(|e| format!("vision.lines: {e}"))?;
+    let flow = FlowTracker::new(&cfg.vision.flow, &camera_model)
+        .map_err(|e| format!("vision.flow: {e}"))?;
+    let ctl = ControlLoop::new(&cfg.controllers, &cfg.fusion).map_err(|e| e.to_string())?;
+    let parts = Parts {
+        camera,
+        flow: Box::new(FlowStage::new(flow, &cfg.vision.camera)),
+        lines: Box::new(LinesStage(lines)),
+        robot: Box::new(robot),
+        controller: Box::new(ControlStage::new(
+            ctl,
+            cfg.control.mode,
+            cfg.control.forward_speed_m_s,
+        )),
+        telemetry,
+        truth,
+        extra,
+    };
+    Ok(parts)
+}
+
+/// Opens the configured camera. A camera missing at start is an error, unless `camera.allow_missing`
+/// is set: then agvd runs on sonar alone and says so.
+fn open_camera(
+    cfg: &Config,
+    model: &CameraModel,
+    pose: Option<SharedPose>,
+) -> Result<Option<Box<dyn Camera>>, String> {
+    let (w, h) = model.image_size();
+    let c = &cfg.camera;
+    let faults = &cfg.vision.faults;
+    let opened: Result<Box<dyn FrameSource>, VisionError> = match c.source {
+        CameraSourceKind::None => return Ok(None),
+        CameraSourceKind::Sim => {
+            let pose = pose.ok_or("camera.source = \"sim\" needs link.kind = \"sim\"")?;
+            let renderer = Renderer::new(&cfg.world.corridor, &cfg.vision.camera)
+                .map_err(|e| format!("world.corridor: {e}"))?;
+            Ok(Box::new(RenderSource::new(
+                renderer,
+                Box::new(move |_| pose.get()),
+            )))
+        }
+        CameraSourceKind::V4l2 => {
+            V4l2Camera::open(&c.device, w, h, c.fps, faults).map(|s| Box::new(s) as _)
+        }
+        CameraSourceKind::Video => VideoFile::open(&c.path, w, h).map(|s| Box::new(s) as _),
+        CameraSourceKind::Images => ImageDir::open(&c.path, w, h).map(|s| Box::new(s) as _),
+    };
+    match opened {
+        Ok(src) => {
+            tracing::info!(camera = %src.describe(), "camera open");
+            Ok(Some(Box::new(SourceCamera(src))))
+        }
+        Err(e) if c.allow_missing => {
+            tracing::warn!(error = %e, "no camera (camera.allow_missing = true): running on sonar alone");
+            Ok(None)
+        }
+        Err(e) => Err(format!(
+            "camera.source = {:?}: {e} (set camera.allow_missing = true to run on sonar alone)",
+            c.source
+        )),
+    }
+}

@@ -32,6 +32,12 @@ pub trait World: Send {
     fn step(&mut self, v_m_s: f64, omega_paper_rad_s: f64, dt_s: f64);
     /// The range in millimetres from transducer `i` (0–15) to the nearest echo; `None`: no echo.
     fn sonar_range(&self, i: usize) -> Option<f64>;
+    /// The velocities the robot really moved at over the last [`World::step`] (forward m/s, paper ω
+    /// rad/s), when the world models the drives' own dynamics; the emulator's odometry then follows
+    /// them, as a real robot's encoders follow its wheels. `None`: the commanded velocities are exact.
+    fn actual_motion(&self) -> Option<(f64, f64)> {
+        None
+    }
 }
 
 /// An opening in a corridor wall.
@@ -281,6 +287,9 @@ pub struct Emulator<W: World> {
     target_w: f64,
     v: f64,
     w: f64,
+    /// The velocities the odometry last followed (mm/s, deg/s counter-clockwise): the world's actual
+    /// motion when it reports one, else `v` and `w`.
+    measured: (f64, f64),
     accel: (f64, f64, f64, f64),
     x: f64,
     y: f64,
@@ -333,6 +342,7 @@ impl<W: World> Emulator<W> {
             target_w: 0.0,
             v: 0.0,
             w: 0.0,
+            measured: (0.0, 0.0),
             accel,
             x: 0.0,
             y: 0.0,
@@ -598,12 +608,17 @@ impl<W: World> Emulator<W> {
         self.w = ramp(self.w, tw, ra, rd, dt);
         let v = (v0 + self.v) / 2.0;
         let w = ((w0 + self.w) / 2.0).to_radians();
+        self.world
+            .step(v / 1000.0, paper_omega_from_ccw_rad_s(w), dt);
+        let (v, w) = match self.world.actual_motion() {
+            Some((v_m_s, omega_paper)) => (v_m_s * 1000.0, -omega_paper),
+            None => (v, w),
+        };
+        self.measured = (v, w.to_degrees());
         let mid = self.th + w * dt / 2.0;
         self.x += v * mid.cos() * dt;
         self.y += v * mid.sin() * dt;
         self.th += w * dt;
-        self.world
-            .step(v / 1000.0, paper_omega_from_ccw_rad_s(w), dt);
     }
 
     fn fire_sonar(&mut self) {
@@ -644,17 +659,18 @@ impl<W: World> Emulator<W> {
         let th_units = (self.th / r.angle_conv_factor).round() as i64;
         let th_raw = th_units.rem_euclid(i64::from(HEADING_UNITS)) as i16;
         // Wheel speeds giving v and ω: ω = (R − L)/2 × DiffConvFactor.
-        let w_rad = self.w.to_radians();
+        let (mv, mw) = self.measured;
+        let w_rad = mw.to_radians();
         let half_diff = w_rad / r.diff_conv_factor;
         let wheel = |mm_s: f64| (mm_s / r.vel_conv_factor).round().clamp(-32768.0, 32767.0) as i16;
-        let moving = self.v != 0.0 || self.w != 0.0;
+        let moving = mv != 0.0 || mw != 0.0;
         let mut sip = Sip {
             kind: if moving { SIP_MOVING } else { SIP_STOPPED },
             x_raw: pos(self.x),
             y_raw: pos(self.y),
             th_raw,
-            left_vel_raw: wheel(self.v - half_diff),
-            right_vel_raw: wheel(self.v + half_diff),
+            left_vel_raw: wheel(mv - half_diff),
+            right_vel_raw: wheel(mv + half_diff),
             battery_dv: self.p.battery_dv,
             flags: u16::from(self.motors) | if self.sonar_on { 0b110 } else { 0 },
             ..Sip::default()
@@ -670,8 +686,7 @@ impl<W: World> Emulator<W> {
         if self.p.trailing_fields {
             sip.trailing.battery_decivolts = Some(u16::from(self.p.battery_dv));
             sip.trailing.charge_state = Some(0);
-            sip.trailing.rot_vel_raw =
-                Some((self.w * 10.0).round().clamp(-32768.0, 32767.0) as i16);
+            sip.trailing.rot_vel_raw = Some((mw * 10.0).round().clamp(-32768.0, 32767.0) as i16);
             sip.trailing.fault_flags = Some(0);
         }
         if let Ok(f) = sip.encode() {

@@ -293,22 +293,6 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Str
     })
 }
 
-/// Frame a frame's content cheaply, to see a frozen camera (identical frames).
-fn fingerprint(frame: &Frame) -> u64 {
-    let data = frame.image.data();
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let step = (data.len() / 4096).max(1);
-    for b in data.iter().step_by(step) {
-        h = (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
-
-/// Identical frames in a row that make a frozen camera.
-const FROZEN_AFTER: u32 = 10;
-/// A frame whose mean grey level is below this is black (lens covered, camera dead).
-const BLACK_MEAN: f64 = 4.0;
-
 fn camera_stage(
     ctx: &Ctx,
     s: &Settings,
@@ -317,12 +301,8 @@ fn camera_stage(
 ) -> StageResult {
     let clock = &ctx.clock;
     let faults = ctx.stats.counter("camera.faults");
-    let frozen = ctx.stats.counter("camera.frozen");
-    let black = ctx.stats.counter("camera.black");
     let mut ticker = Ticker::new(ctx, clock.now(), s.frame_period);
     let mut backoff = s.camera_backoff;
-    let mut last_print = None;
-    let mut same = 0u32;
     while !ctx.stop.is_requested() {
         let Some(now) = ticker.wait(clock) else { break };
         if ctx.stop.is_requested() {
@@ -330,28 +310,17 @@ fn camera_stage(
         }
         let fault = match cam.grab(now) {
             Ok(frame) => {
-                let fp = fingerprint(&frame);
-                same = if last_print == Some(fp) { same + 1 } else { 0 };
-                last_print = Some(fp);
-                if same >= FROZEN_AFTER {
-                    frozen.fetch_add(1, Ordering::Relaxed);
-                    Some("frozen: identical frames".to_string())
-                } else if frame.image.mean() < BLACK_MEAN {
-                    black.fetch_add(1, Ordering::Relaxed);
-                    Some("black frames".to_string())
-                } else {
-                    backoff = s.camera_backoff;
-                    let mut open = 0;
-                    for out in outs {
-                        if out.send(frame.clone()).is_ok() {
-                            open += 1;
-                        }
+                backoff = s.camera_backoff;
+                let mut open = 0;
+                for out in outs {
+                    if out.send(frame.clone()).is_ok() {
+                        open += 1;
                     }
-                    if open == 0 {
-                        return Ok(());
-                    }
-                    None
                 }
+                if open == 0 {
+                    return Ok(());
+                }
+                None
             }
             Err(CameraFault::EndOfInput) => {
                 tracing::info!("camera: end of the recorded frames");
@@ -370,8 +339,6 @@ fn camera_stage(
                 match cam.reopen(clock.now()) {
                     Ok(()) => {
                         tracing::info!("camera reopened");
-                        same = 0;
-                        last_print = None;
                         break;
                     }
                     Err(CameraFault::EndOfInput) => return Ok(()),
