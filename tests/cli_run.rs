@@ -1,0 +1,100 @@
+//! `agvd` runs end to end: the simulated mission is byte-for-byte deterministic per seed, and SIGINT
+//! stops the robot, disables it, closes the link and leaves complete telemetry.
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("agvd-cli-run-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn run_sim(seed: u64, csv: &PathBuf) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
+        .args([
+            "--config",
+            "config/sim.toml",
+            "--duration",
+            "12",
+            "--seed",
+            &seed.to_string(),
+        ])
+        .arg("--telemetry")
+        .arg(csv)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+    )
+}
+
+#[test]
+fn the_simulated_mission_is_deterministic_per_seed() {
+    let (a, b, c) = (tmp("a.csv"), tmp("b.csv"), tmp("c.csv"));
+    let (code, summary) = run_sim(5, &a);
+    assert_eq!(code, 0, "{summary}");
+    assert!(
+        summary.contains("stopped by:        duration elapsed"),
+        "{summary}"
+    );
+    assert_eq!(run_sim(5, &b).0, 0);
+    assert_eq!(run_sim(6, &c).0, 0);
+    let (ta, tb, tc) = (
+        std::fs::read(&a).unwrap(),
+        std::fs::read(&b).unwrap(),
+        std::fs::read(&c).unwrap(),
+    );
+    assert_eq!(ta, tb, "same config and seed, different telemetry");
+    assert_ne!(ta, tc, "the seed changes the noise");
+    // 12 s at 200 ms: ticks 0..=60 and the header.
+    assert_eq!(String::from_utf8(ta).unwrap().lines().count(), 62);
+}
+
+#[test]
+fn sigint_stops_the_robot_and_flushes_complete_telemetry() {
+    let csv = tmp("sigint.csv");
+    let child = Command::new(env!("CARGO_BIN_EXE_agvd"))
+        .args([
+            "--config",
+            "config/sim.toml",
+            "--realtime",
+            "--duration",
+            "60",
+            "--log-level",
+            "info",
+        ])
+        .arg("--telemetry")
+        .arg(&csv)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(2500));
+    let pid = child.id().to_string();
+    let kill = Command::new("kill").args(["-INT", &pid]).status().unwrap();
+    assert!(kill.success());
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stdout}\n{stderr}");
+    assert!(stdout.contains("stopped by:        signal 2"), "{stdout}");
+    assert!(
+        stderr.contains("robot stopped, disabled and link closed"),
+        "{stderr}"
+    );
+    // The emulator saw the motors disabled and the connection closed by agvd.
+    assert!(
+        stderr.contains("emulator: closed by the client"),
+        "{stderr}"
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let rows: Vec<&str> = text.lines().collect();
+    assert!(rows.len() > 5 && rows.len() < 60, "{} rows", rows.len());
+    // Every row is complete (the file was flushed, not cut mid-line).
+    let cols = rows[0].split(',').count();
+    assert!(rows.iter().all(|r| r.split(',').count() == cols));
+    assert!(text.ends_with('\n'));
+}
