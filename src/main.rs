@@ -49,6 +49,10 @@ struct RunArgs {
     /// Simulation only: run at real time instead of as fast as possible.
     #[arg(long)]
     realtime: bool,
+    /// Record the run's raw inputs (robot bytes, camera frames, config; ground truth in simulation)
+    /// into DIR, for `agvd replay DIR`.
+    #[arg(long, value_name = "DIR")]
+    record: Option<PathBuf>,
     #[command(flatten)]
     log: LogArgs,
 }
@@ -74,6 +78,17 @@ enum Cmd {
         /// Override one config value (repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
+    },
+    /// Feed a recording (`--record DIR`) back through the same pipeline under the virtual clock. A
+    /// simulated recording reproduces its telemetry byte for byte (compare with DIR/telemetry.csv).
+    Replay {
+        /// The recording directory.
+        dir: PathBuf,
+        /// Write the replay's telemetry here (default: replay-telemetry.csv).
+        #[arg(long, value_name = "FILE", default_value = "replay-telemetry.csv")]
+        telemetry: PathBuf,
+        #[command(flatten)]
+        log: LogArgs,
     },
 }
 
@@ -160,18 +175,43 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Some(Cmd::Run(args)) => run(&args),
+        Some(Cmd::Replay {
+            dir,
+            telemetry,
+            log,
+        }) => replay(&dir, &telemetry, &log),
         None => run(&cli.run),
     }
 }
 
-fn run(args: &RunArgs) -> ExitCode {
-    init_logging(&args.log);
-    let sets = run_sets(args);
-    let cfg = match load(args.config.as_deref(), &sets) {
-        Ok(c) => c,
-        Err(code) => return code,
+fn replay(dir: &std::path::Path, telemetry: &std::path::Path, log: &LogArgs) -> ExitCode {
+    init_logging(log);
+    let rec = match agvd::telemetry::replay::Recording::open(dir) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("agvd: cannot replay {}: {e}", dir.display());
+            return ExitCode::from(EXIT_CONFIG);
+        }
     };
-    match agvd::daemon::run(&cfg) {
+    let name = dir.join(agvd::telemetry::record::files::CONFIG);
+    let sets = vec![format!(
+        "telemetry.csv={}",
+        toml_string(&telemetry.display().to_string())
+    )];
+    // The recorded devices need not exist here: their rules are not checked.
+    let cfg = match config::from_text_ignoring(&name, &rec.config_toml, &sets, config::MACHINE_KEYS)
+    {
+        Ok(c) => c,
+        Err(errors) => {
+            print_config_errors(&errors);
+            return ExitCode::from(EXIT_CONFIG);
+        }
+    };
+    finish(agvd::daemon::run(&cfg, agvd::daemon::Inputs::Replay(rec)))
+}
+
+fn finish(result: Result<agvd::daemon::Summary, String>) -> ExitCode {
+    match result {
         Ok(summary) => {
             print!("{summary}");
             if summary.failed() {
@@ -185,4 +225,18 @@ fn run(args: &RunArgs) -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn run(args: &RunArgs) -> ExitCode {
+    init_logging(&args.log);
+    let sets = run_sets(args);
+    let cfg = match load(args.config.as_deref(), &sets) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    let inputs = match &args.record {
+        Some(dir) => agvd::daemon::Inputs::Record(dir.clone()),
+        None => agvd::daemon::Inputs::Live,
+    };
+    finish(agvd::daemon::run(&cfg, inputs))
 }

@@ -98,3 +98,70 @@ fn sigint_stops_the_robot_and_flushes_complete_telemetry() {
     assert!(rows.iter().all(|r| r.split(',').count() == cols));
     assert!(text.ends_with('\n'));
 }
+
+#[test]
+fn a_recorded_simulated_run_replays_to_identical_telemetry() {
+    let dir = tmp("recording");
+    let _ = std::fs::remove_dir_all(&dir);
+    let csv = tmp("recorded.csv");
+    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
+        .args([
+            "--config",
+            "config/sim.toml",
+            "--duration",
+            "6",
+            "--seed",
+            "9",
+        ])
+        .arg("--telemetry")
+        .arg(&csv)
+        .arg("--record")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "config.toml",
+        "robot.rx",
+        "frames.csv",
+        "truth.csv",
+        "telemetry.csv",
+        "frames/000000.png",
+    ] {
+        assert!(dir.join(f).exists(), "the recording lacks {f}");
+    }
+    let replayed = tmp("replayed.csv");
+    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
+        .arg("replay")
+        .arg(&dir)
+        .arg("--telemetry")
+        .arg(&replayed)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let a = std::fs::read(&csv).unwrap();
+    assert_eq!(a, std::fs::read(dir.join("telemetry.csv")).unwrap());
+    assert_eq!(
+        a,
+        std::fs::read(&replayed).unwrap(),
+        "the replay's telemetry differs from the recording's"
+    );
+    // A damaged recording is a clear error, not a panic.
+    let rx = std::fs::read(dir.join("robot.rx")).unwrap();
+    std::fs::write(dir.join("robot.rx"), &rx[..rx.len() - 3]).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
+        .arg("replay")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("robot.rx"));
+}

@@ -329,6 +329,20 @@ pub fn load(path: Option<&Path>, sets: &[String]) -> Result<Config, Vec<ConfigEr
 
 /// Parses `text` (reported as `name`) with `KEY=VALUE` overrides, then validates.
 pub fn from_text(name: &Path, text: &str, sets: &[String]) -> Result<Config, Vec<ConfigError>> {
+    from_text_ignoring(name, text, sets, &[])
+}
+
+/// The keys whose rules depend on the machine (devices and files that must exist), not on the config:
+/// a replay checks everything else.
+pub const MACHINE_KEYS: &[&str] = &["link.serial_port", "camera.device", "camera.path"];
+
+/// [`from_text`], but the rules of the keys in `ignore` are not checked.
+pub fn from_text_ignoring(
+    name: &Path,
+    text: &str,
+    sets: &[String],
+    ignore: &[&str],
+) -> Result<Config, Vec<ConfigError>> {
     let mut pairs = Vec::with_capacity(sets.len());
     for s in sets {
         match s.split_once('=') {
@@ -406,7 +420,8 @@ pub fn from_text(name: &Path, text: &str, sets: &[String]) -> Result<Config, Vec
             }]);
         }
     };
-    let violations = config.violations();
+    let mut violations = config.violations();
+    violations.retain(|v| !ignore.contains(&v.key.as_str()));
     if violations.is_empty() {
         return Ok(config);
     }

@@ -7,6 +7,7 @@ pub mod robot;
 pub mod signals;
 pub mod summary;
 
+use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -16,11 +17,13 @@ use crate::control::ControlLoop;
 use crate::p2os::link::Link;
 use crate::p2os::transport::{SerialTransport, TcpTransport, Transport};
 use crate::pipeline::{self, Camera, ExtraStage, Parts, Settings, TelemetrySink, TruthSample};
-use crate::runtime::chan::{Policy, channel};
+use crate::runtime::chan::{Policy, Receiver, channel};
 use crate::runtime::stage::Ctx;
-use crate::sim::pipe::pipe;
+use crate::sim::pipe::{PipeEnd, pipe};
 use crate::sim::world::World;
 use crate::telemetry::CsvWriter;
+use crate::telemetry::record::{self, RecordingCamera, RecordingTransport, TruthLog};
+use crate::telemetry::replay::{self, Recording, ReplayCamera, ReplayTransport};
 use crate::vision::{
     CameraModel, FlowTracker, FrameSource, ImageDir, LineDetector, RenderSource, Renderer,
     V4l2Camera, VideoFile, VisionError,
@@ -52,19 +55,37 @@ const IO_TIMEOUT: Duration = Duration::from_millis(500);
 /// The simulated robot's step (the emulator and the world advance together).
 const SIM_STEP: Duration = Duration::from_millis(10);
 
+/// Where the run's inputs come from, beside the config.
+pub enum Inputs {
+    /// The robot or the simulator, as the config says.
+    Live,
+    /// Live, and every raw input is recorded into this directory (see [`crate::telemetry::record`]).
+    Record(PathBuf),
+    /// A recording, replayed under the virtual clock.
+    Replay(Recording),
+}
+
 /// Runs the daemon described by `cfg` until it stops; returns the summary.
-pub fn run(cfg: &Config) -> Result<Summary, String> {
-    let clock = if cfg.uses_virtual_clock() {
+pub fn run(cfg: &Config, inputs: Inputs) -> Result<Summary, String> {
+    let virtual_clock = cfg.uses_virtual_clock() || matches!(inputs, Inputs::Replay(_));
+    let clock = if virtual_clock {
         Clock::virtual_clock()
     } else {
         Clock::real()
     };
     let ctx = Ctx::new(clock.clone());
     let _signals = signals::install(ctx.stop.clone())?;
+    let record_dir = match &inputs {
+        Inputs::Record(dir) => {
+            record::create(dir, &cfg.to_toml())?;
+            Some(dir.clone())
+        }
+        _ => None,
+    };
     let tick_s = cfg.run.tick_ms as f64 / 1000.0;
     let csv = CsvWriter::create(&cfg.telemetry.csv)?;
     let (sink, totals) = SummarySink::new(Box::new(csv), tick_s);
-    let parts = assemble(cfg, &ctx, Box::new(sink))?;
+    let parts = assemble(cfg, &ctx, Box::new(sink), inputs)?;
     tracing::info!(
         link = ?cfg.link.kind,
         camera = ?cfg.camera.source,
@@ -74,20 +95,64 @@ pub fn run(cfg: &Config) -> Result<Summary, String> {
     );
     let report = pipeline::run(ctx.clone(), &settings(cfg), parts)?;
     let totals = totals.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let mut outputs = Vec::new();
+    if let Some(dir) = record_dir {
+        let copy = dir.join("telemetry.csv");
+        std::fs::copy(&cfg.telemetry.csv, &copy).map_err(|e| {
+            format!(
+                "cannot copy the telemetry into the recording {}: {e}",
+                copy.display()
+            )
+        })?;
+        outputs.push(format!("{} (recording)", dir.display()));
+    }
     Ok(Summary {
         report,
         totals,
         stats: ctx.stats.report(),
         telemetry: cfg.telemetry.csv.display().to_string(),
-        outputs: Vec::new(),
+        outputs,
     })
 }
 
-/// Builds every part of the graph from the config, with `telemetry` as its sink.
+/// The simulated robot: the world, the emulator stage, the client end of its serial pipe, the truth
+/// channel and the pose the rendering camera reads.
+fn simulated_robot(
+    cfg: &Config,
+    ctx: &Ctx,
+    truth_log: Option<TruthLog>,
+) -> Result<(ExtraStage, PipeEnd, Receiver<TruthSample>, SharedPose), String> {
+    let clock = &ctx.clock;
+    let world = World::new(&cfg.world, &cfg.controllers.dynamics, cfg.run.seed)?;
+    let start = world.truth().pose;
+    let world = Arc::new(Mutex::new(world));
+    let (client, robot_end) = pipe(clock, &ctx.stats, "serial", 64);
+    let (truth_tx, truth_rx) =
+        channel::<TruthSample>(clock, &ctx.stats, "truth", 4, Policy::LatestWins);
+    let shared = SharedPose(Arc::new(Mutex::new(start)));
+    let sim = SimRobot {
+        world,
+        emulator: Default::default(),
+        pipe: robot_end,
+        truth: truth_tx,
+        truth_log,
+        pose: shared.clone(),
+        step: SIM_STEP,
+    };
+    let stage = ExtraStage {
+        name: "sim-robot".to_string(),
+        priority: pipeline::graph::priority::WORLD,
+        body: Box::new(move |ctx| sim.run(&ctx)),
+    };
+    Ok((stage, client, truth_rx, shared))
+}
+
+/// Builds every part of the graph from the config and the inputs, with `telemetry` as its sink.
 pub fn assemble(
     cfg: &Config,
     ctx: &Ctx,
     telemetry: Box<dyn TelemetrySink>,
+    inputs: Inputs,
 ) -> Result<Parts, String> {
     let clock = &ctx.clock;
     let camera_model =
@@ -95,57 +160,74 @@ pub fn assemble(
     let mut extra = Vec::new();
     let mut truth = None;
     let mut pose = None;
+    let record = match &inputs {
+        Inputs::Record(dir) => Some(dir.clone()),
+        _ => None,
+    };
 
-    let transport: Box<dyn Transport> = match cfg.link.kind {
-        LinkKind::Serial => Box::new(
-            SerialTransport::open(
-                &cfg.link.serial_port.display().to_string(),
-                cfg.link.baud,
-                IO_TIMEOUT,
-            )
-            .map_err(|e| format!("link.serial_port: {e}"))?,
-        ),
-        LinkKind::Tcp => Box::new(
-            TcpTransport::connect(&cfg.link.tcp_address, IO_TIMEOUT, IO_TIMEOUT)
-                .map_err(|e| format!("link.tcp_address: {e}"))?,
-        ),
-        LinkKind::Sim => {
-            let world = World::new(&cfg.world, &cfg.controllers.dynamics, cfg.run.seed)?;
-            let start = world.truth().pose;
-            let world = Arc::new(Mutex::new(world));
-            let (client, robot_end) = pipe(clock, &ctx.stats, "serial", 64);
-            let (truth_tx, truth_rx) =
-                channel::<TruthSample>(clock, &ctx.stats, "truth", 4, Policy::LatestWins);
-            let shared = SharedPose(Arc::new(Mutex::new(start)));
-            let sim = SimRobot {
-                world,
-                emulator: Default::default(),
-                pipe: robot_end,
-                truth: truth_tx,
-                pose: shared.clone(),
-                step: SIM_STEP,
-            };
-            extra.push(ExtraStage {
-                name: "sim-robot".to_string(),
-                priority: pipeline::graph::priority::WORLD,
-                body: Box::new(move |ctx| sim.run(&ctx)),
-            });
-            truth = Some(truth_rx);
-            pose = Some(shared);
-            Box::new(client)
+    let mut replay_frames = None;
+    let transport: Box<dyn Transport> = match inputs {
+        Inputs::Replay(rec) => {
+            if !rec.truth.is_empty() {
+                let (tx, rx) =
+                    channel::<TruthSample>(clock, &ctx.stats, "truth", 4, Policy::LatestWins);
+                let samples = rec.truth;
+                extra.push(ExtraStage {
+                    name: "replay-truth".to_string(),
+                    priority: pipeline::graph::priority::WORLD,
+                    body: Box::new(move |ctx| replay::truth_stage(&ctx, samples, tx)),
+                });
+                truth = Some(rx);
+            }
+            replay_frames = Some(rec.frames);
+            Box::new(ReplayTransport::new(rec.robot, clock.clone(), &rec.dir))
         }
+        Inputs::Live | Inputs::Record(_) => match cfg.link.kind {
+            LinkKind::Serial => Box::new(
+                SerialTransport::open(
+                    &cfg.link.serial_port.display().to_string(),
+                    cfg.link.baud,
+                    IO_TIMEOUT,
+                )
+                .map_err(|e| format!("link.serial_port: {e}"))?,
+            ),
+            LinkKind::Tcp => Box::new(
+                TcpTransport::connect(&cfg.link.tcp_address, IO_TIMEOUT, IO_TIMEOUT)
+                    .map_err(|e| format!("link.tcp_address: {e}"))?,
+            ),
+            LinkKind::Sim => {
+                let log = record.as_deref().map(TruthLog::create).transpose()?;
+                let (stage, client, truth_rx, shared) = simulated_robot(cfg, ctx, log)?;
+                extra.push(stage);
+                truth = Some(truth_rx);
+                pose = Some(shared);
+                Box::new(client)
+            }
+        },
+    };
+    let transport: Box<dyn Transport> = match &record {
+        Some(dir) => Box::new(RecordingTransport::new(transport, clock.clone(), dir)?),
+        None => transport,
     };
     let link = Link::connect(transport, &cfg.robot, &cfg.link.timing, clock.now());
     let robot = LinkPort::new(link, &cfg.sonar);
 
-    let camera = open_camera(cfg, &camera_model, pose)?;
+    let camera: Option<Box<dyn Camera>> = match replay_frames {
+        Some(frames) if frames.is_empty() || cfg.camera.source == CameraSourceKind::None => None,
+        Some(frames) => Some(Box::new(ReplayCamera::new(frames))),
+        None => open_camera(cfg, &camera_model, pose)?,
+    };
+    let camera: Option<Box<dyn Camera>> = match (camera, &record) {
+        (Some(cam), Some(dir)) => Some(Box::new(RecordingCamera::new(cam, dir)?)),
+        (cam, _) => cam,
+    };
 
     let lines = LineDetector::new(&cfg.vision.lines, &camera_model)
         .map_err(|e| format!("vision.lines: {e}"))?;
     let flow = FlowTracker::new(&cfg.vision.flow, &camera_model)
         .map_err(|e| format!("vision.flow: {e}"))?;
     let ctl = ControlLoop::new(&cfg.controllers, &cfg.fusion).map_err(|e| e.to_string())?;
-    let parts = Parts {
+    Ok(Parts {
         camera,
         flow: Box::new(FlowStage::new(flow, &cfg.vision.camera)),
         lines: Box::new(LinesStage(lines)),
@@ -158,8 +240,7 @@ pub fn assemble(
         telemetry,
         truth,
         extra,
-    };
-    Ok(parts)
+    })
 }
 
 /// Opens the configured camera. A camera missing at start is an error, unless `camera.allow_missing`

@@ -17,6 +17,7 @@ use crate::runtime::stage::{Ctx, StageResult, StopReason};
 use crate::sim::pipe::PipeEnd;
 use crate::sim::world::{Truth, World};
 use crate::sonar::{self, SonarParams};
+use crate::telemetry::record::TruthLog;
 use crate::vision::RobotPose;
 
 /// The P2OS link as the graph's robot port.
@@ -185,6 +186,8 @@ pub struct SimRobot {
     pub pipe: PipeEnd,
     /// Ground truth for telemetry.
     pub truth: Sender<TruthSample>,
+    /// Where the ground truth is recorded (`--record`).
+    pub truth_log: Option<TruthLog>,
     /// The pose for the camera.
     pub pose: SharedPose,
     /// The emulator's time step.
@@ -218,12 +221,16 @@ impl SimRobot {
             }
             let truth: Truth = self.world.lock().unwrap_or_else(|e| e.into_inner()).truth();
             *self.pose.0.lock().unwrap_or_else(|e| e.into_inner()) = truth.pose;
-            let _ = self.truth.send(TruthSample {
+            let sample = TruthSample {
                 stamp: now,
                 lateral_m: truth.lateral_m,
                 heading_rad: truth.pose.theta,
                 along_m: truth.pose.y,
-            });
+            };
+            if let Some(log) = &self.truth_log {
+                log.write(&sample);
+            }
+            let _ = self.truth.send(sample);
             let hit = self
                 .world
                 .lock()
@@ -237,6 +244,9 @@ impl SimRobot {
             if clock.sleep_until(next) == Wake::Halted {
                 break;
             }
+        }
+        if let Some(log) = &self.truth_log {
+            log.flush();
         }
         Ok(())
     }

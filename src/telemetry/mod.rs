@@ -5,6 +5,8 @@
 //! deterministic run gives byte-identical files.
 
 mod csv;
+pub mod record;
+pub mod replay;
 
 pub use csv::CsvWriter;
 
