@@ -21,10 +21,10 @@
 //! lateral error. The posture controller's authority is `K_s2/a₂` (eq. 30 at x̃ = 0), the centring flow
 //! controller's `g ρ²/(D² (1 + ρ²))` (see [`FlowGains::lateral_authority`](super::FlowGains::lateral_authority)):
 //! with the paper's gains and 2 m corridor the flow law corrects about 24× more weakly, so the same rad/s
-//! of command noise counts 24² times more against it. Weighting by the raw command variances instead
-//! (about equal for the two controllers) lands near a 50/50 blend, which raises the steady-state lateral
-//! error of the posture controller alone 1.8× under sensor noise (`any_fixed_flow_weight_adds_lateral_error`
-//! in `tests/control_closed_loop.rs`).
+//! of command noise counts 24² times more against it. Any fixed share of the flow command adds
+//! steady-state lateral error under sensor noise (a 50/50 blend: 1.28× the posture controller's alone,
+//! `any_fixed_flow_weight_adds_lateral_error` in `tests/control_closed_loop.rs`), and the recursive
+//! variances of the commands alone do not see it: they measure noise, not corrective strength.
 //!
 //! The prior carries no information because every tick's commands are recomputed from fresh
 //! measurements; the appendix's global combination then reduces to inverse-variance weighting. A

@@ -26,9 +26,10 @@ pub struct RateParams {
     /// Standard deviation of one `ω` sample, rad/s; > 0. Default 0.005: the P2DX wheel-speed
     /// quantisation (1 mm/s per wheel → 0.0028 rad/s of `ω`) plus velocity-loop jitter.
     pub measurement_std: f64,
-    /// Spectral density `q` of the white `ω̈` that drives the model, rad²/s⁵; > 0. Default 20: lets `ω̇`
-    /// move by about 1.4 rad/s² (1σ) per 100 ms SIP, the scale of the robot's response to a
-    /// 0.03 rad/s command step (`k a · 0.03 ≈ 1.4` rad/s²).
+    /// Spectral density `q` of the white `ω̈` that drives the model, rad²/s⁵; > 0. Default 0.2, chosen
+    /// on the plant at 100 ms SIPs with 3 mrad/s of noise: among 0.01 … 20 it gives the lowest ω̇ error
+    /// through a 0.2 rad/s command step, and it lowers the closed-loop steady-state lateral error of
+    /// posture control from 7.1 mm (q = 20) to 4.6 mm RMS (`tests/control_closed_loop.rs`, 20 seeds).
     pub jerk_density: f64,
     /// Longest extrapolation from the last sample to the query time, s; ≥ 0. Default 0.1 (one SIP).
     pub max_extrapolation: f64,
@@ -41,7 +42,7 @@ impl Default for RateParams {
     fn default() -> Self {
         RateParams {
             measurement_std: 0.005,
-            jerk_density: 20.0,
+            jerk_density: 0.2,
             max_extrapolation: 0.1,
             max_age: 0.5,
         }
