@@ -265,12 +265,17 @@ fn posture_controller_from_the_corners_stays_in_the_corridor() {
         let t = run(&mut r, 80.0, &p.posture);
         let max_abs = t.x.iter().fold(0.0f64, |m, x| m.max(x.abs()));
         let rise = lyapunov_rise(&t.v);
+        let per_tick =
+            t.v.windows(2)
+                .map(|w| (w[1] - w[0]) / w[0])
+                .fold(0.0f64, f64::max);
         let settle = settling_time(&t.x, 0.02);
         eprintln!(
-            "posture from x̃ = {x0:+} m, θ = {:+.0}°: max |x̃| {max_abs:.4} m, V rise {:.2} % of V0, \
-             |x̃| < 2 cm from {settle:?} s",
+            "posture from x̃ = {x0:+} m, θ = {:+.0}°: max |x̃| {max_abs:.4} m, V rise {:.2} % of V0 \
+             (largest single tick {:.2} %), |x̃| < 2 cm from {settle:?} s",
             th0.to_degrees(),
-            rise * 100.0
+            rise * 100.0,
+            per_tick * 100.0
         );
         assert!(
             max_abs < HALF_WIDTH - ROBOT_HALF_WIDTH,
@@ -279,12 +284,17 @@ fn posture_controller_from_the_corners_stays_in_the_corridor() {
         assert!(t.outs.iter().all(|o| o.stop.is_none()));
         // Heading toward the near wall (x̃ θ > 0), the inner loop's lag lets V rise briefly: ω starts
         // at 0 while eq. (30) asks −0.21 rad/s, and V̇ = θ ω + K_x x̃ v sin θ is +0.020/s until ω catches
-        // up. Measured: 4.99 % of V0 here; 5.1 % with the plant's exact ω, ω̇ at the 200 ms tick, and
-        // still 3.2 % at a 10 ms tick (the continuous-time lag of k_pω = 10, k_dω = 6), so the issue's
-        // "about 2 %" is not reachable with the paper's gains; the bound is 6 %. Heading away, V never
-        // rises.
+        // up. Measured: 5.0 % of V0 in all (2.4 % in the first, largest, tick); 5.1 % with the plant's
+        // exact ω, ω̇ at the 200 ms tick, and still 3.2 % at a 10 ms tick (the continuous-time lag of
+        // k_pω = 10, k_dω = 6), so the issue's "about 2 %" holds per tick, not in total, with the
+        // paper's gains. Bounds: 6 % in total, 3 % per tick. Heading away, V never rises.
         if x0 * th0 > 0.0 {
             assert!(rise < 0.06, "V rose by {:.2} %", rise * 100.0);
+            assert!(
+                per_tick < 0.03,
+                "V rose by {:.2} % in one tick",
+                per_tick * 100.0
+            );
         } else {
             assert!(rise < 1e-9, "V rose by {rise:e}");
         }
