@@ -413,3 +413,39 @@ impl StateFusion {
         self.info.predict_to(&x_pred, &phi, &q)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn params_check_names_every_bad_key_and_toml_is_strict() {
+        let mut c = Checker::default();
+        FusionParams::default().check("fusion", &mut c);
+        assert!(c.violations.is_empty());
+        let bad = FusionParams {
+            variance_damping: 0.0,
+            process_noise_theta: -1.0,
+            vision_floor_theta: f64::NAN,
+            max_stale_ticks: 0,
+            ..FusionParams::default()
+        };
+        let mut c = Checker::default();
+        bad.check("fusion", &mut c);
+        let keys: Vec<&str> = c.violations.iter().map(|v| v.key.as_str()).collect();
+        assert_eq!(
+            keys,
+            [
+                "fusion.variance_damping",
+                "fusion.process_noise_theta",
+                "fusion.vision_floor_theta",
+                "fusion.max_stale_ticks",
+            ]
+        );
+        assert!(StateFusion::new(&bad).is_err());
+        let p: FusionParams = toml::from_str("sonar_floor_x = 1e-4").unwrap();
+        assert_eq!(p.sonar_floor_x, 1e-4);
+        assert_eq!(p.variance_damping, 0.1);
+        assert!(toml::from_str::<FusionParams>("sonar_floor = 1e-4").is_err());
+    }
+}
