@@ -45,6 +45,9 @@ struct Run {
     mode: ControlMode,
     noise: Noise,
     rng: SplitMix64,
+    /// SIPs sent so far, and which to drop: SIP `i` is lost when `drop(i)`.
+    sips: u64,
+    drop: fn(u64) -> bool,
 }
 
 impl Run {
@@ -61,6 +64,8 @@ impl Run {
             mode,
             noise: Noise::default(),
             rng: SplitMix64::new(0),
+            sips: 0,
+            drop: |_| false,
         }
     }
 
@@ -80,6 +85,11 @@ impl Run {
 
     fn sip(&mut self) {
         let w = self.plant.state().omega + self.n(self.noise.omega);
+        let i = self.sips;
+        self.sips += 1;
+        if (self.drop)(i) {
+            return;
+        }
         self.ctl
             .push_odometry(Time::from_nanos(self.t_ns), w)
             .unwrap();
@@ -254,6 +264,20 @@ fn posture_controller_centres_from_0_3_m_and_v_never_grows() {
     );
     assert!(settle <= 40.0, "settled at {settle} s");
     assert!(worst <= 1e-12 * t.v[0], "V grew by {worst:e}");
+}
+
+#[test]
+fn posture_control_rides_out_dropped_sips() {
+    // Two SIPs of every five lost (gaps up to 300 ms), with sensor noise: the rate estimator bridges
+    // them and the posture controller still centres from 0.3 m within 40 s, never stopping.
+    let p = ControllerParams::default();
+    let mut r = Run::new(&p, 0.3, 0.0, ControlMode::Posture).noisy(sensor_noise(), 5);
+    r.drop = |i| i % 5 == 1 || i % 5 == 2;
+    let t = run(&mut r, 80.0, &p.posture);
+    assert!(t.outs.iter().all(|o| o.stop.is_none() && o.rates.is_some()));
+    let settle = settling_time(&t.x, 0.02).expect("never settled");
+    eprintln!("posture with 40 % of SIPs dropped and noise: |x̃| < 2 cm from {settle:.1} s on");
+    assert!(settle <= 40.0);
 }
 
 #[test]
