@@ -274,6 +274,116 @@ pub fn estimate_with_ring(
     })
 }
 
+/// Which walls an estimate used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sides {
+    /// Both pairs.
+    Both,
+    /// The left pair alone, with the configured corridor width.
+    Left,
+    /// The right pair alone, with the configured corridor width.
+    Right,
+}
+
+/// One side's pair under the specular echo model: a transducer whose beam holds the wall's normal hears
+/// the perpendicular foot first, so it reads its perpendicular distance to the wall. The front and rear
+/// readings then differ by L·sin θ (L the pair's baseline, `method.md`'s θ₁ = asin(diff/L)), and the
+/// robot centre's distance to the wall is the mean reading plus the transducers' lateral offset
+/// projected by cos θ, minus their mean forward offset projected by sin θ.
+/// Returns (θ, distance from the robot's centre to this wall, oldest reading time).
+fn one_side(
+    table: &SonarTable,
+    now: Time,
+    p: &SonarParams,
+    ring: &[SonarPose; SONAR_COUNT],
+    left: bool,
+) -> Result<(f64, f64, Time), SonarInvalid> {
+    let (front, rear) = if left {
+        (LEFT_FRONT, LEFT_REAR)
+    } else {
+        (RIGHT_FRONT, RIGHT_REAR)
+    };
+    let (f, r) = (ring[front], ring[rear]);
+    let (wf, tf) = wall_distance(table, front, &f, now, p)?;
+    let (wr, tr) = wall_distance(table, rear, &r, now, p)?;
+    // wall_distance adds the lateral offset; take the raw ranges back.
+    let (rf, rr) = (wf - f.y_mm.abs() / 1000.0, wr - r.y_mm.abs() / 1000.0);
+    let base = (f.x_mm - r.x_mm) / 1000.0;
+    // Heading right (θ > 0) lengthens the front-left range and shortens the front-right one.
+    let sin_th = if left {
+        (rf - rr) / base
+    } else {
+        (rr - rf) / base
+    };
+    let theta = sin_th.asin();
+    if theta.is_nan() || theta.abs() > p.beam_half_angle_deg.to_radians() {
+        return Err(SonarInvalid::BeamLimit {
+            theta_deg: theta.to_degrees(),
+        });
+    }
+    let lateral = (f.y_mm.abs() + r.y_mm.abs()) / 2000.0;
+    let xbar = (f.x_mm + r.x_mm) / 2000.0;
+    let mean = (rf + rr) / 2.0;
+    // Left wall: X = r + |y| cos θ − x sin θ; right wall: d − X = r + |y| cos θ + x sin θ.
+    let dist = if left {
+        mean + lateral * theta.cos() - xbar * sin_th
+    } else {
+        mean + lateral * theta.cos() + xbar * sin_th
+    };
+    Ok((theta, dist, tf.min(tr)))
+}
+
+/// The sonar posture estimate the daemon uses: both lateral pairs under the specular echo model (see
+/// `one_side`), falling back to one side when the other cannot be used (an open door, a missing or
+/// stale reading on that side, or two sides that imply the wrong corridor width): the lateral offset then
+/// comes from the one wall and the configured corridor width. Passing a door on one side keeps the
+/// estimate alive instead of stopping a sonar-only robot beside the door.
+///
+/// When both sides are readable but disagree on the width, the side reading the nearer wall is kept: an
+/// open door or a niche only ever lengthens a range.
+pub fn estimate_robust(
+    table: &SonarTable,
+    now: Time,
+    p: &SonarParams,
+) -> Result<(SonarPosture, Sides), SonarInvalid> {
+    let ring = &P2DX_SONAR_RING;
+    let half = p.corridor_width_m / 2.0;
+    let make = |(theta, dist, at): (f64, f64, Time), left: bool| {
+        let x = if left { dist - half } else { half - dist };
+        let posture = SonarPosture {
+            x_tilde_m: x,
+            theta_rad: theta,
+            measured_width_m: f64::NAN,
+            at,
+        };
+        (posture, if left { Sides::Left } else { Sides::Right })
+    };
+    match (
+        one_side(table, now, p, ring, true),
+        one_side(table, now, p, ring, false),
+    ) {
+        (Ok(l), Ok(r)) => {
+            let width = l.1 + r.1;
+            if (width - p.corridor_width_m).abs() <= p.width_tolerance_m {
+                let posture = SonarPosture {
+                    x_tilde_m: (l.1 - r.1) / 2.0,
+                    theta_rad: (l.0 + r.0) / 2.0,
+                    measured_width_m: width,
+                    at: l.2.min(r.2),
+                };
+                Ok((posture, Sides::Both))
+            } else if l.1 <= r.1 {
+                Ok(make(l, true))
+            } else {
+                Ok(make(r, false))
+            }
+        }
+        (Ok(l), Err(_)) => Ok(make(l, true)),
+        (Err(_), Ok(r)) => Ok(make(r, false)),
+        (Err(e), Err(_)) => Err(e),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

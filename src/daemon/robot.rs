@@ -66,8 +66,8 @@ impl RobotPort for LinkPort {
                         out.push(LinkEvent::Lost(format!("{reason:?} at {at}")))
                     }
                     P2osEvent::Robot(u) => {
-                        let posture = match sonar::estimate(&u.sonar, u.at, &self.sonar) {
-                            Ok(p) => Some(PostureMeasurement {
+                        let posture = match sonar::estimate_robust(&u.sonar, u.at, &self.sonar) {
+                            Ok((p, _)) => Some(PostureMeasurement {
                                 x: p.x_tilde_m,
                                 theta: p.theta_rad,
                             }),
