@@ -5,8 +5,10 @@
 //! deterministic run gives byte-identical files.
 
 mod csv;
+pub mod plot;
 
 pub use csv::CsvWriter;
+pub use plot::{PlotError, PlotParams, plot};
 
 /// Declares [`TelemetryRow`] and its column list from one table, so names and values cannot drift.
 macro_rules! telemetry_row {
