@@ -139,6 +139,28 @@ fn polylines(svg: &str, color: &str) -> Vec<usize> {
         .collect()
 }
 
+/// The pixel points of the `<polyline>`s stroked in `color`, in document order.
+fn polyline_points(svg: &str, color: &str) -> Vec<Vec<(f64, f64)>> {
+    svg.lines()
+        .filter(|l| l.starts_with("<polyline") && l.contains(&format!("stroke=\"{color}\"")))
+        .map(|l| {
+            let pts = l
+                .split("points=\"")
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap();
+            pts.split_whitespace()
+                .map(|p| {
+                    let (x, y) = p.split_once(',').unwrap();
+                    (x.parse().unwrap(), y.parse().unwrap())
+                })
+                .collect()
+        })
+        .collect()
+}
+
 fn count(svg: &str, pat: &str) -> usize {
     svg.matches(pat).count()
 }
@@ -286,6 +308,35 @@ fn walls_are_broken_at_the_doors_and_the_doors_marked() {
     assert_eq!(count(&figs[0], DOOR), 0);
     assert!(figs[0].contains("no corridor scene given: walls not drawn"));
     assert!(!figs[0].contains("textured wall"));
+}
+
+#[test]
+fn the_trajectory_is_placed_between_the_walls_by_its_lateral_offset_and_distance() {
+    let dir = tmp_dir("place");
+    let csv = dir.join("t.csv");
+    write_csv(&csv, &rows(60, 0..0));
+    let table = TelemetryTable::read(&csv).unwrap();
+    let figs = render_all(&table, Some(&scene()), &PlotParams::default()).unwrap();
+    // Right wall (x̃ = +1) first: [0, 6.55] and [7.45, 10] m; then the left wall (x̃ = −1): [0, 2.55], [3.45, 10].
+    let walls = polyline_points(&figs[0], WALL);
+    let (right, left) = (walls[0][0].1, walls[2][0].1);
+    assert!(right < left, "the right wall is drawn above the left one");
+    let (px0, px655) = (walls[0][0].0, walls[0][1].0);
+    let px = |y_m: f64| px0 + y_m / 6.55 * (px655 - px0);
+    assert!((walls[2][1].0 - px(2.55)).abs() <= 1.0);
+    assert!((walls[3][0].0 - px(3.45)).abs() <= 1.0);
+    // The true trajectory starts at y = 1 m, x̃ = 0.3 m: 35 % of the way from the right wall to the left.
+    let truth = &polyline_points(&figs[0], "#009E73")[0];
+    assert_eq!(truth.len(), 60);
+    let (x, y) = truth[0];
+    assert!((x - px(1.0)).abs() <= 1.0, "x {x} vs {}", px(1.0));
+    let expected = right + (1.0 - 0.3) / 2.0 * (left - right);
+    assert!((y - expected).abs() <= 1.0, "y {y} vs {expected}");
+    // And ends near the centreline at y = 1 + 0.2·11.8 m.
+    let (x, y) = truth[59];
+    let x_end = 0.3 * (-11.8f64 / 5.0).exp();
+    assert!((x - px(1.0 + 0.2 * 11.8)).abs() <= 1.0);
+    assert!((y - (right + (1.0 - x_end) / 2.0 * (left - right))).abs() <= 1.0);
 }
 
 #[test]
