@@ -49,6 +49,9 @@ struct RunArgs {
     /// Simulation only: run at real time instead of as fast as possible.
     #[arg(long)]
     realtime: bool,
+    /// Write the figures (SVG) into DIR after the run (overrides telemetry.figures).
+    #[arg(long, value_name = "DIR")]
+    figures: Option<PathBuf>,
     /// Record the run's raw inputs (robot bytes, camera frames, config; ground truth in simulation)
     /// into DIR, for `agvd replay DIR`.
     #[arg(long, value_name = "DIR")]
@@ -73,6 +76,21 @@ enum Cmd {
     /// Validate a config and print it resolved (every default filled in). Exit 0 if valid, 2 if not.
     Check {
         /// The TOML config file (default: the embedded config/sim.toml).
+        #[arg(long, short = 'c', value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Override one config value (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
+    /// Draw the paper-style figures (trajectory, variances, states, control actions) of a telemetry CSV
+    /// as SVG files.
+    Plot {
+        /// The telemetry CSV.
+        telemetry: PathBuf,
+        /// The output directory.
+        #[arg(long, value_name = "DIR", default_value = "agvd-figures")]
+        out: PathBuf,
+        /// The run's config, for the corridor's walls and doors (default: the embedded config/sim.toml).
         #[arg(long, short = 'c', value_name = "FILE")]
         config: Option<PathBuf>,
         /// Override one config value (repeatable).
@@ -142,6 +160,12 @@ fn run_sets(args: &RunArgs) -> Vec<String> {
     if args.realtime {
         sets.push("run.realtime=true".to_string());
     }
+    if let Some(f) = &args.figures {
+        sets.push(format!(
+            "telemetry.figures={}",
+            toml_string(&f.display().to_string())
+        ));
+    }
     if let Some(t) = &args.telemetry {
         sets.push(format!(
             "telemetry.csv={}",
@@ -175,6 +199,12 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Some(Cmd::Run(args)) => run(&args),
+        Some(Cmd::Plot {
+            telemetry,
+            out,
+            config,
+            sets,
+        }) => plot(&telemetry, &out, config.as_deref(), &sets),
         Some(Cmd::Replay {
             dir,
             telemetry,
@@ -239,4 +269,29 @@ fn run(args: &RunArgs) -> ExitCode {
         None => agvd::daemon::Inputs::Live,
     };
     finish(agvd::daemon::run(&cfg, inputs))
+}
+
+fn plot(
+    telemetry: &std::path::Path,
+    out: &std::path::Path,
+    config: Option<&std::path::Path>,
+    sets: &[String],
+) -> ExitCode {
+    let cfg = match load(config, sets) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    let scene = (cfg.link.kind == config::LinkKind::Sim).then_some(&cfg.world.corridor);
+    match agvd::telemetry::plot::plot_with(telemetry, out, scene, &cfg.telemetry.plot) {
+        Ok(files) => {
+            for f in files {
+                println!("{}", f.display());
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("agvd: {e}");
+            ExitCode::from(EXIT_CONFIG)
+        }
+    }
 }

@@ -188,14 +188,21 @@ impl Default for CameraConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TelemetryConfig {
-    /// CSV file written every tick (empty: none). `--telemetry` overrides it.
+    /// CSV file written every tick. `--telemetry` overrides it.
     pub csv: PathBuf,
+    /// After the run, write the paper-style figures (SVG) of the telemetry into this directory
+    /// (empty: no figures). `--figures` overrides it.
+    pub figures: PathBuf,
+    /// The figures' size and scales.
+    pub plot: crate::telemetry::PlotParams,
 }
 
 impl Default for TelemetryConfig {
     fn default() -> Self {
         TelemetryConfig {
             csv: PathBuf::from("agvd-telemetry.csv"),
+            figures: PathBuf::new(),
+            plot: crate::telemetry::PlotParams::default(),
         }
     }
 }
@@ -272,6 +279,13 @@ impl Config {
             );
         }
         self.link.timing.check("link.timing", &mut c);
+        c.check(
+            !self.telemetry.csv.as_os_str().is_empty(),
+            "telemetry.csv",
+            "\"\"",
+            "must name a file (the run always writes its telemetry)",
+        );
+        self.telemetry.plot.check("telemetry.plot", &mut c);
         self.robot.check("robot", &mut c);
         self.vision.check("vision", &mut c);
         self.fusion.check("fusion", &mut c);

@@ -96,6 +96,18 @@ pub fn run(cfg: &Config, inputs: Inputs) -> Result<Summary, String> {
     let report = pipeline::run(ctx.clone(), &settings(cfg), parts)?;
     let totals = totals.lock().unwrap_or_else(|e| e.into_inner()).clone();
     let mut outputs = Vec::new();
+    if !cfg.telemetry.figures.as_os_str().is_empty() {
+        let scene = (cfg.link.kind == LinkKind::Sim).then_some(&cfg.world.corridor);
+        match crate::telemetry::plot::plot_with(
+            &cfg.telemetry.csv,
+            &cfg.telemetry.figures,
+            scene,
+            &cfg.telemetry.plot,
+        ) {
+            Ok(files) => outputs.extend(files.iter().map(|f| f.display().to_string())),
+            Err(e) => tracing::error!(error = %e, "cannot write the figures"),
+        }
+    }
     if let Some(dir) = record_dir {
         let copy = dir.join("telemetry.csv");
         std::fs::copy(&cfg.telemetry.csv, &copy).map_err(|e| {
