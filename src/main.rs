@@ -97,6 +97,24 @@ enum Cmd {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
     },
+    /// Run the paper's experiment: every controller set (fused, flow, posture, sonar-posture) over
+    /// several seeds in the configured corridor; print a Markdown table of the lateral errors.
+    Experiment {
+        /// The scenario (default: the embedded config/sim.toml; the paper's is config/paper-experiment.toml).
+        #[arg(long, short = 'c', value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Seeds 1..=N.
+        #[arg(long, value_name = "N", default_value_t = 3)]
+        seeds: u64,
+        /// Where the runs' telemetry goes.
+        #[arg(long, value_name = "DIR", default_value = "experiment")]
+        out: PathBuf,
+        /// Override one config value (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        #[command(flatten)]
+        log: LogArgs,
+    },
     /// Feed a recording (`--record DIR`) back through the same pipeline under the virtual clock. A
     /// simulated recording reproduces its telemetry byte for byte (compare with DIR/telemetry.csv).
     Replay {
@@ -199,6 +217,32 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Some(Cmd::Run(args)) => run(&args),
+        Some(Cmd::Experiment {
+            config,
+            seeds,
+            out,
+            sets,
+            log,
+        }) => {
+            init_logging(&LogArgs {
+                log_level: log.log_level.or_else(|| Some("warn".to_string())),
+            });
+            let cfg = match load(config.as_deref(), &sets) {
+                Ok(c) => c,
+                Err(code) => return code,
+            };
+            let seeds: Vec<u64> = (1..=seeds.max(1)).collect();
+            match agvd::daemon::experiment::run_all(&cfg, &seeds, &out) {
+                Ok(results) => {
+                    print!("{}", agvd::daemon::experiment::table(&results));
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("agvd: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
         Some(Cmd::Plot {
             telemetry,
             out,

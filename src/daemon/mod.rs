@@ -3,6 +3,7 @@
 //! end-of-run summary.
 
 pub mod adapters;
+pub mod experiment;
 pub mod robot;
 pub mod signals;
 pub mod summary;

@@ -1,0 +1,114 @@
+//! The paper's experiment (config/paper-experiment.toml) in closed loop through the whole daemon:
+//! fused control stays centred and never collides, no single controller does better, the flow
+//! controller alone cannot carry on in the plain half while fused control does, and at an open door the
+//! sonar's variance rises and the fused state follows vision.
+
+use std::path::{Path, PathBuf};
+
+use agvd::config::{self, ControlMode};
+use agvd::daemon::experiment::{RunResult, run_one};
+use agvd::telemetry::plot::TelemetryTable;
+
+fn work() -> PathBuf {
+    std::env::temp_dir().join(format!("agvd-paper-experiment-{}", std::process::id()))
+}
+
+fn scenario() -> config::Config {
+    config::load(Some(Path::new("config/paper-experiment.toml")), &[])
+        .expect("the scenario is valid")
+}
+
+#[test]
+fn the_paper_experiment() {
+    let base = scenario();
+    let dir = work();
+    std::fs::create_dir_all(&dir).unwrap();
+    let modes = [
+        ControlMode::Fused,
+        ControlMode::Posture,
+        ControlMode::SonarPosture,
+        ControlMode::Flow,
+    ];
+    let results: Vec<RunResult> = std::thread::scope(|s| {
+        let handles: Vec<_> = modes
+            .iter()
+            .map(|&m| {
+                let (base, dir) = (&base, &dir);
+                s.spawn(move || run_one(base, m, 1, dir).unwrap())
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    let get = |m: ControlMode| results.iter().find(|r| r.mode == m).unwrap();
+    let fused = get(ControlMode::Fused);
+    for r in &results {
+        eprintln!("{r:?}");
+    }
+
+    // Fused control: no collision, the whole corridor, RMS |x̃| ≤ 5 cm after the first 10 m.
+    assert!(!fused.collided);
+    assert!(fused.covered_m > 27.0, "{fused:?}");
+    assert!(fused.rms_m <= 0.05, "{fused:?}");
+    // No single controller does better (within 10 %: the posture controller alone on perfect-enough
+    // sensing is as good as the fusion; the fusion's gain is that it never has to stop).
+    for m in [
+        ControlMode::Posture,
+        ControlMode::SonarPosture,
+        ControlMode::Flow,
+    ] {
+        let r = get(m);
+        assert!(
+            fused.rms_m <= 1.1 * r.rms_m + 1e-4,
+            "fused {} vs {m:?} {}",
+            fused.rms_m,
+            r.rms_m
+        );
+    }
+    // The flow controller alone degrades in the plain half: it loses its flow and stops there,
+    // short of the end, while fused control crosses the plain half centred.
+    let flow = get(ControlMode::Flow);
+    assert!(flow.covered_m < 15.0, "{flow:?}");
+    assert!(flow.stopped_s > 30.0, "{flow:?}");
+    assert!(
+        fused.rms_second_half_m.is_some_and(|x| x < 0.05),
+        "{fused:?}"
+    );
+    assert!(fused.stopped_s < 1.0, "{fused:?}");
+
+    // The second door (left wall, y = 11 m): the sonar's running variance rises as the robot passes
+    // it, and the fused state stays with vision rather than sonar.
+    let t = TelemetryTable::read(&dir.join("fused-seed1.csv")).unwrap();
+    let col = |n: &str| t.column(n).unwrap().unwrap();
+    let (y, fu, so, vi, sv) = (
+        col("true_along_m"),
+        col("fused_lateral_m"),
+        col("sonar_lateral_m"),
+        col("vision_lateral_m"),
+        col("sonar_lateral_var_m2"),
+    );
+    let idx = |lo: f64, hi: f64| -> Vec<usize> {
+        (0..y.len())
+            .filter(|&i| y[i].is_some_and(|y| y >= lo && y < hi))
+            .collect()
+    };
+    let before = idx(9.5, 10.3);
+    let at_door = idx(10.3, 11.8);
+    let var_before = before.iter().filter_map(|&i| sv[i]).fold(0.0, f64::max);
+    let var_door = at_door.iter().filter_map(|&i| sv[i]).fold(0.0, f64::max);
+    assert!(
+        var_door > 3.0 * var_before,
+        "sonar variance {var_before} before the door, {var_door} at it"
+    );
+    let mean_gap = |a: &[Option<f64>], b: &[Option<f64>]| {
+        let v: Vec<f64> = at_door
+            .iter()
+            .filter_map(|&i| Some((a[i]? - b[i]?).abs()))
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    let (to_vision, to_sonar) = (mean_gap(&fu, &vi), mean_gap(&fu, &so));
+    assert!(
+        to_vision < to_sonar,
+        "fused is {to_vision} m from vision and {to_sonar} m from sonar at the door"
+    );
+}
