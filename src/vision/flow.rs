@@ -78,7 +78,7 @@ impl Default for FlowParams {
             corner_quality: 0.01,
             min_feature_distance_px: 6.0,
             min_patch_contrast: 5.0,
-            lk_window_px: 21,
+            lk_window_px: 15,
             lk_levels: 3,
             lk_iterations: 20,
             max_fb_error_px: 0.5,

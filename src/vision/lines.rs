@@ -83,6 +83,10 @@ pub struct LineParams {
     pub prior_weight: f64,
     /// Run the Hough acquisition at least every this many frames even while tracking, in [1, 1000].
     pub reacquire_every: u32,
+    /// Track the lines from frame to frame (false: the Hough acquisition on every frame).
+    pub track: bool,
+    /// Run edges and Hough only on the rows below the horizon (false: on the whole frame, the baseline).
+    pub roi_below_horizon: bool,
 }
 
 impl Default for LineParams {
@@ -90,7 +94,7 @@ impl Default for LineParams {
         LineParams {
             canny_low: 60.0,
             canny_high: 150.0,
-            hough_theta_deg: 0.5,
+            hough_theta_deg: 1.0,
             hough_votes: 30,
             hough_min_length_frac: 0.05,
             hough_max_gap_frac: 0.01,
@@ -112,6 +116,8 @@ impl Default for LineParams {
             max_rms_px: 0.8,
             prior_weight: 0.5,
             reacquire_every: 25,
+            track: true,
+            roi_below_horizon: true,
         }
     }
 }
@@ -390,6 +396,7 @@ impl LineDetector {
             return Err(LineStatus::NoHorizon);
         }
         if let Some(p) = self.prior
+            && self.params.track
             && p.since_acquire + 1 < self.params.reacquire_every
         {
             let search = self.params.track_search_px * self.scale;
@@ -413,7 +420,11 @@ impl LineDetector {
         let f = self.camera.focal_px();
         let hz = self.horizon_v();
         let margin = f * self.params.roi_margin_deg.to_radians().tan();
-        let top = (hz - margin).floor().clamp(0.0, h as f64 - 8.0) as i32;
+        let top = if self.params.roi_below_horizon {
+            (hz - margin).floor().clamp(0.0, h as f64 - 8.0) as i32
+        } else {
+            0
+        };
         if let Err(e) = self.hough(img, top) {
             tracing::warn!("line stage: {e}");
             return Err(LineStatus::Failed);
