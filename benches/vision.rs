@@ -1,0 +1,127 @@
+//! Per-frame vision cost on the recorded fixtures (fixtures/frames, textured stretch), at 320×240 and
+//! 640×480, OpenCV on one thread. In each resolution's group:
+//! - `lines`: the perspective-line stage as run (tracking, Hough acquisition below the horizon when needed);
+//! - `lines_acquire`: the Hough acquisition below the horizon on every frame (no tracking);
+//! - `flow`: the lateral-flow stage as run (features tracked, re-detected only when lost);
+//! - `vision`: the whole per-frame vision (lines + flow);
+//! - `baseline_lines`: edges and Hough over the whole frame on every frame;
+//! - `baseline_flow`: features detected anew in every frame in each window;
+//! - `baseline_vision`: the two baselines together.
+//!
+//! The frames are played forwards then backwards (a continuous drive), stamped 200 ms apart.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use agvd::clock::Time;
+use agvd::vision::fixtures::read_truth;
+use agvd::vision::{
+    CameraModel, CameraParams, FlowParams, FlowTracker, Frame, GrayImage, LineDetector, LineParams,
+};
+use criterion::{Criterion, criterion_group, criterion_main};
+
+fn load(res: &str) -> Vec<Arc<GrayImage>> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/frames")
+        .join(res)
+        .join("textured");
+    let rows = read_truth(&dir).expect("fixtures/frames: run the fixture recorder");
+    let mut imgs: Vec<Arc<GrayImage>> = rows
+        .iter()
+        .map(|r| Arc::new(GrayImage::load(&dir.join(&r.file)).expect("fixture image")))
+        .collect();
+    // Forwards then backwards: 0, 1, …, n−1, n−2, …, 1.
+    let back: Vec<_> = imgs
+        .iter()
+        .rev()
+        .skip(1)
+        .take(imgs.len() - 2)
+        .cloned()
+        .collect();
+    imgs.extend(back);
+    imgs
+}
+
+/// Frames cycling through `imgs` with increasing stamps.
+struct Feed {
+    imgs: Vec<Arc<GrayImage>>,
+    k: u64,
+}
+
+impl Feed {
+    fn next(&mut self) -> Frame {
+        let i = (self.k % self.imgs.len() as u64) as usize;
+        let f = Frame {
+            seq: self.k,
+            stamp: Time::from_millis(200 * self.k),
+            image: self.imgs[i].clone(),
+        };
+        self.k += 1;
+        f
+    }
+}
+
+fn bench_resolution(c: &mut Criterion, cam: CameraParams) {
+    let res = format!("{}x{}", cam.image_width_px, cam.image_height_px);
+    let model = CameraModel::new(&cam).expect("camera");
+    let imgs = load(&res);
+    let mut g = c.benchmark_group(format!("vision_{res}"));
+    let lines_base = LineParams {
+        track: false,
+        roi_below_horizon: false,
+        ..LineParams::default()
+    };
+    let lines_acq = LineParams {
+        track: false,
+        ..LineParams::default()
+    };
+    let flow_base = FlowParams {
+        redetect_every_frame: true,
+        ..FlowParams::default()
+    };
+    let feed = || Feed {
+        imgs: imgs.clone(),
+        k: 0,
+    };
+    for (name, lp) in [
+        ("lines", LineParams::default()),
+        ("lines_acquire", lines_acq),
+        ("baseline_lines", lines_base.clone()),
+    ] {
+        let mut det = LineDetector::new(&lp, &model).expect("lines");
+        let mut f = feed();
+        g.bench_function(name, |b| b.iter(|| det.process(&f.next())));
+    }
+    for (name, fp) in [
+        ("flow", FlowParams::default()),
+        ("baseline_flow", flow_base.clone()),
+    ] {
+        let mut tr = FlowTracker::new(&fp, &model).expect("flow");
+        let mut f = feed();
+        g.bench_function(name, |b| b.iter(|| tr.process(&f.next())));
+    }
+    for (name, lp, fp) in [
+        ("vision", LineParams::default(), FlowParams::default()),
+        ("baseline_vision", lines_base, flow_base),
+    ] {
+        let mut det = LineDetector::new(&lp, &model).expect("lines");
+        let mut tr = FlowTracker::new(&fp, &model).expect("flow");
+        let mut f = feed();
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let fr = f.next();
+                (det.process(&fr), tr.process(&fr))
+            })
+        });
+    }
+    g.finish();
+}
+
+fn vision(c: &mut Criterion) {
+    opencv::core::set_num_threads(1).expect("OpenCV threads");
+    bench_resolution(c, CameraParams::default().scaled(0.5));
+    bench_resolution(c, CameraParams::default());
+}
+
+criterion_group!(benches, vision);
+criterion_main!(benches);
