@@ -20,10 +20,13 @@ fn york_photo_with_its_intrinsics() {
     let dir = temp_dir("inspect-york");
     let img = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/york-urban/P1040811.jpg");
     let out = dir.join("annotated.png");
+    // A hand-held photograph: pitch unknown, so a wide horizon tolerance (see tests/vision_lines.rs).
+    let mut params = VisionParams::default();
+    params.lines.vp_row_tolerance_deg = 6.0;
     let r = inspect(
         &img,
         None,
-        &VisionParams::default(),
+        &params,
         Some(674.92),
         Some([307.55, 251.45]),
         Some(&out),

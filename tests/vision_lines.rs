@@ -239,7 +239,8 @@ fn invalid_where_the_lines_are_not_visible() {
 }
 
 /// The York Urban photographs with their intrinsics (focal length and principal point; the pitch is the
-/// default −5°, as `agvd inspect --focal --center` would use): the vanishing point within 10 px.
+/// default −5°, as `agvd inspect --focal --center` would use, with a wider horizon tolerance): the
+/// vanishing point within 10 px.
 #[test]
 fn york_urban_vanishing_points() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/york-urban");
@@ -259,7 +260,13 @@ fn york_urban_vanishing_points() {
         ..CameraParams::default()
     };
     let model = CameraModel::new(&cam).unwrap();
-    let mut det = LineDetector::new(&LineParams::default(), &model).unwrap();
+    // Hand-held photographs: the pitch is unknown (the truth's vanishing points lie 0°–4.7° below the
+    // −5° pitch's horizon), so the vanishing point's row is allowed 6° from it instead of the robot's 2.5°.
+    let params = LineParams {
+        vp_row_tolerance_deg: 6.0,
+        ..LineParams::default()
+    };
+    let mut det = LineDetector::new(&params, &model).unwrap();
     let images = gt["image"].as_array().unwrap();
     assert_eq!(images.len(), 3);
     for im in images {
@@ -275,4 +282,51 @@ fn york_urban_vanishing_points() {
         println!("{file}: vanishing point ({x:.1}, {y:.1}), truth ({gx}, {gy}), error {err:.1} px");
         assert!(err < 10.0, "{file}: error {err:.1} px");
     }
+}
+
+/// A glossy floor: below each floor–wall boundary the floor mirrors the wall above it (reflections of the
+/// wall texture, door frames and ceiling lines, and a weaker boundary). The lines stay accurate or invalid.
+#[test]
+fn floor_reflections_are_not_taken_for_lines() {
+    let scene = CorridorScene::paper_experiment(40.0);
+    let cam = CameraParams::default();
+    let r = Renderer::new(&scene, &cam).unwrap();
+    let model = CameraModel::new(&cam).unwrap();
+    let pp = model.principal_point();
+    let mut det = LineDetector::new(&LineParams::default(), &model).unwrap();
+    let mut t = Tally::default();
+    for k in 0..20u64 {
+        let pose = RobotPose {
+            x: 0.75 + 0.025 * k as f64,
+            y: 2.0 + 0.7 * k as f64,
+            theta: (-8.0 + 0.8 * k as f64).to_radians(),
+        };
+        let mut img = r.render(&pose, k).unwrap();
+        let l = model.floor_line(&pose, 0.0).unwrap();
+        let rl = model.floor_line(&pose, scene.width_m).unwrap();
+        let vp = l.intersect(&rl).unwrap();
+        let (w, h) = (img.width(), img.height());
+        let src = img.clone();
+        for u in 0..w {
+            let rx = u as f64 - pp.x;
+            let line = if rx < vp.x { l } else { rl };
+            let vb = line.y_at(rx) + pp.y;
+            for v in (vb.ceil().max(0.0) as usize)..h {
+                let vm = 2.0 * vb - v as f64;
+                if vm < 0.0 {
+                    break;
+                }
+                let (a, b) = (
+                    f64::from(src.get(u, v).unwrap()),
+                    f64::from(src.get(u, vm.round() as usize).unwrap()),
+                );
+                img.data_mut()[v * w + u] = (0.75 * a + 0.35 * b).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+        det.reset();
+        t.add(&pose, scene.width_m, &det.process(&frame(img, k)));
+    }
+    println!("reflections: {t:?}");
+    assert_eq!(t.wrong, 0, "{t:?}");
+    assert!(t.accurate_fraction() >= 0.9, "{t:?}");
 }

@@ -101,7 +101,7 @@ impl Default for LineParams {
             roi_margin_deg: 2.0,
             min_abs_slope: 0.04,
             max_abs_slope: 8.0,
-            vp_row_tolerance_deg: 5.0,
+            vp_row_tolerance_deg: 2.5,
             max_heading_deg: 30.0,
             max_offset_m: 3.0,
             merge_distance_px: 4.0,
@@ -467,8 +467,9 @@ impl LineDetector {
                 let Ok(m) = self.derive(l, r, false) else {
                     continue;
                 };
+                // Edge support, discounted by the vanishing point's distance from the horizon row.
                 let (a, b) = (f64::from(l.inliers), f64::from(r.inliers));
-                let mut score = a.min(b) + 0.25 * (a + b);
+                let mut score = (a.min(b) + 0.25 * (a + b)) * m.quality.sqrt();
                 if let Some(pu) = prior_u {
                     score -= self.params.prior_weight * (m.vanishing_point.x + cx - pu).abs();
                 }

@@ -32,3 +32,34 @@ impl VisionParams {
         self.faults.check(&format!("{prefix}.faults"), c);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_round_trip_defaults_and_checks() {
+        let p = VisionParams::default();
+        let text = toml::to_string(&p).unwrap();
+        assert_eq!(toml::from_str::<VisionParams>(&text).unwrap(), p);
+        // A partial section keeps the paper's values elsewhere.
+        let partial: VisionParams =
+            toml::from_str("[camera]\ngamma_deg = -3.0\n[flow]\nmax_features = 60\n").unwrap();
+        assert_eq!(partial.camera.gamma_deg, -3.0);
+        assert_eq!(partial.camera.mount_height_m, 0.31);
+        assert_eq!(partial.flow.max_features, 60);
+        assert!(toml::from_str::<VisionParams>("[lines]\ncanny_lo = 3.0\n").is_err());
+        let mut c = Checker::default();
+        p.check("vision", &mut c);
+        assert!(c.violations.is_empty(), "{:?}", c.violations);
+        let mut bad = p.clone();
+        bad.camera.mount_height_m = 0.0;
+        bad.faults.reopen_max_s = 0.1;
+        bad.check("vision", &mut c);
+        let keys: Vec<&str> = c.violations.iter().map(|v| v.key.as_str()).collect();
+        assert_eq!(
+            keys,
+            ["vision.camera.mount_height_m", "vision.faults.reopen_max_s"]
+        );
+    }
+}
