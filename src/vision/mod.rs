@@ -7,6 +7,7 @@
 //! - [`source`]: the [`FrameSource`] trait (V4L2 camera, video file, image directory, renderer) and fault checks.
 //! - [`flow`]: lateral optical flow in two symmetric windows and the flow-based rotation estimate ω_f.
 //! - [`lines`]: the floor–wall perspective lines, vanishing point and the posture estimate (θ₂, x̃₂).
+//! - [`pipeline`]: [`VisionPipeline`], both stages per frame; [`params`]: [`VisionParams`], every parameter.
 //! - [`inspect`]: one-shot analysis of image files for `agvd inspect`.
 //! - [`fixtures`]: recording rendered frame sequences with per-frame ground truth.
 
@@ -18,6 +19,7 @@ pub mod image;
 pub mod inspect;
 pub mod lines;
 pub mod params;
+pub mod pipeline;
 pub mod render;
 pub mod scene;
 pub mod source;
@@ -30,6 +32,7 @@ pub use image::{Frame, GrayImage};
 pub use inspect::{InspectReport, inspect};
 pub use lines::{LineDetector, LineEstimate, LineMeasurement, LineParams, LineStatus};
 pub use params::VisionParams;
+pub use pipeline::{VisionEstimate, VisionPipeline};
 pub use render::Renderer;
 pub use scene::CorridorScene;
 pub use source::{

@@ -1,0 +1,94 @@
+//! [`VisionPipeline`]: the whole per-frame vision (perspective lines and lateral flow) behind one call, as
+//! the runtime's vision stage and the benchmarks run it.
+
+use crate::vision::camera::CameraModel;
+use crate::vision::flow::{FlowEstimate, FlowTracker};
+use crate::vision::lines::{LineDetector, LineEstimate};
+use crate::vision::{Frame, VisionError, VisionParams};
+
+/// Both measurements of one frame, with the frame's stamp and sequence number inside each.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VisionEstimate {
+    /// The posture measurement (θ₂, x̃₂) from the floor–wall lines.
+    pub lines: LineEstimate,
+    /// The lateral flow (ṙ_x1, ṙ_x2, ω_f).
+    pub flow: FlowEstimate,
+}
+
+/// The line detector and the flow tracker for one camera.
+#[derive(Debug)]
+pub struct VisionPipeline {
+    lines: LineDetector,
+    flow: FlowTracker,
+}
+
+impl VisionPipeline {
+    /// Builds both stages from the parameters (fails on any parameter out of range).
+    pub fn new(params: &VisionParams) -> Result<VisionPipeline, VisionError> {
+        let camera = CameraModel::new(&params.camera)?;
+        Ok(VisionPipeline {
+            lines: LineDetector::new(&params.lines, &camera)?,
+            flow: FlowTracker::new(&params.flow, &camera)?,
+        })
+    }
+
+    /// Measures one frame (the flow is between the previous frame given and this one).
+    pub fn process(&mut self, frame: &Frame) -> VisionEstimate {
+        VisionEstimate {
+            lines: self.lines.process(frame),
+            flow: self.flow.process(frame),
+        }
+    }
+
+    /// Forgets the previous frame in both stages (after a camera fault or reopening).
+    pub fn reset(&mut self) {
+        self.lines.reset();
+        self.flow.reset();
+    }
+
+    /// The line stage.
+    pub fn lines(&self) -> &LineDetector {
+        &self.lines
+    }
+
+    /// The flow stage.
+    pub fn flow(&self) -> &FlowTracker {
+        &self.flow
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use super::*;
+    use crate::clock::Time;
+    use crate::vision::{CorridorScene, Renderer, RobotPose};
+
+    #[test]
+    fn both_stages_on_rendered_frames() {
+        let params = VisionParams::default();
+        let r = Renderer::new(&CorridorScene::default(), &params.camera).unwrap();
+        let mut p = VisionPipeline::new(&params).unwrap();
+        for k in 0..3u64 {
+            let pose = RobotPose {
+                x: 0.9,
+                y: 4.0 + 0.04 * k as f64,
+                theta: 0.03,
+            };
+            let e = p.process(&Frame {
+                seq: k,
+                stamp: Time::from_millis(200 * k),
+                image: Arc::new(r.render(&pose, k).unwrap()),
+            });
+            assert_eq!((e.lines.seq, e.flow.seq), (k, k));
+            let m = e.lines.measurement.unwrap();
+            assert!((m.heading_rad - 0.03).abs() < 0.5f64.to_radians());
+            assert!((m.lateral_offset_m + 0.1).abs() < 0.02);
+            assert_eq!(e.flow.valid(), k > 0);
+        }
+        let mut bad = VisionParams::default();
+        bad.flow.min_tracks = 0;
+        assert!(VisionPipeline::new(&bad).is_err());
+    }
+}
