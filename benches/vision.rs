@@ -1,10 +1,10 @@
 //! Per-frame vision cost on the recorded fixtures (fixtures/frames, textured stretch), at 320×240 and
 //! 640×480, OpenCV on one thread. In each resolution's group:
 //! - `lines`: the perspective-line stage as run (tracking, Hough acquisition below the horizon when needed);
-//! - `lines_acquire`: the Hough acquisition below the horizon on every frame (no tracking);
+//! - `lines_acquire`: the Hough acquisition (below the horizon, at most 320 px wide) on every frame;
 //! - `flow`: the lateral-flow stage as run (features tracked, re-detected only when lost);
 //! - `vision`: the whole per-frame vision (lines + flow);
-//! - `baseline_lines`: edges and Hough over the whole frame on every frame;
+//! - `baseline_lines`: edges and Hough over the whole frame, at full resolution, on every frame;
 //! - `baseline_flow`: features detected anew in every frame in each window;
 //! - `baseline_vision`: the two baselines together.
 //!
@@ -69,6 +69,7 @@ fn bench_resolution(c: &mut Criterion, cam: CameraParams) {
     let lines_base = LineParams {
         track: false,
         roi_below_horizon: false,
+        hough_max_width_px: 8192,
         ..LineParams::default()
     };
     let lines_acq = LineParams {

@@ -42,6 +42,9 @@ pub struct LineParams {
     pub hough_theta_deg: f64,
     /// Hough accumulator votes for a segment, in [5, 1000].
     pub hough_votes: u32,
+    /// Edges and Hough run on the image halved until it is at most this wide, pixels, in [32, 8192] (the
+    /// lines are then refined at full resolution).
+    pub hough_max_width_px: u32,
     /// Shortest Hough segment, as a fraction of the image width, in (0, 1).
     pub hough_min_length_frac: f64,
     /// Largest gap bridged inside a Hough segment, as a fraction of the image width, in [0, 0.2].
@@ -96,6 +99,7 @@ impl Default for LineParams {
             canny_high: 150.0,
             hough_theta_deg: 1.0,
             hough_votes: 30,
+            hough_max_width_px: 320,
             hough_min_length_frac: 0.05,
             hough_max_gap_frac: 0.01,
             roi_margin_deg: 2.0,
@@ -140,6 +144,12 @@ impl LineParams {
             "must be within (0, 5]",
         );
         c.within_u64(&k("hough_votes"), u64::from(self.hough_votes), 5, 1000);
+        c.within_u64(
+            &k("hough_max_width_px"),
+            u64::from(self.hough_max_width_px),
+            32,
+            8192,
+        );
         c.check(
             self.hough_min_length_frac > 0.0 && self.hough_min_length_frac < 1.0,
             &k("hough_min_length_frac"),
@@ -303,6 +313,8 @@ pub struct LineDetector {
     /// Pixel-size parameters scaled from 640 px width to this image.
     scale: f64,
     edges: Mat,
+    small: Mat,
+    small2: Mat,
     segments: Vector<Vec4i>,
     left: Vec<Cluster>,
     right: Vec<Cluster>,
@@ -338,6 +350,8 @@ impl LineDetector {
             camera: camera.clone(),
             scale: w as f64 / 640.0,
             edges: Mat::default(),
+            small: Mat::default(),
+            small2: Mat::default(),
             segments: Vector::new(),
             left: Vec::with_capacity(64),
             right: Vec::with_capacity(64),
@@ -500,19 +514,33 @@ impl LineDetector {
         }
     }
 
+    /// Canny and HoughLinesP on the rows from `top` down, halving the image while it is wider than
+    /// `hough_max_width_px`; the segments are returned in full-image pixels.
     fn hough(&mut self, img: &GrayImage, top: i32) -> Result<(), VisionError> {
         let (w, h) = self.camera.image_size();
         let mat = img.as_mat()?;
         let roi = Mat::roi(&mat, Rect::new(0, top, w as i32, h as i32 - top))
             .map_err(VisionError::cv("line stage: region below the horizon"))?;
-        imgproc::canny(
-            &roi,
-            &mut self.edges,
-            self.params.canny_low,
-            self.params.canny_high,
-            3,
-            false,
-        )
+        let mut factor = 1i32;
+        let mut width = w;
+        let max_w = self.params.hough_max_width_px as usize;
+        if width > max_w {
+            pyr_down(&roi, &mut self.small)?;
+            factor = 2;
+            width = width.div_ceil(2);
+        }
+        while width > max_w && width >= 32 {
+            pyr_down(&self.small, &mut self.small2)?;
+            std::mem::swap(&mut self.small, &mut self.small2);
+            factor *= 2;
+            width = width.div_ceil(2);
+        }
+        let (lo, hi) = (self.params.canny_low, self.params.canny_high);
+        if factor == 1 {
+            imgproc::canny(&roi, &mut self.edges, lo, hi, 3, false)
+        } else {
+            imgproc::canny(&self.small, &mut self.edges, lo, hi, 3, false)
+        }
         .map_err(VisionError::cv("line stage: Canny"))?;
         imgproc::hough_lines_p(
             &self.edges,
@@ -520,15 +548,17 @@ impl LineDetector {
             1.0,
             self.params.hough_theta_deg.to_radians(),
             self.params.hough_votes as i32,
-            self.params.hough_min_length_frac * w as f64,
-            self.params.hough_max_gap_frac * w as f64,
+            self.params.hough_min_length_frac * width as f64,
+            self.params.hough_max_gap_frac * width as f64,
         )
         .map_err(VisionError::cv("line stage: HoughLinesP"))?;
-        // Back to full-image rows.
+        // Back to full-image pixels.
         for i in 0..self.segments.len() {
             if let Ok(mut s) = self.segments.get(i) {
-                s[1] += top;
-                s[3] += top;
+                s[0] *= factor;
+                s[2] *= factor;
+                s[1] = s[1] * factor + top;
+                s[3] = s[3] * factor + top;
                 let _ = self.segments.set(i, s);
             }
         }
@@ -822,6 +852,17 @@ impl LineDetector {
             tracked,
         })
     }
+}
+
+/// Halves an image with OpenCV's Gaussian pyramid step.
+fn pyr_down(src: &impl opencv::core::ToInputArray, dst: &mut Mat) -> Result<(), VisionError> {
+    imgproc::pyr_down(
+        src,
+        dst,
+        opencv::core::Size::default(),
+        opencv::core::BORDER_DEFAULT,
+    )
+    .map_err(VisionError::cv("line stage: pyrDown"))
 }
 
 /// Least-squares line y = a x + b through `pts` with iterative rejection of residuals beyond
