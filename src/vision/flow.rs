@@ -52,8 +52,13 @@ pub struct FlowParams {
     pub lk_window_px: u32,
     /// Lucas–Kanade pyramid levels above the base image, in [0, 6].
     pub lk_levels: u32,
+    /// Pyramid levels of the backward (forward–backward check) pass, which starts from the forward median
+    /// displacement, in [0, lk_levels].
+    pub lk_back_levels: u32,
     /// Lucas–Kanade iterations per level, in [1, 100].
     pub lk_iterations: u32,
+    /// Lucas–Kanade convergence threshold: iterations stop when the update is below this, pixels, in (0, 1].
+    pub lk_epsilon_px: f64,
     /// Largest forward–backward tracking error of a good track, pixels, in (0, 10].
     pub max_fb_error_px: f64,
     /// Fewest good tracks for a valid window, in [2, 1000].
@@ -78,9 +83,11 @@ impl Default for FlowParams {
             corner_quality: 0.01,
             min_feature_distance_px: 6.0,
             min_patch_contrast: 5.0,
-            lk_window_px: 15,
+            lk_window_px: 19,
             lk_levels: 3,
+            lk_back_levels: 1,
             lk_iterations: 20,
+            lk_epsilon_px: 0.01,
             max_fb_error_px: 0.5,
             min_tracks: 8,
             max_interval_s: 1.0,
@@ -152,7 +159,19 @@ impl FlowParams {
             "must be odd and within [5, 51]",
         );
         c.within_u64(&k("lk_levels"), u64::from(self.lk_levels), 0, 6);
+        c.check(
+            self.lk_back_levels <= self.lk_levels,
+            &k("lk_back_levels"),
+            self.lk_back_levels,
+            "must be <= lk_levels",
+        );
         c.within_u64(&k("lk_iterations"), u64::from(self.lk_iterations), 1, 100);
+        c.check(
+            self.lk_epsilon_px > 0.0 && self.lk_epsilon_px <= 1.0,
+            &k("lk_epsilon_px"),
+            self.lk_epsilon_px,
+            "must be within (0, 1]",
+        );
         c.check(
             self.max_fb_error_px > 0.0 && self.max_fb_error_px <= 10.0,
             &k("max_fb_error_px"),
@@ -357,7 +376,7 @@ impl FlowTracker {
             criteria: TermCriteria::new(
                 opencv::core::TermCriteria_COUNT + opencv::core::TermCriteria_EPS,
                 params.lk_iterations as i32,
-                0.01,
+                params.lk_epsilon_px,
             )
             .map_err(VisionError::cv("flow: LK termination criteria"))?,
             scale: s,
@@ -526,9 +545,23 @@ impl FlowTracker {
                     1e-4,
                 )
                 .map_err(VisionError::cv("flow: LK forward"))?;
+                // The backward check starts from the forward tracks' median displacement, so a shallow
+                // pyramid suffices for it.
+                w.flows.clear();
+                for i in 0..w.pts.len() {
+                    if let (Ok(1), Ok(a), Ok(b)) = (w.status.get(i), w.pts.get(i), w.next.get(i)) {
+                        w.flows.push(f64::from(b.x - a.x));
+                    }
+                }
+                let back_shift = if w.flows.is_empty() {
+                    shift
+                } else {
+                    median(&mut w.flows) as f32
+                };
+                w.flows.clear();
                 w.back.clear();
                 for q in w.next.iter() {
-                    w.back.push(Point2f::new(q.x - shift, q.y));
+                    w.back.push(Point2f::new(q.x - back_shift, q.y));
                 }
                 video::calc_optical_flow_pyr_lk(
                     &w.cur_pyr,
@@ -538,7 +571,7 @@ impl FlowTracker {
                     &mut w.back_status,
                     &mut w.err,
                     self.win,
-                    p.lk_levels as i32,
+                    p.lk_back_levels.min(p.lk_levels) as i32,
                     self.criteria,
                     video::OPTFLOW_USE_INITIAL_FLOW,
                     1e-4,
