@@ -6,7 +6,8 @@
 //! - `vision`: the whole per-frame vision (lines + flow);
 //! - `baseline_lines`: edges and Hough over the whole frame, at full resolution, on every frame;
 //! - `baseline_flow`: features detected anew in every frame in each window;
-//! - `baseline_vision`: the two baselines together.
+//! - `baseline_vision`: the two baselines together;
+//! - `render`: the corridor renderer (the simulator's camera) drawing one frame.
 //!
 //! The frames are played forwards then backwards (a continuous drive), stamped 200 ms apart.
 
@@ -16,7 +17,8 @@ use std::sync::Arc;
 use agvd::clock::Time;
 use agvd::vision::fixtures::read_truth;
 use agvd::vision::{
-    CameraModel, CameraParams, FlowParams, FlowTracker, Frame, GrayImage, LineDetector, LineParams,
+    CameraModel, CameraParams, CorridorScene, FlowParams, FlowTracker, Frame, GrayImage,
+    LineDetector, LineParams, Renderer, RobotPose,
 };
 use criterion::{Criterion, criterion_group, criterion_main};
 
@@ -115,6 +117,20 @@ fn bench_resolution(c: &mut Criterion, cam: CameraParams) {
             })
         });
     }
+    // The synthetic camera itself (the simulator renders 5 frames per simulated second).
+    let renderer = Renderer::new(&CorridorScene::paper_experiment(40.0), &cam).expect("renderer");
+    let mut k = 0u64;
+    g.bench_function("render", |b| {
+        b.iter(|| {
+            k += 1;
+            let pose = RobotPose {
+                x: 1.0,
+                y: 2.0 + 0.04 * (k % 400) as f64,
+                theta: 0.02,
+            };
+            renderer.render(&pose, k)
+        })
+    });
     g.finish();
 }
 

@@ -8,7 +8,7 @@
 //! - [`flow`]: lateral optical flow in two symmetric windows and the flow-based rotation estimate ω_f.
 //! - [`lines`]: the floor–wall perspective lines, vanishing point and the posture estimate (θ₂, x̃₂).
 //! - [`pipeline`]: [`VisionPipeline`], both stages per frame; [`params`]: [`VisionParams`], every parameter.
-//! - [`inspect`]: one-shot analysis of image files for `agvd inspect`.
+//! - [`mod@inspect`]: one-shot analysis of image files for `agvd inspect`.
 //! - [`fixtures`]: recording rendered frame sequences with per-frame ground truth.
 
 pub mod camera;
