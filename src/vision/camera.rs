@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::vision::VisionError;
 
-/// Camera parameters (config section `[camera]`); defaults are the paper's camera (section VI).
+/// Camera parameters (config section `[vision.camera]`); defaults are the paper's camera (section VI).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CameraParams {
