@@ -36,6 +36,6 @@ pub use pipeline::{VisionEstimate, VisionPipeline};
 pub use render::Renderer;
 pub use scene::CorridorScene;
 pub use source::{
-    FaultMonitor, FaultParams, FrameSource, ImageDir, RenderSource, ReopenBackoff, V4l2Camera,
-    VideoFile,
+    FaultMonitor, FaultParams, FrameSource, Grab, ImageDir, RenderSource, ReopenBackoff,
+    SupervisedSource, V4l2Camera, VideoFile,
 };

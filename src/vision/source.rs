@@ -6,8 +6,10 @@
 //! Faults are reported as errors the runtime can act on, never as panics: a camera that cannot be opened
 //! ([`VisionError::CameraMissing`]), one that stops delivering ([`VisionError::CameraDisappeared`]), frozen
 //! ([`VisionError::Frozen`], identical frames) or black ([`VisionError::Black`]) frames, the end of a
-//! recording ([`VisionError::EndOfStream`]). [`FaultMonitor`] does the frozen/black checks and
-//! [`ReopenBackoff`] schedules reopening attempts with exponential backoff.
+//! recording ([`VisionError::EndOfStream`]). [`FaultMonitor`] does the frozen/black checks,
+//! [`ReopenBackoff`] schedules reopening attempts with exponential backoff, and [`SupervisedSource`]
+//! puts the three around any source: the runtime's camera thread calls its `grab` and gets a frame, a
+//! fault (vision invalid for that frame) or "waiting for the next reopening attempt".
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -219,18 +221,16 @@ pub struct V4l2Camera {
     cap: Option<videoio::VideoCapture>,
     buf: Mat,
     seq: u64,
-    faults: FaultMonitor,
 }
 
 impl V4l2Camera {
     /// Opens `device` at `width`×`height` and `fps`; a missing or unreadable device is
-    /// [`VisionError::CameraMissing`].
+    /// [`VisionError::CameraMissing`]. (Frozen and black frames are caught by [`SupervisedSource`].)
     pub fn open(
         device: &Path,
         width: usize,
         height: usize,
         fps: f64,
-        faults: &FaultParams,
     ) -> Result<V4l2Camera, VisionError> {
         let mut cam = V4l2Camera {
             device: device.to_path_buf(),
@@ -239,7 +239,6 @@ impl V4l2Camera {
             cap: None,
             buf: Mat::default(),
             seq: 0,
-            faults: FaultMonitor::new(faults),
         };
         cam.reopen()?;
         Ok(cam)
@@ -269,7 +268,6 @@ impl FrameSource for V4l2Camera {
             }
             Err(e) => return Err(e),
         };
-        self.faults.check(&img)?;
         let frame = Frame {
             seq: self.seq,
             stamp: now,
@@ -283,7 +281,6 @@ impl FrameSource for V4l2Camera {
         if let Some(mut c) = self.cap.take() {
             let _ = c.release();
         }
-        self.faults.reset();
         if !self.device.exists() {
             return Err(self.missing());
         }
@@ -519,6 +516,102 @@ impl FrameSource for RenderSource {
     fn describe(&self) -> String {
         let (w, h) = self.renderer.camera().image_size();
         format!("rendered corridor camera ({w}x{h})")
+    }
+}
+
+/// What [`SupervisedSource::grab`] produced.
+#[derive(Debug)]
+pub enum Grab {
+    /// A good frame.
+    Frame(Frame),
+    /// A fault: no frame now (vision is invalid); the source is reopened with backoff unless the fault is
+    /// the end of a recording.
+    Fault(VisionError),
+    /// The source failed earlier and the next reopening attempt is not due yet.
+    Waiting,
+}
+
+/// A frame source with fault detection (frozen, black, disappeared, wrong size) and reopening with
+/// exponential backoff. Never panics; the end of a recording is final.
+pub struct SupervisedSource {
+    source: Box<dyn FrameSource>,
+    monitor: FaultMonitor,
+    backoff: ReopenBackoff,
+    failed: bool,
+    ended: bool,
+    faults: u64,
+    reopens: u64,
+}
+
+impl SupervisedSource {
+    /// Supervises `source` with the thresholds and backoff of `params`.
+    pub fn new(source: Box<dyn FrameSource>, params: &FaultParams) -> SupervisedSource {
+        SupervisedSource {
+            source,
+            monitor: FaultMonitor::new(params),
+            backoff: ReopenBackoff::new(params),
+            failed: false,
+            ended: false,
+            faults: 0,
+            reopens: 0,
+        }
+    }
+
+    /// The next frame at `now`, a fault, or `Waiting` while a failed source waits for its next attempt.
+    pub fn grab(&mut self, now: Time) -> Grab {
+        if self.ended {
+            return Grab::Fault(VisionError::EndOfStream);
+        }
+        if self.failed {
+            if !self.backoff.ready(now) {
+                return Grab::Waiting;
+            }
+            if let Err(e) = self.source.reopen() {
+                self.faults += 1;
+                self.backoff.failed(now);
+                return Grab::Fault(e);
+            }
+            tracing::info!("{}: reopened", self.source.describe());
+            self.reopens += 1;
+            self.failed = false;
+            self.monitor.reset();
+        }
+        let got = self
+            .source
+            .grab(now)
+            .and_then(|f| self.monitor.check(&f.image).map(|()| f));
+        match got {
+            Ok(f) => {
+                self.backoff.succeeded();
+                Grab::Frame(f)
+            }
+            Err(VisionError::EndOfStream) => {
+                self.ended = true;
+                Grab::Fault(VisionError::EndOfStream)
+            }
+            Err(e) => {
+                tracing::warn!("{}: {e}", self.source.describe());
+                self.faults += 1;
+                self.failed = true;
+                self.backoff.failed(now);
+                Grab::Fault(e)
+            }
+        }
+    }
+
+    /// Faults seen so far (including failed reopening attempts).
+    pub fn faults(&self) -> u64 {
+        self.faults
+    }
+
+    /// Successful reopenings so far.
+    pub fn reopens(&self) -> u64 {
+        self.reopens
+    }
+
+    /// When the next reopening attempt is due, while the source is failed.
+    pub fn next_attempt(&self) -> Option<Time> {
+        self.failed.then(|| self.backoff.next_attempt())
     }
 }
 
