@@ -1,7 +1,7 @@
 //! Frame sources: order, stamps and sequence numbers, recordings, the renderer, and the faults the runtime
 //! acts on (missing camera, end of a recording, frozen and black frames).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use agvd::clock::Time;
@@ -157,6 +157,23 @@ fn missing_camera_is_a_clear_error() {
     assert!(matches!(e, VisionError::CameraMissing { .. }), "{e:?}");
     let msg = e.to_string();
     assert!(msg.contains("/dev/agvd-no-such-camera") && msg.contains("could not be opened"));
+    // Through the config: the same error; "none" and "sim" open nothing here.
+    let mut cfg = agvd::config::CameraConfig {
+        source: agvd::config::CameraSourceKind::V4l2,
+        device: PathBuf::from("/dev/agvd-no-such-camera"),
+        ..agvd::config::CameraConfig::default()
+    };
+    let params = agvd::vision::VisionParams::default();
+    assert!(matches!(
+        agvd::vision::open_source(&cfg, &params),
+        Err(VisionError::CameraMissing { .. })
+    ));
+    cfg.source = agvd::config::CameraSourceKind::None;
+    assert!(agvd::vision::open_source(&cfg, &params).unwrap().is_none());
+    cfg.source = agvd::config::CameraSourceKind::Images;
+    cfg.path = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/frames/640x480/door");
+    let mut src = agvd::vision::open_source(&cfg, &params).unwrap().unwrap();
+    assert_eq!(src.grab(Time::ZERO).unwrap().image.width(), 640);
 }
 
 #[test]

@@ -37,5 +37,5 @@ pub use render::Renderer;
 pub use scene::CorridorScene;
 pub use source::{
     FaultMonitor, FaultParams, FrameSource, Grab, ImageDir, RenderSource, ReopenBackoff,
-    SupervisedSource, V4l2Camera, VideoFile,
+    SupervisedSource, V4l2Camera, VideoFile, open_source,
 };

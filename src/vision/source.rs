@@ -519,6 +519,28 @@ impl FrameSource for RenderSource {
     }
 }
 
+/// Opens the camera the config names (`[camera]`: a V4L2 device, a video file or an image directory) at
+/// the size of `params.camera`. Returns `Ok(None)` for `source = "none"` (sonar-only) and for
+/// `source = "sim"`, whose [`RenderSource`] the simulator builds (it owns the true pose). A camera that
+/// cannot be opened is [`VisionError::CameraMissing`] (the caller decides, from `allow_missing`, whether
+/// to run on sonar alone).
+pub fn open_source(
+    cfg: &crate::config::CameraConfig,
+    params: &crate::vision::VisionParams,
+) -> Result<Option<Box<dyn FrameSource>>, VisionError> {
+    use crate::config::CameraSourceKind;
+    let (w, h) = (
+        params.camera.image_width_px as usize,
+        params.camera.image_height_px as usize,
+    );
+    Ok(match cfg.source {
+        CameraSourceKind::V4l2 => Some(Box::new(V4l2Camera::open(&cfg.device, w, h, cfg.fps)?)),
+        CameraSourceKind::Video => Some(Box::new(VideoFile::open(&cfg.path, w, h)?)),
+        CameraSourceKind::Images => Some(Box::new(ImageDir::open(&cfg.path, w, h)?)),
+        CameraSourceKind::Sim | CameraSourceKind::None => None,
+    })
+}
+
 /// What [`SupervisedSource::grab`] produced.
 #[derive(Debug)]
 pub enum Grab {
