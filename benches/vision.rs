@@ -10,6 +10,10 @@
 //! - `render`: the corridor renderer (the simulator's camera) drawing one frame.
 //!
 //! The frames are played forwards then backwards (a continuous drive), stamped 200 ms apart.
+//!
+//! Every group runs twice: `vision_<W>x<H>` measures wall-clock time (criterion's default) and
+//! `vision_cpu_<W>x<H>` the benchmark thread's own CPU time (`CLOCK_THREAD_CPUTIME_ID`; OpenCV runs on
+//! that thread), which is what one idle core would take even when the machine is loaded.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -20,7 +24,60 @@ use agvd::vision::{
     CameraModel, CameraParams, CorridorScene, FlowParams, FlowTracker, Frame, GrayImage,
     LineDetector, LineParams, Renderer, RobotPose,
 };
+use std::time::Duration;
+
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{Criterion, criterion_group, criterion_main};
+
+/// CPU time of the calling thread.
+struct ThreadCpu;
+
+fn thread_cpu_now() -> Duration {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_THREAD_CPUTIME_ID is supported on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return Duration::ZERO;
+    }
+    Duration::new(
+        ts.tv_sec.max(0) as u64,
+        ts.tv_nsec.clamp(0, 999_999_999) as u32,
+    )
+}
+
+static WALL: WallTime = WallTime;
+
+impl Measurement for ThreadCpu {
+    type Intermediate = Duration;
+    type Value = Duration;
+
+    fn start(&self) -> Duration {
+        thread_cpu_now()
+    }
+
+    fn end(&self, i: Duration) -> Duration {
+        thread_cpu_now().saturating_sub(i)
+    }
+
+    fn add(&self, a: &Duration, b: &Duration) -> Duration {
+        *a + *b
+    }
+
+    fn zero(&self) -> Duration {
+        Duration::ZERO
+    }
+
+    fn to_f64(&self, v: &Duration) -> f64 {
+        v.as_nanos() as f64
+    }
+
+    fn formatter(&self) -> &dyn ValueFormatter {
+        WALL.formatter()
+    }
+}
 
 fn load(res: &str) -> Vec<Arc<GrayImage>> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -63,11 +120,11 @@ impl Feed {
     }
 }
 
-fn bench_resolution(c: &mut Criterion, cam: CameraParams) {
+fn bench_resolution<M: Measurement>(c: &mut Criterion<M>, prefix: &str, cam: CameraParams) {
     let res = format!("{}x{}", cam.image_width_px, cam.image_height_px);
     let model = CameraModel::new(&cam).expect("camera");
     let imgs = load(&res);
-    let mut g = c.benchmark_group(format!("vision_{res}"));
+    let mut g = c.benchmark_group(format!("{prefix}_{res}"));
     let lines_base = LineParams {
         track: false,
         roi_below_horizon: false,
@@ -136,9 +193,20 @@ fn bench_resolution(c: &mut Criterion, cam: CameraParams) {
 
 fn vision(c: &mut Criterion) {
     opencv::core::set_num_threads(1).expect("OpenCV threads");
-    bench_resolution(c, CameraParams::default().scaled(0.5));
-    bench_resolution(c, CameraParams::default());
+    bench_resolution(c, "vision", CameraParams::default().scaled(0.5));
+    bench_resolution(c, "vision", CameraParams::default());
+}
+
+fn vision_cpu(c: &mut Criterion<ThreadCpu>) {
+    opencv::core::set_num_threads(1).expect("OpenCV threads");
+    bench_resolution(c, "vision_cpu", CameraParams::default().scaled(0.5));
+    bench_resolution(c, "vision_cpu", CameraParams::default());
 }
 
 criterion_group!(benches, vision);
-criterion_main!(benches);
+criterion_group! {
+    name = benches_cpu;
+    config = Criterion::default().with_measurement(ThreadCpu);
+    targets = vision_cpu
+}
+criterion_main!(benches, benches_cpu);
