@@ -451,6 +451,7 @@ impl FlowTracker {
                 if frame.stamp <= p.stamp || dt > self.params.max_interval_s {
                     for w in &mut self.windows {
                         w.pts.clear();
+                        w.predicted_px_s = 0.0;
                     }
                     Ok(FlowStatus::BadInterval)
                 } else {
@@ -464,6 +465,7 @@ impl FlowTracker {
                 tracing::warn!("flow stage: {e}");
                 for w in &mut self.windows {
                     w.pts.clear();
+                    w.predicted_px_s = 0.0;
                 }
                 FlowStatus::Failed
             }

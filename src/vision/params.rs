@@ -29,6 +29,30 @@ impl VisionParams {
         self.camera.check(&format!("{prefix}.camera"), c);
         self.lines.check(&format!("{prefix}.lines"), c);
         self.flow.check(&format!("{prefix}.flow"), c);
+        // The flow windows (sized for 640 px, scaled with the image) must lie inside the image.
+        let cam = &self.camera;
+        let s = f64::from(cam.image_width_px) / 640.0;
+        let f = &self.flow;
+        let half_w = f.window_width_px * s / 2.0;
+        let (r, cy, half_h) = (
+            f.window_offset_px * s,
+            cam.principal_y_px + f.window_center_y_px * s,
+            f.window_height_px * s / 2.0,
+        );
+        let w = f64::from(cam.image_width_px);
+        let h = f64::from(cam.image_height_px);
+        c.check(
+            cam.principal_x_px - r - half_w >= 0.0 && cam.principal_x_px + r + half_w <= w,
+            &format!("{prefix}.flow.window_offset_px"),
+            f.window_offset_px,
+            "the flow windows (offset ± width/2) must lie inside the image",
+        );
+        c.check(
+            cy - half_h >= 0.0 && cy + half_h <= h,
+            &format!("{prefix}.flow.window_center_y_px"),
+            f.window_center_y_px,
+            "the flow windows (centre row ± height/2) must lie inside the image",
+        );
         self.faults.check(&format!("{prefix}.faults"), c);
     }
 }
@@ -52,6 +76,11 @@ mod tests {
         let mut c = Checker::default();
         p.check("vision", &mut c);
         assert!(c.violations.is_empty(), "{:?}", c.violations);
+        let mut off = p.clone();
+        off.flow.window_offset_px = 300.0;
+        let mut c2 = Checker::default();
+        off.check("vision", &mut c2);
+        assert_eq!(c2.violations[0].key, "vision.flow.window_offset_px");
         let mut bad = p.clone();
         bad.camera.mount_height_m = 0.0;
         bad.faults.reopen_max_s = 0.1;
