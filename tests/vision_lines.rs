@@ -92,6 +92,12 @@ fn sweep(cam: &CameraParams) -> Tally {
         let e = det.process(&frame(img, k as u64));
         assert_eq!(e.seq, k as u64);
         assert_eq!(e.valid(), e.status == LineStatus::Valid);
+        if let Some(m) = e.measurement {
+            // The paper's metric sensor coordinates: pixels ÷ α (square pixels here).
+            let a = cam.alpha_y_px_per_m;
+            assert!((m.sensor_lines[0].b * a - m.left.b).abs() < 1e-9);
+            assert!((m.sensor_lines[1].m - m.right.m).abs() < 1e-12);
+        }
         t.add(pose, scene.width_m, &e);
     }
     t

@@ -225,6 +225,9 @@ pub struct LineMeasurement {
     pub left: ImageLine,
     /// Right floor–wall line (m₂ > 0, b₂), pixels from the principal point.
     pub right: ImageLine,
+    /// The left and right lines in the paper's metric sensor coordinates (r = pixels ÷ α, metres):
+    /// slope m α_x / α_y, intercept b / α_y.
+    pub sensor_lines: [ImageLine; 2],
     /// Vanishing point (x_v, y_v), pixels from the principal point (r_x right, r_y down).
     pub vanishing_point: Vector2<f64>,
     /// δ_x = −½ (b₁/m₁ + b₂/m₂), pixels.
@@ -839,9 +842,18 @@ impl LineDetector {
             return Err(LineStatus::OutOfRange);
         }
         let quality = (l.fraction.min(r.fraction) * (1.0 - dev / tol)).clamp(1e-6, 1.0);
+        let (ax, ay) = (
+            self.camera.params().alpha_x_px_per_m,
+            self.camera.params().alpha_y_px_per_m,
+        );
+        let metric = |l: ImageLine| ImageLine {
+            m: l.m * ax / ay,
+            b: l.b / ay,
+        };
         Ok(LineMeasurement {
             left,
             right,
+            sensor_lines: [metric(left), metric(right)],
             vanishing_point: vp,
             delta_x_px: delta_x,
             heading_rad: heading,
