@@ -80,6 +80,25 @@ fn sweep_poses() -> Vec<RobotPose> {
     poses
 }
 
+/// The same poses in sequence without resetting: each frame starts from the previous pose's lines (a
+/// jump), so tracking must fail safe and hand over to the acquisition.
+#[test]
+fn pose_jumps_between_frames_never_give_wrong_numbers() {
+    let scene = CorridorScene::default();
+    let cam = CameraParams::default();
+    let r = Renderer::new(&scene, &cam).unwrap();
+    let model = CameraModel::new(&cam).unwrap();
+    let mut det = LineDetector::new(&LineParams::default(), &model).unwrap();
+    let mut t = Tally::default();
+    for (k, pose) in sweep_poses().iter().enumerate() {
+        let e = det.process(&frame(r.render(pose, k as u64).unwrap(), k as u64));
+        t.add(pose, scene.width_m, &e);
+    }
+    println!("640x480 jumps: {t:?}");
+    assert!(t.accurate_fraction() >= 0.95, "{t:?}");
+    assert_eq!(t.wrong, 0, "{t:?}");
+}
+
 fn sweep(cam: &CameraParams) -> Tally {
     let scene = CorridorScene::default();
     let r = Renderer::new(&scene, cam).unwrap();

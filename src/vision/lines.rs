@@ -635,8 +635,23 @@ impl LineDetector {
             return Err(LineStatus::Inconsistent);
         }
         let vp_u = (right.line.c - left.line.c) / dm;
-        let l = self.refine(img, left, vp_u, search, true)?;
-        let r = self.refine(img, right, vp_u, search, false)?;
+        let mut l = self.refine(img, left, vp_u, search, true)?;
+        let mut r = self.refine(img, right, vp_u, search, false)?;
+        // Once more from the refined lines, with their own vanishing point and the narrow search: samples
+        // placed by a stale guess (a tracked line that moved, a coarse Hough line) no longer count. (If
+        // that pass fails, as on very short lines, the first fits stand, subject to the same checks.)
+        let dm = l.line.m - r.line.m;
+        if dm.abs() < 1e-9 {
+            return Err(LineStatus::Inconsistent);
+        }
+        let vp_u = (r.line.c - l.line.c) / dm;
+        let narrow = self.params.acquire_search_px * self.scale;
+        if let (Ok(l2), Ok(r2)) = (
+            self.refine(img, l, vp_u, narrow, true),
+            self.refine(img, r, vp_u, narrow, false),
+        ) {
+            (l, r) = (l2, r2);
+        }
         let m = self.derive(&l, &r, tracked)?;
         let vp_u = m.vanishing_point.x + self.camera.principal_point().x;
         let since_acquire = if tracked {
