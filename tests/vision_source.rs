@@ -151,6 +151,7 @@ fn missing_camera_is_a_clear_error() {
         640,
         480,
         5.0,
+        &FaultParams::default(),
     )
     .err()
     .unwrap();

@@ -221,16 +221,19 @@ pub struct V4l2Camera {
     cap: Option<videoio::VideoCapture>,
     buf: Mat,
     seq: u64,
+    faults: FaultMonitor,
 }
 
 impl V4l2Camera {
     /// Opens `device` at `width`×`height` and `fps`; a missing or unreadable device is
-    /// [`VisionError::CameraMissing`]. (Frozen and black frames are caught by [`SupervisedSource`].)
+    /// [`VisionError::CameraMissing`]. The camera's own [`FaultMonitor`] (thresholds `faults`) reports
+    /// frozen and black frames from `grab`.
     pub fn open(
         device: &Path,
         width: usize,
         height: usize,
         fps: f64,
+        faults: &FaultParams,
     ) -> Result<V4l2Camera, VisionError> {
         let mut cam = V4l2Camera {
             device: device.to_path_buf(),
@@ -239,6 +242,7 @@ impl V4l2Camera {
             cap: None,
             buf: Mat::default(),
             seq: 0,
+            faults: FaultMonitor::new(faults),
         };
         cam.reopen()?;
         Ok(cam)
@@ -268,6 +272,7 @@ impl FrameSource for V4l2Camera {
             }
             Err(e) => return Err(e),
         };
+        self.faults.check(&img)?;
         let frame = Frame {
             seq: self.seq,
             stamp: now,
@@ -281,6 +286,7 @@ impl FrameSource for V4l2Camera {
         if let Some(mut c) = self.cap.take() {
             let _ = c.release();
         }
+        self.faults.reset();
         if !self.device.exists() {
             return Err(self.missing());
         }
@@ -534,7 +540,13 @@ pub fn open_source(
         params.camera.image_height_px as usize,
     );
     Ok(match cfg.source {
-        CameraSourceKind::V4l2 => Some(Box::new(V4l2Camera::open(&cfg.device, w, h, cfg.fps)?)),
+        CameraSourceKind::V4l2 => Some(Box::new(V4l2Camera::open(
+            &cfg.device,
+            w,
+            h,
+            cfg.fps,
+            &params.faults,
+        )?)),
         CameraSourceKind::Video => Some(Box::new(VideoFile::open(&cfg.path, w, h)?)),
         CameraSourceKind::Images => Some(Box::new(ImageDir::open(&cfg.path, w, h)?)),
         CameraSourceKind::Sim | CameraSourceKind::None => None,
@@ -554,7 +566,8 @@ pub enum Grab {
 }
 
 /// A frame source with fault detection (frozen, black, disappeared, wrong size) and reopening with
-/// exponential backoff. Never panics; the end of a recording is final.
+/// exponential backoff. Never panics; the end of a recording is final. (A [`V4l2Camera`] also checks
+/// its own frames; the second check is redundant but harmless.)
 pub struct SupervisedSource {
     source: Box<dyn FrameSource>,
     monitor: FaultMonitor,
