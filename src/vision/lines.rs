@@ -42,6 +42,9 @@ pub struct LineParams {
     pub hough_theta_deg: f64,
     /// Hough accumulator votes for a segment, in [5, 1000].
     pub hough_votes: u32,
+    /// Edges and Hough run on the image halved until it is at most this wide, pixels, in [32, 8192] (the
+    /// lines are then refined at full resolution).
+    pub hough_max_width_px: u32,
     /// Shortest Hough segment, as a fraction of the image width, in (0, 1).
     pub hough_min_length_frac: f64,
     /// Largest gap bridged inside a Hough segment, as a fraction of the image width, in [0, 0.2].
@@ -83,6 +86,10 @@ pub struct LineParams {
     pub prior_weight: f64,
     /// Run the Hough acquisition at least every this many frames even while tracking, in [1, 1000].
     pub reacquire_every: u32,
+    /// Track the lines from frame to frame (false: the Hough acquisition on every frame).
+    pub track: bool,
+    /// Run edges and Hough only on the rows below the horizon (false: on the whole frame, the baseline).
+    pub roi_below_horizon: bool,
 }
 
 impl Default for LineParams {
@@ -90,14 +97,15 @@ impl Default for LineParams {
         LineParams {
             canny_low: 60.0,
             canny_high: 150.0,
-            hough_theta_deg: 0.5,
+            hough_theta_deg: 1.0,
             hough_votes: 30,
+            hough_max_width_px: 320,
             hough_min_length_frac: 0.05,
             hough_max_gap_frac: 0.01,
             roi_margin_deg: 2.0,
             min_abs_slope: 0.04,
             max_abs_slope: 8.0,
-            vp_row_tolerance_deg: 5.0,
+            vp_row_tolerance_deg: 2.5,
             max_heading_deg: 30.0,
             max_offset_m: 3.0,
             merge_distance_px: 4.0,
@@ -112,6 +120,8 @@ impl Default for LineParams {
             max_rms_px: 0.8,
             prior_weight: 0.5,
             reacquire_every: 25,
+            track: true,
+            roi_below_horizon: true,
         }
     }
 }
@@ -134,6 +144,12 @@ impl LineParams {
             "must be within (0, 5]",
         );
         c.within_u64(&k("hough_votes"), u64::from(self.hough_votes), 5, 1000);
+        c.within_u64(
+            &k("hough_max_width_px"),
+            u64::from(self.hough_max_width_px),
+            32,
+            8192,
+        );
         c.check(
             self.hough_min_length_frac > 0.0 && self.hough_min_length_frac < 1.0,
             &k("hough_min_length_frac"),
@@ -209,6 +225,9 @@ pub struct LineMeasurement {
     pub left: ImageLine,
     /// Right floor–wall line (m₂ > 0, b₂), pixels from the principal point.
     pub right: ImageLine,
+    /// The left and right lines in the paper's metric sensor coordinates (r = pixels ÷ α, metres):
+    /// slope m α_x / α_y, intercept b / α_y.
+    pub sensor_lines: [ImageLine; 2],
     /// Vanishing point (x_v, y_v), pixels from the principal point (r_x right, r_y down).
     pub vanishing_point: Vector2<f64>,
     /// δ_x = −½ (b₁/m₁ + b₂/m₂), pixels.
@@ -297,6 +316,8 @@ pub struct LineDetector {
     /// Pixel-size parameters scaled from 640 px width to this image.
     scale: f64,
     edges: Mat,
+    small: Mat,
+    small2: Mat,
     segments: Vector<Vec4i>,
     left: Vec<Cluster>,
     right: Vec<Cluster>,
@@ -332,6 +353,8 @@ impl LineDetector {
             camera: camera.clone(),
             scale: w as f64 / 640.0,
             edges: Mat::default(),
+            small: Mat::default(),
+            small2: Mat::default(),
             segments: Vector::new(),
             left: Vec::with_capacity(64),
             right: Vec::with_capacity(64),
@@ -390,6 +413,7 @@ impl LineDetector {
             return Err(LineStatus::NoHorizon);
         }
         if let Some(p) = self.prior
+            && self.params.track
             && p.since_acquire + 1 < self.params.reacquire_every
         {
             let search = self.params.track_search_px * self.scale;
@@ -413,7 +437,11 @@ impl LineDetector {
         let f = self.camera.focal_px();
         let hz = self.horizon_v();
         let margin = f * self.params.roi_margin_deg.to_radians().tan();
-        let top = (hz - margin).floor().clamp(0.0, h as f64 - 8.0) as i32;
+        let top = if self.params.roi_below_horizon {
+            (hz - margin).floor().clamp(0.0, h as f64 - 8.0) as i32
+        } else {
+            0
+        };
         if let Err(e) = self.hough(img, top) {
             tracing::warn!("line stage: {e}");
             return Err(LineStatus::Failed);
@@ -456,8 +484,9 @@ impl LineDetector {
                 let Ok(m) = self.derive(l, r, false) else {
                     continue;
                 };
+                // Edge support, discounted by the vanishing point's distance from the horizon row.
                 let (a, b) = (f64::from(l.inliers), f64::from(r.inliers));
-                let mut score = a.min(b) + 0.25 * (a + b);
+                let mut score = (a.min(b) + 0.25 * (a + b)) * m.quality.sqrt();
                 if let Some(pu) = prior_u {
                     score -= self.params.prior_weight * (m.vanishing_point.x + cx - pu).abs();
                 }
@@ -488,19 +517,33 @@ impl LineDetector {
         }
     }
 
+    /// Canny and HoughLinesP on the rows from `top` down, halving the image while it is wider than
+    /// `hough_max_width_px`; the segments are returned in full-image pixels.
     fn hough(&mut self, img: &GrayImage, top: i32) -> Result<(), VisionError> {
         let (w, h) = self.camera.image_size();
         let mat = img.as_mat()?;
         let roi = Mat::roi(&mat, Rect::new(0, top, w as i32, h as i32 - top))
             .map_err(VisionError::cv("line stage: region below the horizon"))?;
-        imgproc::canny(
-            &roi,
-            &mut self.edges,
-            self.params.canny_low,
-            self.params.canny_high,
-            3,
-            false,
-        )
+        let mut factor = 1i32;
+        let mut width = w;
+        let max_w = self.params.hough_max_width_px as usize;
+        if width > max_w {
+            pyr_down(&roi, &mut self.small)?;
+            factor = 2;
+            width = width.div_ceil(2);
+        }
+        while width > max_w && width >= 32 {
+            pyr_down(&self.small, &mut self.small2)?;
+            std::mem::swap(&mut self.small, &mut self.small2);
+            factor *= 2;
+            width = width.div_ceil(2);
+        }
+        let (lo, hi) = (self.params.canny_low, self.params.canny_high);
+        if factor == 1 {
+            imgproc::canny(&roi, &mut self.edges, lo, hi, 3, false)
+        } else {
+            imgproc::canny(&self.small, &mut self.edges, lo, hi, 3, false)
+        }
         .map_err(VisionError::cv("line stage: Canny"))?;
         imgproc::hough_lines_p(
             &self.edges,
@@ -508,15 +551,17 @@ impl LineDetector {
             1.0,
             self.params.hough_theta_deg.to_radians(),
             self.params.hough_votes as i32,
-            self.params.hough_min_length_frac * w as f64,
-            self.params.hough_max_gap_frac * w as f64,
+            self.params.hough_min_length_frac * width as f64,
+            self.params.hough_max_gap_frac * width as f64,
         )
         .map_err(VisionError::cv("line stage: HoughLinesP"))?;
-        // Back to full-image rows.
+        // Back to full-image pixels.
         for i in 0..self.segments.len() {
             if let Ok(mut s) = self.segments.get(i) {
-                s[1] += top;
-                s[3] += top;
+                s[0] *= factor;
+                s[2] *= factor;
+                s[1] = s[1] * factor + top;
+                s[3] = s[3] * factor + top;
                 let _ = self.segments.set(i, s);
             }
         }
@@ -590,8 +635,23 @@ impl LineDetector {
             return Err(LineStatus::Inconsistent);
         }
         let vp_u = (right.line.c - left.line.c) / dm;
-        let l = self.refine(img, left, vp_u, search, true)?;
-        let r = self.refine(img, right, vp_u, search, false)?;
+        let mut l = self.refine(img, left, vp_u, search, true)?;
+        let mut r = self.refine(img, right, vp_u, search, false)?;
+        // Once more from the refined lines, with their own vanishing point and the narrow search: samples
+        // placed by a stale guess (a tracked line that moved, a coarse Hough line) no longer count. (If
+        // that pass fails, as on very short lines, the first fits stand, subject to the same checks.)
+        let dm = l.line.m - r.line.m;
+        if dm.abs() < 1e-9 {
+            return Err(LineStatus::Inconsistent);
+        }
+        let vp_u = (r.line.c - l.line.c) / dm;
+        let narrow = self.params.acquire_search_px * self.scale;
+        if let (Ok(l2), Ok(r2)) = (
+            self.refine(img, l, vp_u, narrow, true),
+            self.refine(img, r, vp_u, narrow, false),
+        ) {
+            (l, r) = (l2, r2);
+        }
         let m = self.derive(&l, &r, tracked)?;
         let vp_u = m.vanishing_point.x + self.camera.principal_point().x;
         let since_acquire = if tracked {
@@ -797,9 +857,18 @@ impl LineDetector {
             return Err(LineStatus::OutOfRange);
         }
         let quality = (l.fraction.min(r.fraction) * (1.0 - dev / tol)).clamp(1e-6, 1.0);
+        let (ax, ay) = (
+            self.camera.params().alpha_x_px_per_m,
+            self.camera.params().alpha_y_px_per_m,
+        );
+        let metric = |l: ImageLine| ImageLine {
+            m: l.m * ax / ay,
+            b: l.b / ay,
+        };
         Ok(LineMeasurement {
             left,
             right,
+            sensor_lines: [metric(left), metric(right)],
             vanishing_point: vp,
             delta_x_px: delta_x,
             heading_rad: heading,
@@ -810,6 +879,17 @@ impl LineDetector {
             tracked,
         })
     }
+}
+
+/// Halves an image with OpenCV's Gaussian pyramid step.
+fn pyr_down(src: &impl opencv::core::ToInputArray, dst: &mut Mat) -> Result<(), VisionError> {
+    imgproc::pyr_down(
+        src,
+        dst,
+        opencv::core::Size::default(),
+        opencv::core::BORDER_DEFAULT,
+    )
+    .map_err(VisionError::cv("line stage: pyrDown"))
 }
 
 /// Least-squares line y = a x + b through `pts` with iterative rejection of residuals beyond

@@ -7,7 +7,8 @@
 //! - [`source`]: the [`FrameSource`] trait (V4L2 camera, video file, image directory, renderer) and fault checks.
 //! - [`flow`]: lateral optical flow in two symmetric windows and the flow-based rotation estimate ω_f.
 //! - [`lines`]: the floor–wall perspective lines, vanishing point and the posture estimate (θ₂, x̃₂).
-//! - [`inspect`]: one-shot analysis of image files for `agvd inspect`.
+//! - [`pipeline`]: [`VisionPipeline`], both stages per frame; [`params`]: [`VisionParams`], every parameter.
+//! - [`mod@inspect`]: one-shot analysis of image files for `agvd inspect`.
 //! - [`fixtures`]: recording rendered frame sequences with per-frame ground truth.
 
 pub mod camera;
@@ -15,8 +16,10 @@ pub mod error;
 pub mod fixtures;
 pub mod flow;
 pub mod image;
+pub mod inspect;
 pub mod lines;
 pub mod params;
+pub mod pipeline;
 pub mod render;
 pub mod scene;
 pub mod source;
@@ -26,11 +29,13 @@ pub use error::VisionError;
 pub use fixtures::record_fixtures;
 pub use flow::{FlowEstimate, FlowParams, FlowStatus, FlowTracker, WindowFlow};
 pub use image::{Frame, GrayImage};
+pub use inspect::{InspectReport, inspect};
 pub use lines::{LineDetector, LineEstimate, LineMeasurement, LineParams, LineStatus};
 pub use params::VisionParams;
+pub use pipeline::{VisionEstimate, VisionPipeline};
 pub use render::Renderer;
 pub use scene::CorridorScene;
 pub use source::{
-    FaultMonitor, FaultParams, FrameSource, ImageDir, RenderSource, ReopenBackoff, V4l2Camera,
-    VideoFile,
+    FaultMonitor, FaultParams, FrameSource, Grab, ImageDir, RenderSource, ReopenBackoff,
+    SupervisedSource, V4l2Camera, VideoFile, open_source,
 };

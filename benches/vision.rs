@@ -1,0 +1,212 @@
+//! Per-frame vision cost on the recorded fixtures (fixtures/frames, textured stretch), at 320×240 and
+//! 640×480, OpenCV on one thread. In each resolution's group:
+//! - `lines`: the perspective-line stage as run (tracking, Hough acquisition below the horizon when needed);
+//! - `lines_acquire`: the Hough acquisition (below the horizon, at most 320 px wide) on every frame;
+//! - `flow`: the lateral-flow stage as run (features tracked, re-detected only when lost);
+//! - `vision`: the whole per-frame vision (lines + flow);
+//! - `baseline_lines`: edges and Hough over the whole frame, at full resolution, on every frame;
+//! - `baseline_flow`: features detected anew in every frame in each window;
+//! - `baseline_vision`: the two baselines together;
+//! - `render`: the corridor renderer (the simulator's camera) drawing one frame.
+//!
+//! The frames are played forwards then backwards (a continuous drive), stamped 200 ms apart.
+//!
+//! Every group runs twice: `vision_<W>x<H>` measures wall-clock time (criterion's default) and
+//! `vision_cpu_<W>x<H>` the benchmark thread's own CPU time (`CLOCK_THREAD_CPUTIME_ID`; OpenCV runs on
+//! that thread), which is what one idle core would take even when the machine is loaded.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use agvd::clock::Time;
+use agvd::vision::fixtures::read_truth;
+use agvd::vision::{
+    CameraModel, CameraParams, CorridorScene, FlowParams, FlowTracker, Frame, GrayImage,
+    LineDetector, LineParams, Renderer, RobotPose,
+};
+use std::time::Duration;
+
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::{Criterion, criterion_group, criterion_main};
+
+/// CPU time of the calling thread.
+struct ThreadCpu;
+
+fn thread_cpu_now() -> Duration {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_THREAD_CPUTIME_ID is supported on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return Duration::ZERO;
+    }
+    Duration::new(
+        ts.tv_sec.max(0) as u64,
+        ts.tv_nsec.clamp(0, 999_999_999) as u32,
+    )
+}
+
+static WALL: WallTime = WallTime;
+
+impl Measurement for ThreadCpu {
+    type Intermediate = Duration;
+    type Value = Duration;
+
+    fn start(&self) -> Duration {
+        thread_cpu_now()
+    }
+
+    fn end(&self, i: Duration) -> Duration {
+        thread_cpu_now().saturating_sub(i)
+    }
+
+    fn add(&self, a: &Duration, b: &Duration) -> Duration {
+        *a + *b
+    }
+
+    fn zero(&self) -> Duration {
+        Duration::ZERO
+    }
+
+    fn to_f64(&self, v: &Duration) -> f64 {
+        v.as_nanos() as f64
+    }
+
+    fn formatter(&self) -> &dyn ValueFormatter {
+        WALL.formatter()
+    }
+}
+
+fn load(res: &str) -> Vec<Arc<GrayImage>> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/frames")
+        .join(res)
+        .join("textured");
+    let rows = read_truth(&dir).expect("fixtures/frames: run the fixture recorder");
+    let mut imgs: Vec<Arc<GrayImage>> = rows
+        .iter()
+        .map(|r| Arc::new(GrayImage::load(&dir.join(&r.file)).expect("fixture image")))
+        .collect();
+    // Forwards then backwards: 0, 1, …, n−1, n−2, …, 1.
+    let back: Vec<_> = imgs
+        .iter()
+        .rev()
+        .skip(1)
+        .take(imgs.len() - 2)
+        .cloned()
+        .collect();
+    imgs.extend(back);
+    imgs
+}
+
+/// Frames cycling through `imgs` with increasing stamps.
+struct Feed {
+    imgs: Vec<Arc<GrayImage>>,
+    k: u64,
+}
+
+impl Feed {
+    fn next(&mut self) -> Frame {
+        let i = (self.k % self.imgs.len() as u64) as usize;
+        let f = Frame {
+            seq: self.k,
+            stamp: Time::from_millis(200 * self.k),
+            image: self.imgs[i].clone(),
+        };
+        self.k += 1;
+        f
+    }
+}
+
+fn bench_resolution<M: Measurement>(c: &mut Criterion<M>, prefix: &str, cam: CameraParams) {
+    let res = format!("{}x{}", cam.image_width_px, cam.image_height_px);
+    let model = CameraModel::new(&cam).expect("camera");
+    let imgs = load(&res);
+    let mut g = c.benchmark_group(format!("{prefix}_{res}"));
+    let lines_base = LineParams {
+        track: false,
+        roi_below_horizon: false,
+        hough_max_width_px: 8192,
+        ..LineParams::default()
+    };
+    let lines_acq = LineParams {
+        track: false,
+        ..LineParams::default()
+    };
+    let flow_base = FlowParams {
+        redetect_every_frame: true,
+        ..FlowParams::default()
+    };
+    let feed = || Feed {
+        imgs: imgs.clone(),
+        k: 0,
+    };
+    for (name, lp) in [
+        ("lines", LineParams::default()),
+        ("lines_acquire", lines_acq),
+        ("baseline_lines", lines_base.clone()),
+    ] {
+        let mut det = LineDetector::new(&lp, &model).expect("lines");
+        let mut f = feed();
+        g.bench_function(name, |b| b.iter(|| det.process(&f.next())));
+    }
+    for (name, fp) in [
+        ("flow", FlowParams::default()),
+        ("baseline_flow", flow_base.clone()),
+    ] {
+        let mut tr = FlowTracker::new(&fp, &model).expect("flow");
+        let mut f = feed();
+        g.bench_function(name, |b| b.iter(|| tr.process(&f.next())));
+    }
+    for (name, lp, fp) in [
+        ("vision", LineParams::default(), FlowParams::default()),
+        ("baseline_vision", lines_base, flow_base),
+    ] {
+        let mut det = LineDetector::new(&lp, &model).expect("lines");
+        let mut tr = FlowTracker::new(&fp, &model).expect("flow");
+        let mut f = feed();
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let fr = f.next();
+                (det.process(&fr), tr.process(&fr))
+            })
+        });
+    }
+    // The synthetic camera itself (the simulator renders 5 frames per simulated second).
+    let renderer = Renderer::new(&CorridorScene::paper_experiment(40.0), &cam).expect("renderer");
+    let mut k = 0u64;
+    g.bench_function("render", |b| {
+        b.iter(|| {
+            k += 1;
+            let pose = RobotPose {
+                x: 1.0,
+                y: 2.0 + 0.04 * (k % 400) as f64,
+                theta: 0.02,
+            };
+            renderer.render(&pose, k)
+        })
+    });
+    g.finish();
+}
+
+fn vision(c: &mut Criterion) {
+    opencv::core::set_num_threads(1).expect("OpenCV threads");
+    bench_resolution(c, "vision", CameraParams::default().scaled(0.5));
+    bench_resolution(c, "vision", CameraParams::default());
+}
+
+fn vision_cpu(c: &mut Criterion<ThreadCpu>) {
+    opencv::core::set_num_threads(1).expect("OpenCV threads");
+    bench_resolution(c, "vision_cpu", CameraParams::default().scaled(0.5));
+    bench_resolution(c, "vision_cpu", CameraParams::default());
+}
+
+criterion_group!(benches, vision);
+criterion_group! {
+    name = benches_cpu;
+    config = Criterion::default().with_measurement(ThreadCpu);
+    targets = vision_cpu
+}
+criterion_main!(benches, benches_cpu);
