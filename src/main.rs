@@ -115,6 +115,29 @@ enum Cmd {
         #[command(flatten)]
         log: LogArgs,
     },
+    /// Run the perspective-line stage on one image (and the flow stage between two): print one JSON
+    /// object and write an annotated PNG. How to check a camera on the robot.
+    Inspect {
+        /// The image.
+        image: PathBuf,
+        /// A second image, one frame later: the flow between the two.
+        image2: Option<PathBuf>,
+        /// The config whose [vision] section applies (default: the embedded config/sim.toml).
+        #[arg(long, short = 'c', value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Focal length in pixels, overriding the config's α·λ (a photo from another camera).
+        #[arg(long, value_name = "PX")]
+        focal: Option<f64>,
+        /// Principal point in pixels, overriding the config's.
+        #[arg(long, value_name = "CX,CY", value_parser = parse_center)]
+        center: Option<[f64; 2]>,
+        /// Write the annotated image here (lines, vanishing point, flow windows and vectors).
+        #[arg(long, value_name = "PNG")]
+        out: Option<PathBuf>,
+        /// Override one config value (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
     /// Feed a recording (`--record DIR`) back through the same pipeline under the virtual clock. A
     /// simulated recording reproduces its telemetry byte for byte (compare with DIR/telemetry.csv).
     Replay {
@@ -217,6 +240,43 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Some(Cmd::Run(args)) => run(&args),
+        Some(Cmd::Inspect {
+            image,
+            image2,
+            config,
+            focal,
+            center,
+            out,
+            sets,
+        }) => {
+            let cfg = match load(config.as_deref(), &sets) {
+                Ok(c) => c,
+                Err(code) => return code,
+            };
+            match agvd::vision::inspect(
+                &image,
+                image2.as_deref(),
+                &cfg.vision,
+                focal,
+                center,
+                out.as_deref(),
+            ) {
+                Ok(report) => match serde_json::to_string(&report) {
+                    Ok(json) => {
+                        println!("{json}");
+                        ExitCode::SUCCESS
+                    }
+                    Err(e) => {
+                        eprintln!("agvd: cannot print the report: {e}");
+                        ExitCode::FAILURE
+                    }
+                },
+                Err(e) => {
+                    eprintln!("agvd: inspect {}: {e}", image.display());
+                    ExitCode::from(EXIT_CONFIG)
+                }
+            }
+        }
         Some(Cmd::Experiment {
             config,
             seeds,
@@ -338,4 +398,17 @@ fn plot(
             ExitCode::from(EXIT_CONFIG)
         }
     }
+}
+
+/// Parses `CX,CY`.
+fn parse_center(s: &str) -> Result<[f64; 2], String> {
+    let (x, y) = s.split_once(',').ok_or("expected CX,CY, e.g. 320,240")?;
+    let p = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or(format!("`{v}` is not a number"))
+    };
+    Ok([p(x)?, p(y)?])
 }
