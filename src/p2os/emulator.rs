@@ -641,7 +641,8 @@ impl<W: World> Emulator<W> {
             let units = (mm / r.dist_conv_factor).round() as i64;
             (units & i64::from(POS_MASK)) as u16
         };
-        let th_units = (self.th / r.angle_conv_factor).round() as i64;
+        // The heading modulo a turn, in units of AngleConvFactor (4096 units ≈ one turn).
+        let th_units = (super::sip::wrap_pi(self.th) / r.angle_conv_factor).round() as i64;
         let th_raw = th_units.rem_euclid(i64::from(HEADING_UNITS)) as i16;
         // Wheel speeds giving v and ω: ω = (R − L)/2 × DiffConvFactor.
         let w_rad = self.w.to_radians();

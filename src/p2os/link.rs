@@ -706,8 +706,8 @@ impl Link {
         }
     }
 
-    /// Stops the robot and closes: zero velocity, ENABLE 0, CLOSE (when running), then closes the
-    /// transport. Later polls and commands do nothing.
+    /// Stops the robot and closes the P2OS connection: zero velocity, ENABLE 0, CLOSE (when running).
+    /// Later polls and commands do nothing; the transport itself is closed when the link is dropped.
     pub fn shutdown(&mut self, now: Time) -> Result<(), TransportError> {
         let r = match self.phase {
             Phase::Running => self.write(
@@ -721,9 +721,10 @@ impl Link {
             ),
             _ => Ok(()),
         };
+        // The transport stays open until the link is dropped, so that the last bytes are delivered (a
+        // pty discards unread bytes on hang-up; a socket closed at once may lose them too).
         self.phase = Phase::Shut;
         self.motion = None;
-        self.transport.close();
         r
     }
 }

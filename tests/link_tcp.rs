@@ -1,0 +1,182 @@
+//! agvd's link against its own robot emulator served over TCP on loopback (as `agvd robot-sim` does), in
+//! real time: connect, drive, read sonar, then the server closes the socket mid-run: the loss must be
+//! seen within 1 s, the link must reconnect, and the robot must be stopped before any new motion (the
+//! stale command is never replayed).
+
+use std::time::Duration;
+
+use agvd::clock::{Clock, Time};
+use agvd::p2os::Command;
+use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams, RobotServer};
+use agvd::p2os::link::{Link, LinkEvent, LinkParams, LossReason};
+use agvd::p2os::robot::RobotParams;
+use agvd::p2os::transport::TcpTransport;
+use agvd::sonar::{SonarParams, estimate};
+
+fn poll_until(
+    link: &mut Link,
+    clock: &Clock,
+    within: Duration,
+    all: &mut Vec<(Time, LinkEvent)>,
+    pred: impl Fn(&LinkEvent) -> bool,
+) -> Option<Time> {
+    let end = clock.now() + within;
+    let mut ev = Vec::new();
+    while clock.now() < end {
+        ev.clear();
+        let now = clock.now();
+        link.poll(now, &mut ev);
+        // Events are stamped when the caller sees them: after the poll returns.
+        let seen = clock.now();
+        let hit = ev.iter().any(&pred);
+        all.extend(ev.drain(..).map(|e| (seen, e)));
+        if hit {
+            return Some(seen);
+        }
+    }
+    None
+}
+
+#[test]
+fn tcp_connect_drive_sonar_socket_close_reconnect() {
+    let server = RobotServer::bind("127.0.0.1:0".parse().unwrap()).unwrap();
+    let addr = server.local_addr();
+    let ctl = server.control();
+    let robot = std::thread::spawn(move || {
+        let clock = Clock::real();
+        let mut emu = Emulator::new(
+            CorridorWorld::new(2.0, 0.2, 0.0),
+            EmulatorParams::default(),
+            clock.now(),
+        );
+        emu.set_logging(true);
+        server.run(&mut emu, &clock).unwrap();
+        emu
+    });
+
+    let clock = Clock::real();
+    let transport = TcpTransport::connect(
+        &format!("tcp://{addr}"),
+        Duration::from_secs(1),
+        Duration::from_secs(1),
+    )
+    .unwrap();
+    let mut link = Link::connect(
+        Box::new(transport),
+        &RobotParams::default(),
+        &LinkParams::default(),
+        clock.now(),
+    );
+    let mut all = Vec::new();
+    let t0 = clock.now();
+    let connected = poll_until(&mut link, &clock, Duration::from_secs(5), &mut all, |e| {
+        matches!(e, LinkEvent::Connected(_))
+    })
+    .expect("no connection to robot-sim");
+    println!("connected in {:?}", connected.saturating_since(t0));
+    assert_eq!(link.robot_id().unwrap().subclass, "P2DX");
+
+    // Drive straight at 0.2 m/s for 1.5 s; the sonar sees the 0.2 m offset all along.
+    link.command(0.2, 0.0, clock.now()).unwrap();
+    poll_until(
+        &mut link,
+        &clock,
+        Duration::from_millis(1500),
+        &mut all,
+        |_| false,
+    );
+    let e = estimate(link.sonar(), clock.now(), &SonarParams::default()).expect("sonar valid");
+    assert!((e.x_tilde_m - 0.2).abs() < 0.005, "{e:?}");
+    assert!(e.theta_rad.abs() < 0.01, "{e:?}");
+    let last = all
+        .iter()
+        .rev()
+        .find_map(|(_, e)| match e {
+            LinkEvent::Robot(u) => Some(*u),
+            _ => None,
+        })
+        .unwrap();
+    assert!((last.state.v_mm_s - 200.0).abs() <= 1.0, "{:?}", last.state);
+    // 300 mm/s² to 200 mm/s then cruising: at least 150 mm covered (odometry x is forward).
+    assert!(last.state.x_mm > 150.0, "{:?}", last.state);
+
+    // The server closes the socket mid-run.
+    ctl.kick();
+    let kicked = clock.now();
+    let lost = poll_until(&mut link, &clock, Duration::from_secs(2), &mut all, |e| {
+        matches!(e, LinkEvent::Lost { .. })
+    })
+    .expect("loss not detected");
+    let detect = lost.saturating_since(kicked);
+    println!("socket close detected after {detect:?}");
+    assert!(detect < Duration::from_secs(1), "{detect:?}");
+    assert!(all.iter().any(|(_, e)| matches!(
+        e,
+        LinkEvent::Lost {
+            reason: LossReason::Closed,
+            ..
+        }
+    )));
+    assert!(link.command(0.3, 0.0, clock.now()).is_none());
+    let back = poll_until(&mut link, &clock, Duration::from_secs(5), &mut all, |e| {
+        matches!(e, LinkEvent::Reconnected(_))
+    })
+    .expect("no reconnect");
+    println!(
+        "reconnected {:?} after the loss",
+        back.saturating_since(lost)
+    );
+    assert_eq!(link.motion(), None);
+    // New motion only when asked.
+    poll_until(
+        &mut link,
+        &clock,
+        Duration::from_millis(300),
+        &mut all,
+        |_| false,
+    );
+    link.command(0.1, 0.0, clock.now()).unwrap();
+    poll_until(
+        &mut link,
+        &clock,
+        Duration::from_millis(500),
+        &mut all,
+        |_| false,
+    );
+    link.shutdown(clock.now()).unwrap();
+    // Give the server a moment to read the shutdown bytes before stopping it.
+    std::thread::sleep(Duration::from_millis(100));
+    ctl.stop();
+    let mut emu = robot.join().unwrap();
+    assert_eq!(ctl.clients(), 2);
+    assert_eq!(emu.stats().opens, 2);
+    assert_eq!(emu.stats().watchdog_trips, 0);
+    let log: Vec<Command> = emu.take_log().into_iter().map(|(_, c)| c).collect();
+    let enables: Vec<usize> = log
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| **c == Command::Enable(1))
+        .map(|(i, _)| i)
+        .collect();
+    assert_eq!(enables.len(), 2, "{log:?}");
+    let after = &log[enables[1]..];
+    let first_vel = after.iter().find(|c| matches!(c, Command::Vel(_)));
+    assert_eq!(first_vel, Some(&Command::Vel(0)), "{after:?}");
+    assert!(
+        !after.contains(&Command::Vel(200)),
+        "stale command replayed: {after:?}"
+    );
+    assert!(after.contains(&Command::Vel(100)));
+    assert_eq!(
+        &log[log.len() - 4..],
+        &[
+            Command::Vel(0),
+            Command::RVel(0),
+            Command::Enable(0),
+            Command::Close
+        ]
+    );
+    let st = link.stats();
+    assert_eq!((st.connects, st.losses), (2, 1));
+    assert_eq!(st.decode.dropped(), 0, "{st:?}");
+}
