@@ -119,7 +119,8 @@ impl Default for SipTrailing {
 }
 
 impl SipTrailing {
-    /// Bytes after the decoded trailing fields (lateral velocity, temperature, ... kept opaque).
+    /// Bytes after the last decoded trailing field (lateral velocity, temperature, ... kept opaque;
+    /// also a lone byte too short for the next field). Encoded after the fields present.
     pub fn extra(&self) -> &[u8] {
         self.extra.get(..usize::from(self.extra_len)).unwrap_or(&[])
     }
@@ -146,12 +147,12 @@ impl SipTrailing {
                 if self.rot_vel_raw.is_some() {
                     n += 2;
                     if self.fault_flags.is_some() {
-                        n += 2 + self.extra().len();
+                        n += 2;
                     }
                 }
             }
         }
-        n
+        n + self.extra().len()
     }
 }
 
@@ -369,11 +370,12 @@ impl Sip {
                     put(&rv.to_le_bytes());
                     if let Some(ff) = t.fault_flags {
                         put(&ff.to_le_bytes());
-                        put(t.extra());
                     }
                 }
             }
         }
+        // Whatever followed the last field decoded, so that decode → encode is byte-exact.
+        put(t.extra());
         if n > MAX_DATA {
             return Err(PacketError::TooLong { len: n });
         }
