@@ -12,9 +12,12 @@
 pub mod clock;
 pub mod config;
 pub mod control;
+pub mod daemon;
 pub mod fusion;
 pub mod p2os;
+pub mod pipeline;
 pub mod runtime;
 pub mod sim;
 pub mod sonar;
+pub mod telemetry;
 pub mod vision;

@@ -7,6 +7,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::config::Checker;
+
 use super::dynamics::{AngularRates, DesiredRotation, LoopGains, RobotDynamics, inverse_dynamics};
 
 /// Gains of the posture controller and of its inverse-dynamics loop.
@@ -59,12 +61,28 @@ pub fn sinc_derivative(theta: f64) -> f64 {
 }
 
 impl PostureGains {
+    /// Pushes a violation for every out-of-range field, keys `{prefix}.field`.
+    pub fn check(&self, prefix: &str, c: &mut Checker) {
+        c.positive(&format!("{prefix}.k_p"), self.k_p);
+        c.positive(&format!("{prefix}.k_d"), self.k_d);
+        c.positive(&format!("{prefix}.k_s1"), self.k_s1);
+        c.positive(&format!("{prefix}.a1"), self.a1);
+        c.positive(&format!("{prefix}.k_s2"), self.k_s2);
+        c.positive(&format!("{prefix}.a2"), self.a2);
+    }
+
     /// The loop gains of the inverse dynamics.
     pub fn loop_gains(&self) -> LoopGains {
         LoopGains {
             k_p: self.k_p,
             k_d: self.k_d,
         }
+    }
+
+    /// The lateral authority `|∂ω_d/∂x̃| = K_x(0) = K_s2/a₂` at the centreline (x̃ = θ = 0) per unit
+    /// forward speed, 1/m², for the stage 2 weights.
+    pub fn lateral_authority(&self) -> f64 {
+        self.k_s2 / self.a2
     }
 
     /// `K_θ(θ) = K_s1 / (a₁ + |θ|)`.
