@@ -436,3 +436,42 @@ fn shutdown_stops_disables_and_closes() {
             .all(|(_, e)| !matches!(e, LinkEvent::Reconnected(_)))
     );
 }
+
+#[test]
+fn refused_reopens_back_off_then_reconnect() {
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    rig.connect();
+    rig.ctl.cut();
+    rig.ctl.refuse_reopen(true);
+    rig.run_until(100, |e| matches!(e, LinkEvent::Lost { .. }))
+        .expect("loss");
+    let lost_at = rig.t;
+    rig.run_ms(8000);
+    // Reopen attempts 250, 500, 1000, 2000, 4000 ms apart: at +0.25, +0.75, +1.75, +3.75, +7.75 s.
+    assert_eq!(
+        rig.link.stats().reopen_failures,
+        5,
+        "{:?}",
+        rig.link.stats()
+    );
+    rig.ctl.refuse_reopen(false);
+    let back = rig
+        .run_until(10_000, |e| matches!(e, LinkEvent::Reconnected(_)))
+        .expect("no reconnect");
+    // The next attempt is 4 s after the fifth: at +11.75 s.
+    let after = back.saturating_since(lost_at);
+    assert!(
+        after >= Duration::from_millis(11_750) && after <= Duration::from_millis(11_800),
+        "{after:?}"
+    );
+    // A successful connect resets the backoff: the next loss retries after 250 ms again.
+    rig.tick();
+    rig.ctl.cut();
+    let lost = rig
+        .run_until(100, |e| matches!(e, LinkEvent::Lost { .. }))
+        .unwrap();
+    let back = rig
+        .run_until(2000, |e| matches!(e, LinkEvent::Reconnected(_)))
+        .unwrap();
+    assert!(back.saturating_since(lost) <= Duration::from_millis(300));
+}
