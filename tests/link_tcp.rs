@@ -180,3 +180,67 @@ fn tcp_connect_drive_sonar_socket_close_reconnect() {
     assert_eq!((st.connects, st.losses), (2, 1));
     assert_eq!(st.decode.dropped(), 0, "{st:?}");
 }
+
+#[test]
+fn serve_tcp_serves_until_stopped_and_reports_a_busy_port() {
+    use agvd::p2os::emulator::{ServerError, serve_tcp};
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    // A port in use is an error naming the address.
+    let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = busy.local_addr().unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let r = serve_tcp(
+        addr,
+        EmulatorParams::default(),
+        CorridorWorld::new(2.0, 0.0, 0.0),
+        stop.clone(),
+    );
+    match r {
+        Err(e @ ServerError::Listen { .. }) => assert!(e.to_string().contains(&addr.to_string())),
+        other => panic!("{other:?}"),
+    }
+    drop(busy);
+    // Free now: serve it, connect agvd's link, then stop.
+    let server = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            serve_tcp(
+                addr,
+                EmulatorParams::default(),
+                CorridorWorld::new(2.0, 0.0, 0.0),
+                stop,
+            )
+        })
+    };
+    let clock = Clock::real();
+    let mut transport = None;
+    for _ in 0..100 {
+        if let Ok(t) = TcpTransport::connect(
+            &addr.to_string(),
+            Duration::from_millis(200),
+            Duration::from_secs(1),
+        ) {
+            transport = Some(t);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let mut link = Link::connect(
+        Box::new(transport.expect("robot-sim not listening")),
+        &RobotParams::default(),
+        &LinkParams::default(),
+        clock.now(),
+    );
+    let mut all = Vec::new();
+    poll_until(&mut link, &clock, Duration::from_secs(5), &mut all, |e| {
+        matches!(e, LinkEvent::Robot(_))
+    })
+    .expect("no SIP from serve_tcp");
+    link.shutdown(clock.now()).unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    stop.store(true, Ordering::SeqCst);
+    let stats = server.join().unwrap().unwrap();
+    assert_eq!(stats.opens, 1);
+    assert!(stats.sips >= 1);
+}
