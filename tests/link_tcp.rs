@@ -244,3 +244,55 @@ fn serve_tcp_serves_until_stopped_and_reports_a_busy_port() {
     assert_eq!(stats.opens, 1);
     assert!(stats.sips >= 1);
 }
+
+#[test]
+fn a_link_started_before_the_simulator_connects_when_it_comes_up() {
+    // Pick a free port, then leave it closed for a while.
+    let addr = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let transport = TcpTransport::unconnected(
+        &format!("tcp://{addr}"),
+        Duration::from_millis(200),
+        Duration::from_secs(1),
+    )
+    .unwrap();
+    let clock = Clock::real();
+    let mut link = Link::connect(
+        Box::new(transport),
+        &RobotParams::default(),
+        &LinkParams::default(),
+        clock.now(),
+    );
+    let mut all = Vec::new();
+    assert!(
+        poll_until(
+            &mut link,
+            &clock,
+            Duration::from_millis(600),
+            &mut all,
+            |_| true
+        )
+        .is_none()
+    );
+    assert!(link.stats().reopen_failures >= 1, "{:?}", link.stats());
+    let server = RobotServer::bind(addr).unwrap();
+    let ctl = server.control();
+    let robot = std::thread::spawn(move || {
+        let clock = Clock::real();
+        let mut emu = Emulator::new(
+            CorridorWorld::new(2.0, 0.0, 0.0),
+            EmulatorParams::default(),
+            clock.now(),
+        );
+        server.run(&mut emu, &clock).unwrap();
+    });
+    // The backoff reached at most 1 s by now: connected within a few seconds.
+    let c = poll_until(&mut link, &clock, Duration::from_secs(5), &mut all, |e| {
+        matches!(e, LinkEvent::Connected(_))
+    });
+    ctl.stop();
+    robot.join().unwrap();
+    assert!(c.is_some(), "{:?}", link.stats());
+}

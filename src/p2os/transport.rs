@@ -134,17 +134,30 @@ impl TcpTransport {
         connect_timeout: Duration,
         write_timeout: Duration,
     ) -> Result<TcpTransport, TransportError> {
+        let mut t = TcpTransport::unconnected(address, connect_timeout, write_timeout)?;
+        t.reopen()?;
+        Ok(t)
+    }
+
+    /// A transport for `address` that is not connected yet (only the address is checked): reads and
+    /// writes fail with [`TransportError::Closed`] until [`Transport::reopen`], so a [`Link`] over it
+    /// keeps trying with backoff until the robot (or simulator) is up.
+    ///
+    /// [`Link`]: super::link::Link
+    pub fn unconnected(
+        address: &str,
+        connect_timeout: Duration,
+        write_timeout: Duration,
+    ) -> Result<TcpTransport, TransportError> {
         let hp = parse_tcp_address(address)?.to_string();
-        let mut t = TcpTransport {
+        Ok(TcpTransport {
             endpoint: format!("tcp://{hp}"),
             address: hp,
             connect_timeout,
             write_timeout,
             stream: None,
             read_timeout: None,
-        };
-        t.reopen()?;
-        Ok(t)
+        })
     }
 
     /// The peer's address while connected.
@@ -300,15 +313,21 @@ impl SerialTransport {
         baud: u32,
         write_timeout: Duration,
     ) -> Result<SerialTransport, TransportError> {
-        let mut t = SerialTransport {
+        let mut t = SerialTransport::unopened(path, baud, write_timeout);
+        t.reopen()?;
+        Ok(t)
+    }
+
+    /// A transport for `path` that is not open yet: a [`super::link::Link`] over it opens it with
+    /// backoff (e.g. a USB adapter not plugged in yet).
+    pub fn unopened(path: &str, baud: u32, write_timeout: Duration) -> SerialTransport {
+        SerialTransport {
             path: Some(path.to_string()),
             baud,
             endpoint: format!("serial:{path}@{baud}"),
             write_timeout,
             port: None,
-        };
-        t.reopen()?;
-        Ok(t)
+        }
     }
 
     /// Wraps an already-open port (e.g. one end of `serialport::TTYPort::pair()`). It can be reopened
