@@ -475,3 +475,28 @@ fn refused_reopens_back_off_then_reconnect() {
         .unwrap();
     assert!(back.saturating_since(lost) <= Duration::from_millis(300));
 }
+
+#[test]
+fn next_wakeup_follows_the_timers() {
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    // SYNC0 sent at 0: its timeout at 500 ms.
+    assert_eq!(rig.link.next_wakeup(), Some(Time::from_millis(500)));
+    rig.connect();
+    let w = rig.link.next_wakeup().unwrap();
+    // Running: the next keep-alive (400 ms after the last write) comes before the loss deadline.
+    assert!(
+        w > rig.t && w <= rig.t + Duration::from_millis(400),
+        "{w} at {}",
+        rig.t
+    );
+    rig.ctl.cut();
+    rig.run_until(100, |e| matches!(e, LinkEvent::Lost { .. }))
+        .unwrap();
+    // Down: the reopen 250 ms after the loss.
+    assert_eq!(
+        rig.link.next_wakeup(),
+        Some(rig.t + Duration::from_millis(250))
+    );
+    rig.link.shutdown(rig.t).unwrap();
+    assert_eq!(rig.link.next_wakeup(), None);
+}

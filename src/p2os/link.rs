@@ -341,6 +341,24 @@ impl Link {
         self.motion
     }
 
+    /// The latest time by which [`Link::poll`] must be called again for the link's own timers (SYNC
+    /// timeout, settle, reconnect, keep-alive, loss detection); `None` after shutdown. While the link is
+    /// down, `poll` returns at once without waiting, so a caller's loop should sleep until this (or its
+    /// own next deadline) rather than poll in a spin.
+    pub fn next_wakeup(&self) -> Option<Time> {
+        let ms = Duration::from_millis;
+        match self.phase {
+            Phase::Sync { sent_at, .. } => Some(sent_at + ms(self.params.sync_timeout_ms)),
+            Phase::Settle { until } => Some(until),
+            Phase::Running => Some(
+                (self.last_tx + ms(self.params.keepalive_ms))
+                    .min(self.last_rx + ms(self.params.loss_timeout_ms)),
+            ),
+            Phase::Down { retry_at } => Some(retry_at),
+            Phase::Shut => None,
+        }
+    }
+
     /// The transport's endpoint.
     pub fn endpoint(&self) -> &str {
         self.transport.describe()
