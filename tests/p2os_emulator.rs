@@ -309,3 +309,55 @@ fn sip_period_is_settable() {
     e.handle(Time::from_millis(1000), &bytes(&[Command::Pulse]), &mut out);
     assert_eq!(sips(&out).len(), 20);
 }
+
+/// A world whose drives reach only half of what they are given (a plant with its own dynamics).
+struct HalfSpeed {
+    last: (f64, f64),
+}
+
+impl agvd::p2os::emulator::World for HalfSpeed {
+    fn step(&mut self, v_m_s: f64, omega_paper_rad_s: f64, _dt_s: f64) {
+        self.last = (v_m_s / 2.0, omega_paper_rad_s / 2.0);
+    }
+    fn sonar_range(&self, _i: usize) -> Option<f64> {
+        None
+    }
+    fn actual_motion(&self) -> Option<(f64, f64)> {
+        Some(self.last)
+    }
+}
+
+#[test]
+fn odometry_follows_the_worlds_actual_motion() {
+    let mut e = Emulator::new(HalfSpeed { last: (0.0, 0.0) }, instant(), Time::ZERO);
+    let mut out = Vec::new();
+    e.handle(
+        Time::ZERO,
+        &bytes(&[
+            Command::Sync0,
+            Command::Sync1,
+            Command::Sync2,
+            Command::Open,
+            Command::Enable(1),
+            Command::Vel(400),
+            Command::RVel(20),
+        ]),
+        &mut out,
+    );
+    out.clear();
+    e.handle(Time::from_millis(1000), &[], &mut out);
+    let s = sips(&out);
+    let st = Odometry::new().update(s.last().unwrap(), &RobotParams::default());
+    // Half of 400 mm/s and of 20 deg/s (counter-clockwise: the paper's ω is its negative).
+    assert!((st.v_mm_s - 200.0).abs() <= 0.5, "{st:?}");
+    assert!(
+        (st.omega_ccw_rad_s - 10f64.to_radians()).abs() <= 0.5 * 0.0056,
+        "{st:?}"
+    );
+    // 1 s on an arc at 200 mm/s turning 10°/s: R sin θ = 199.0 mm forward, R (1 − cos θ) = 17.4 mm
+    // left, less the first 10 ms step at half the mean speed (1 mm).
+    assert!((e.status().x_mm - 198.0).abs() < 0.5, "{:?}", e.status());
+    assert!((e.status().y_mm - 17.4).abs() < 0.5, "{:?}", e.status());
+    // The commanded targets stay what the client asked.
+    assert_eq!(e.status().target_v_mm_s, 400.0);
+}

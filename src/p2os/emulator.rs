@@ -22,7 +22,10 @@ use crate::config::Checker;
 
 use super::command::{Command, num};
 use super::packet::{DecodeStats, Frame, StreamDecoder};
-use super::robot::{P2DX_SONAR_RING, RobotParams, SONAR_COUNT, paper_omega_from_ccw_rad_s};
+use super::robot::{
+    P2DX_SONAR_RING, RobotParams, SONAR_COUNT, ccw_rad_s_from_paper_omega,
+    paper_omega_from_ccw_rad_s,
+};
 use super::sip::{HEADING_UNITS, POS_MASK, SIP_MOVING, SIP_STOPPED, Sip, SonarReading};
 
 /// What the robot moves in: its motion and what its sonars see.
@@ -611,7 +614,7 @@ impl<W: World> Emulator<W> {
         self.world
             .step(v / 1000.0, paper_omega_from_ccw_rad_s(w), dt);
         let (v, w) = match self.world.actual_motion() {
-            Some((v_m_s, omega_paper)) => (v_m_s * 1000.0, -omega_paper),
+            Some((v_m_s, omega_paper)) => (v_m_s * 1000.0, ccw_rad_s_from_paper_omega(omega_paper)),
             None => (v, w),
         };
         self.measured = (v, w.to_degrees());

@@ -108,6 +108,11 @@ pub fn paper_omega_from_ccw_rad_s(ccw_rad_s: f64) -> f64 {
     -ccw_rad_s
 }
 
+/// The inverse of [`paper_omega_from_ccw_rad_s`]: the paper's ω as a counter-clockwise rate, rad/s.
+pub fn ccw_rad_s_from_paper_omega(omega_paper_rad_s: f64) -> f64 {
+    -omega_paper_rad_s
+}
+
 /// Where a sonar transducer sits on the robot: x forward, y left (mm), heading counter-clockwise from
 /// the forward axis (deg).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -165,7 +170,10 @@ mod tests {
             assert!(
                 (paper_omega_from_rvel_deg_s(rvel_deg_s_from_paper_omega(w)) - w).abs() < 1e-12
             );
+            assert_eq!(paper_omega_from_ccw_rad_s(ccw_rad_s_from_paper_omega(w)), w);
         }
+        // Counter-clockwise (P2OS) is the opposite of the paper's clockwise-positive ω.
+        assert_eq!(ccw_rad_s_from_paper_omega(0.3), -0.3);
     }
 
     #[test]
