@@ -199,3 +199,45 @@ fn transport_is_pty(t: &SerialTransport) -> bool {
     use agvd::p2os::transport::Transport;
     t.describe().starts_with("serial:/dev/pts/")
 }
+
+#[test]
+fn serve_pty_serves_a_link_that_opens_the_path() {
+    use agvd::p2os::emulator::serve_pty;
+    let stop = Arc::new(AtomicBool::new(false));
+    let (tx, rx) = std::sync::mpsc::channel();
+    let server = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            serve_pty(
+                EmulatorParams::default(),
+                CorridorWorld::new(2.0, 0.0, 0.0),
+                stop,
+                |path| {
+                    let _ = tx.send(path.to_string());
+                },
+            )
+        })
+    };
+    let path = rx.recv_timeout(Duration::from_secs(5)).unwrap();
+    assert!(path.starts_with("/dev/pts/"), "{path}");
+    let transport = SerialTransport::open(&path, 9600, Duration::from_millis(500)).unwrap();
+    let clock = Clock::real();
+    let mut link = Link::connect(
+        Box::new(transport),
+        &RobotParams::default(),
+        &LinkParams::default(),
+        clock.now(),
+    );
+    let mut all = Vec::new();
+    poll_until(&mut link, &clock, Duration::from_secs(5), &mut all, |e| {
+        matches!(e, LinkEvent::Robot(_))
+    })
+    .expect("no SIP over serve_pty");
+    assert_eq!(link.robot_id().unwrap().name, "agvd-sim");
+    link.shutdown(clock.now()).unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    stop.store(true, Ordering::SeqCst);
+    let stats = server.join().unwrap().unwrap();
+    assert_eq!(stats.opens, 1);
+    assert!(stats.sips >= 1);
+}

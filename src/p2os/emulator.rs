@@ -703,9 +703,12 @@ impl<W: World> Emulator<W> {
 // ---------------------------------------------------------------------------------------------------
 // TCP server
 
-/// Errors of the TCP robot server.
+/// Errors of the robot servers.
 #[derive(Debug, thiserror::Error)]
 pub enum ServerError {
+    /// The pseudo-terminal could not be created.
+    #[error("robot-sim: creating a pseudo-terminal: {0}")]
+    Pty(#[source] serialport::Error),
     /// The listening socket could not be set up.
     #[error("robot-sim: {action} {addr}: {source}")]
     Listen {
@@ -890,4 +893,57 @@ pub fn serve_tcp<W: World>(
     control.stop();
     let _ = watcher.join();
     r.map(|()| emu.stats())
+}
+
+// ---------------------------------------------------------------------------------------------------
+// Serial / pseudo-terminal server
+
+/// Serves `emu` on an open serial port (the robot's end of a cable or of a pseudo-terminal) on `clock`
+/// until `stop` is set. Like a real robot, it does not notice a client going away: only the watchdog
+/// and the next client's CLOSE-and-resync do.
+pub fn serve_port<W: World>(
+    port: &mut dyn serialport::SerialPort,
+    emu: &mut Emulator<W>,
+    clock: &Clock,
+    stop: &AtomicBool,
+) {
+    let _ = port.set_timeout(Duration::from_millis(5));
+    let mut buf = [0u8; 1024];
+    let mut out = Vec::with_capacity(1024);
+    while !stop.load(Ordering::SeqCst) {
+        let n = match port.read(&mut buf) {
+            Ok(n) => n,
+            Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::Interrupted => 0,
+            Err(_) => {
+                // No client end open (a pty master with its slave closed): wait for one.
+                clock.sleep(Duration::from_millis(5));
+                0
+            }
+        };
+        out.clear();
+        emu.handle(clock.now(), buf.get(..n).unwrap_or(&[]), &mut out);
+        if !out.is_empty() && port.write_all(&out).is_err() {
+            tracing::debug!("robot-sim: write to the serial port failed");
+        }
+    }
+}
+
+/// Serves an emulated P2DX on a new pseudo-terminal on the real clock until `stop` is set: a serial
+/// client (agvd with `serial:<path>`, ARIA, the ROS driver) opens the path given to `on_ready`.
+pub fn serve_pty<W: World>(
+    params: EmulatorParams,
+    world: W,
+    stop: Arc<AtomicBool>,
+    on_ready: impl FnOnce(&str),
+) -> Result<EmulatorStats, ServerError> {
+    let (mut master, slave) = serialport::TTYPort::pair().map_err(ServerError::Pty)?;
+    let path = serialport::SerialPort::name(&slave).unwrap_or_default();
+    tracing::info!(path, "robot-sim: serving on a pseudo-terminal");
+    on_ready(&path);
+    let clock = Clock::real();
+    let mut emu = Emulator::new(world, params, clock.now());
+    // The slave end stays open here so that the master never sees a hang-up between clients.
+    serve_port(&mut master, &mut emu, &clock, &stop);
+    drop(slave);
+    Ok(emu.stats())
 }
