@@ -49,6 +49,13 @@ struct RunArgs {
     /// Simulation only: run at real time instead of as fast as possible.
     #[arg(long)]
     realtime: bool,
+    /// Write the figures (SVG) into DIR after the run (overrides telemetry.figures).
+    #[arg(long, value_name = "DIR")]
+    figures: Option<PathBuf>,
+    /// Record the run's raw inputs (robot bytes, camera frames, config; ground truth in simulation)
+    /// into DIR, for `agvd replay DIR`.
+    #[arg(long, value_name = "DIR")]
+    record: Option<PathBuf>,
     #[command(flatten)]
     log: LogArgs,
 }
@@ -74,6 +81,50 @@ enum Cmd {
         /// Override one config value (repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
+    },
+    /// Draw the paper-style figures (trajectory, variances, states, control actions) of a telemetry CSV
+    /// as SVG files.
+    Plot {
+        /// The telemetry CSV.
+        telemetry: PathBuf,
+        /// The output directory.
+        #[arg(long, value_name = "DIR", default_value = "agvd-figures")]
+        out: PathBuf,
+        /// The run's config, for the corridor's walls and doors (default: the embedded config/sim.toml).
+        #[arg(long, short = 'c', value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Override one config value (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
+    /// Run the paper's experiment: every controller set (fused, flow, posture, sonar-posture) over
+    /// several seeds in the configured corridor; print a Markdown table of the lateral errors.
+    Experiment {
+        /// The scenario (default: the embedded config/sim.toml; the paper's is config/paper-experiment.toml).
+        #[arg(long, short = 'c', value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Seeds 1..=N.
+        #[arg(long, value_name = "N", default_value_t = 3)]
+        seeds: u64,
+        /// Where the runs' telemetry goes.
+        #[arg(long, value_name = "DIR", default_value = "experiment")]
+        out: PathBuf,
+        /// Override one config value (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        #[command(flatten)]
+        log: LogArgs,
+    },
+    /// Feed a recording (`--record DIR`) back through the same pipeline under the virtual clock. A
+    /// simulated recording reproduces its telemetry byte for byte (compare with DIR/telemetry.csv).
+    Replay {
+        /// The recording directory.
+        dir: PathBuf,
+        /// Write the replay's telemetry here (default: replay-telemetry.csv).
+        #[arg(long, value_name = "FILE", default_value = "replay-telemetry.csv")]
+        telemetry: PathBuf,
+        #[command(flatten)]
+        log: LogArgs,
     },
 }
 
@@ -127,6 +178,12 @@ fn run_sets(args: &RunArgs) -> Vec<String> {
     if args.realtime {
         sets.push("run.realtime=true".to_string());
     }
+    if let Some(f) = &args.figures {
+        sets.push(format!(
+            "telemetry.figures={}",
+            toml_string(&f.display().to_string())
+        ));
+    }
     if let Some(t) = &args.telemetry {
         sets.push(format!(
             "telemetry.csv={}",
@@ -160,18 +217,75 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Some(Cmd::Run(args)) => run(&args),
+        Some(Cmd::Experiment {
+            config,
+            seeds,
+            out,
+            sets,
+            log,
+        }) => {
+            init_logging(&LogArgs {
+                log_level: log.log_level.or_else(|| Some("warn".to_string())),
+            });
+            let cfg = match load(config.as_deref(), &sets) {
+                Ok(c) => c,
+                Err(code) => return code,
+            };
+            let seeds: Vec<u64> = (1..=seeds.max(1)).collect();
+            match agvd::daemon::experiment::run_all(&cfg, &seeds, &out) {
+                Ok(results) => {
+                    print!("{}", agvd::daemon::experiment::table(&results));
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("agvd: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Some(Cmd::Plot {
+            telemetry,
+            out,
+            config,
+            sets,
+        }) => plot(&telemetry, &out, config.as_deref(), &sets),
+        Some(Cmd::Replay {
+            dir,
+            telemetry,
+            log,
+        }) => replay(&dir, &telemetry, &log),
         None => run(&cli.run),
     }
 }
 
-fn run(args: &RunArgs) -> ExitCode {
-    init_logging(&args.log);
-    let sets = run_sets(args);
-    let cfg = match load(args.config.as_deref(), &sets) {
-        Ok(c) => c,
-        Err(code) => return code,
+fn replay(dir: &std::path::Path, telemetry: &std::path::Path, log: &LogArgs) -> ExitCode {
+    init_logging(log);
+    let rec = match agvd::telemetry::replay::Recording::open(dir) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("agvd: cannot replay {}: {e}", dir.display());
+            return ExitCode::from(EXIT_CONFIG);
+        }
     };
-    match agvd::daemon::run(&cfg) {
+    let name = dir.join(agvd::telemetry::record::files::CONFIG);
+    let sets = vec![format!(
+        "telemetry.csv={}",
+        toml_string(&telemetry.display().to_string())
+    )];
+    // The recorded devices need not exist here: their rules are not checked.
+    let cfg = match config::from_text_ignoring(&name, &rec.config_toml, &sets, config::MACHINE_KEYS)
+    {
+        Ok(c) => c,
+        Err(errors) => {
+            print_config_errors(&errors);
+            return ExitCode::from(EXIT_CONFIG);
+        }
+    };
+    finish(agvd::daemon::run(&cfg, agvd::daemon::Inputs::Replay(rec)))
+}
+
+fn finish(result: Result<agvd::daemon::Summary, String>) -> ExitCode {
+    match result {
         Ok(summary) => {
             print!("{summary}");
             if summary.failed() {
@@ -183,6 +297,45 @@ fn run(args: &RunArgs) -> ExitCode {
         Err(e) => {
             eprintln!("agvd: {e}");
             ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: &RunArgs) -> ExitCode {
+    init_logging(&args.log);
+    let sets = run_sets(args);
+    let cfg = match load(args.config.as_deref(), &sets) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    let inputs = match &args.record {
+        Some(dir) => agvd::daemon::Inputs::Record(dir.clone()),
+        None => agvd::daemon::Inputs::Live,
+    };
+    finish(agvd::daemon::run(&cfg, inputs))
+}
+
+fn plot(
+    telemetry: &std::path::Path,
+    out: &std::path::Path,
+    config: Option<&std::path::Path>,
+    sets: &[String],
+) -> ExitCode {
+    let cfg = match load(config, sets) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    let scene = (cfg.link.kind == config::LinkKind::Sim).then_some(&cfg.world.corridor);
+    match agvd::telemetry::plot::plot_with(telemetry, out, scene, &cfg.telemetry.plot) {
+        Ok(files) => {
+            for f in files {
+                println!("{}", f.display());
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("agvd: {e}");
+            ExitCode::from(EXIT_CONFIG)
         }
     }
 }

@@ -188,14 +188,21 @@ impl Default for CameraConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TelemetryConfig {
-    /// CSV file written every tick (empty: none). `--telemetry` overrides it.
+    /// CSV file written every tick. `--telemetry` overrides it.
     pub csv: PathBuf,
+    /// After the run, write the paper-style figures (SVG) of the telemetry into this directory
+    /// (empty: no figures). `--figures` overrides it.
+    pub figures: PathBuf,
+    /// The figures' size and scales.
+    pub plot: crate::telemetry::PlotParams,
 }
 
 impl Default for TelemetryConfig {
     fn default() -> Self {
         TelemetryConfig {
             csv: PathBuf::from("agvd-telemetry.csv"),
+            figures: PathBuf::new(),
+            plot: crate::telemetry::PlotParams::default(),
         }
     }
 }
@@ -272,6 +279,13 @@ impl Config {
             );
         }
         self.link.timing.check("link.timing", &mut c);
+        c.check(
+            !self.telemetry.csv.as_os_str().is_empty(),
+            "telemetry.csv",
+            "\"\"",
+            "must name a file (the run always writes its telemetry)",
+        );
+        self.telemetry.plot.check("telemetry.plot", &mut c);
         self.robot.check("robot", &mut c);
         self.vision.check("vision", &mut c);
         self.fusion.check("fusion", &mut c);
@@ -329,6 +343,20 @@ pub fn load(path: Option<&Path>, sets: &[String]) -> Result<Config, Vec<ConfigEr
 
 /// Parses `text` (reported as `name`) with `KEY=VALUE` overrides, then validates.
 pub fn from_text(name: &Path, text: &str, sets: &[String]) -> Result<Config, Vec<ConfigError>> {
+    from_text_ignoring(name, text, sets, &[])
+}
+
+/// The keys whose rules depend on the machine (devices and files that must exist), not on the config:
+/// a replay checks everything else.
+pub const MACHINE_KEYS: &[&str] = &["link.serial_port", "camera.device", "camera.path"];
+
+/// [`from_text`], but the rules of the keys in `ignore` are not checked.
+pub fn from_text_ignoring(
+    name: &Path,
+    text: &str,
+    sets: &[String],
+    ignore: &[&str],
+) -> Result<Config, Vec<ConfigError>> {
     let mut pairs = Vec::with_capacity(sets.len());
     for s in sets {
         match s.split_once('=') {
@@ -406,7 +434,8 @@ pub fn from_text(name: &Path, text: &str, sets: &[String]) -> Result<Config, Vec
             }]);
         }
     };
-    let violations = config.violations();
+    let mut violations = config.violations();
+    violations.retain(|v| !ignore.contains(&v.key.as_str()));
     if violations.is_empty() {
         return Ok(config);
     }
