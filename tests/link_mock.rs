@@ -436,3 +436,67 @@ fn shutdown_stops_disables_and_closes() {
             .all(|(_, e)| !matches!(e, LinkEvent::Reconnected(_)))
     );
 }
+
+#[test]
+fn refused_reopens_back_off_then_reconnect() {
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    rig.connect();
+    rig.ctl.cut();
+    rig.ctl.refuse_reopen(true);
+    rig.run_until(100, |e| matches!(e, LinkEvent::Lost { .. }))
+        .expect("loss");
+    let lost_at = rig.t;
+    rig.run_ms(8000);
+    // Reopen attempts 250, 500, 1000, 2000, 4000 ms apart: at +0.25, +0.75, +1.75, +3.75, +7.75 s.
+    assert_eq!(
+        rig.link.stats().reopen_failures,
+        5,
+        "{:?}",
+        rig.link.stats()
+    );
+    rig.ctl.refuse_reopen(false);
+    let back = rig
+        .run_until(10_000, |e| matches!(e, LinkEvent::Reconnected(_)))
+        .expect("no reconnect");
+    // The next attempt is 4 s after the fifth: at +11.75 s.
+    let after = back.saturating_since(lost_at);
+    assert!(
+        after >= Duration::from_millis(11_750) && after <= Duration::from_millis(11_800),
+        "{after:?}"
+    );
+    // A successful connect resets the backoff: the next loss retries after 250 ms again.
+    rig.tick();
+    rig.ctl.cut();
+    let lost = rig
+        .run_until(100, |e| matches!(e, LinkEvent::Lost { .. }))
+        .unwrap();
+    let back = rig
+        .run_until(2000, |e| matches!(e, LinkEvent::Reconnected(_)))
+        .unwrap();
+    assert!(back.saturating_since(lost) <= Duration::from_millis(300));
+}
+
+#[test]
+fn next_wakeup_follows_the_timers() {
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    // SYNC0 sent at 0: its timeout at 500 ms.
+    assert_eq!(rig.link.next_wakeup(), Some(Time::from_millis(500)));
+    rig.connect();
+    let w = rig.link.next_wakeup().unwrap();
+    // Running: the next keep-alive (400 ms after the last write) comes before the loss deadline.
+    assert!(
+        w > rig.t && w <= rig.t + Duration::from_millis(400),
+        "{w} at {}",
+        rig.t
+    );
+    rig.ctl.cut();
+    rig.run_until(100, |e| matches!(e, LinkEvent::Lost { .. }))
+        .unwrap();
+    // Down: the reopen 250 ms after the loss.
+    assert_eq!(
+        rig.link.next_wakeup(),
+        Some(rig.t + Duration::from_millis(250))
+    );
+    rig.link.shutdown(rig.t).unwrap();
+    assert_eq!(rig.link.next_wakeup(), None);
+}
