@@ -23,6 +23,8 @@ fn run_sim(seed: u64, csv: &PathBuf) -> (i32, String) {
         ])
         .arg("--telemetry")
         .arg(csv)
+        .arg("--figures")
+        .arg(csv.with_extension("figures"))
         .output()
         .unwrap();
     (
@@ -51,6 +53,20 @@ fn the_simulated_mission_is_deterministic_per_seed() {
     assert_ne!(ta, tc, "the seed changes the noise");
     // 12 s at 200 ms: ticks 0..=60 and the header.
     assert_eq!(String::from_utf8(ta).unwrap().lines().count(), 62);
+    // The mission writes its figures.
+    for f in [
+        "trajectory.svg",
+        "variances.svg",
+        "states.svg",
+        "control.svg",
+    ] {
+        let svg = std::fs::read_to_string(a.with_extension("figures").join(f)).unwrap();
+        assert!(
+            svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"),
+            "{f}"
+        );
+        assert!(summary.contains(f), "the summary does not list {f}");
+    }
 }
 
 #[test]
@@ -66,6 +82,7 @@ fn sigint_stops_the_robot_and_flushes_complete_telemetry() {
             "--log-level",
             "info",
         ])
+        .args(["--set", "telemetry.figures=\"\""])
         .arg("--telemetry")
         .arg(&csv)
         .stdout(Stdio::piped())
@@ -113,6 +130,7 @@ fn a_recorded_simulated_run_replays_to_identical_telemetry() {
             "--seed",
             "9",
         ])
+        .args(["--set", "telemetry.figures=\"\""])
         .arg("--telemetry")
         .arg(&csv)
         .arg("--record")
@@ -164,4 +182,67 @@ fn a_recorded_simulated_run_replays_to_identical_telemetry() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("robot.rx"));
+}
+
+#[test]
+fn a_collision_ends_the_run_as_a_failure_and_sigterm_stops_safely() {
+    // Started 0.75 m off centre heading 40° into the right wall: no controller can avoid it.
+    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
+        .args([
+            "--config",
+            "config/sim.toml",
+            "--duration",
+            "30",
+            "--set",
+            "telemetry.figures=\"\"",
+        ])
+        .args([
+            "--set",
+            "world.start_lateral_m=0.75",
+            "--set",
+            "world.start_heading_deg=40.0",
+        ])
+        .arg("--telemetry")
+        .arg(tmp("collision.csv"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{stdout}");
+    assert!(
+        stdout.contains("stopped by:        collision with a wall"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("collision:         YES"), "{stdout}");
+
+    let child = Command::new(env!("CARGO_BIN_EXE_agvd"))
+        .args([
+            "--config",
+            "config/sim.toml",
+            "--realtime",
+            "--duration",
+            "60",
+            "--set",
+            "telemetry.figures=\"\"",
+        ])
+        .arg("--telemetry")
+        .arg(tmp("sigterm.csv"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(
+        Command::new("kill")
+            .args(["-TERM", &child.id().to_string()])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    assert!(stdout.contains("stopped by:        signal 15"), "{stdout}");
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("robot stopped, disabled and link closed")
+    );
 }
