@@ -49,8 +49,7 @@ fn the_paper_experiment() {
     assert!(!fused.collided);
     assert!(fused.covered_m > 27.0, "{fused:?}");
     assert!(fused.rms_m <= 0.05, "{fused:?}");
-    // No single controller does better (within 10 %: the posture controller alone on perfect-enough
-    // sensing is as good as the fusion; the fusion's gain is that it never has to stop).
+    // No single controller does better.
     for m in [
         ControlMode::Posture,
         ControlMode::SonarPosture,
@@ -58,7 +57,7 @@ fn the_paper_experiment() {
     ] {
         let r = get(m);
         assert!(
-            fused.rms_m <= 1.1 * r.rms_m + 1e-4,
+            fused.rms_m <= r.rms_m,
             "fused {} vs {m:?} {}",
             fused.rms_m,
             r.rms_m
