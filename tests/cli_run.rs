@@ -246,3 +246,43 @@ fn a_collision_ends_the_run_as_a_failure_and_sigterm_stops_safely() {
         String::from_utf8_lossy(&out.stderr).contains("robot stopped, disabled and link closed")
     );
 }
+
+#[test]
+fn a_missing_camera_is_a_clear_error_or_sonar_only_when_allowed() {
+    let base = [
+        "--config",
+        "config/sim.toml",
+        "--duration",
+        "3",
+        "--set",
+        "telemetry.figures=\"\"",
+        "--set",
+        "camera.source=\"v4l2\"",
+        "--set",
+        "camera.device=\"/dev/agvd-no-camera\"",
+    ];
+    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
+        .args(base)
+        .arg("--telemetry")
+        .arg(tmp("nocam.csv"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        err.contains("/dev/agvd-no-camera") && err.contains("camera.allow_missing"),
+        "{err}"
+    );
+    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
+        .args(base)
+        .args(["--set", "camera.allow_missing=true"])
+        .arg("--telemetry")
+        .arg(tmp("nocam2.csv"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    assert!(stdout.contains("vision valid:      0.0 s"), "{stdout}");
+    assert!(!stdout.contains("sonar valid:       0.0 s"), "{stdout}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("running on sonar alone"));
+}
