@@ -129,12 +129,12 @@ pub fn table(results: &[RunResult]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "| controllers | runs | collisions | covered (m) | RMS \\|x̃\\| after 10 m (cm) | max \\|x̃\\| after 10 m (cm) | RMS textured half (cm) | RMS plain half (cm) | max plain half (cm) | stopped (s) |"
+        "| controllers | runs | collisions | covered (m) | RMS \\|x̃\\| after 10 m (mm) | max \\|x̃\\| after 10 m (mm) | RMS textured half (mm) | RMS plain half (mm) | max plain half (mm) | stopped (s) |"
     );
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
-    let cm = |v: Option<f64>| {
+    let mm = |v: Option<f64>| {
         v.filter(|x| x.is_finite())
-            .map_or("–".to_string(), |x| format!("{:.1}", 100.0 * x))
+            .map_or("–".to_string(), |x| format!("{:.1}", 1000.0 * x))
     };
     for mode in MODES {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.mode == mode).collect();
@@ -159,11 +159,11 @@ pub fn table(results: &[RunResult]) -> String {
             rs.len(),
             rs.iter().filter(|r| r.collided).count(),
             rs.iter().map(|r| r.covered_m).sum::<f64>() / n,
-            cm(mean(&|r| Some(r.rms_m))),
-            cm(worst(&|r| Some(r.max_m))),
-            cm(mean(&|r| r.rms_first_half_m)),
-            cm(mean(&|r| r.rms_second_half_m)),
-            cm(worst(&|r| r.max_second_half_m)),
+            mm(mean(&|r| Some(r.rms_m))),
+            mm(worst(&|r| Some(r.max_m))),
+            mm(mean(&|r| r.rms_first_half_m)),
+            mm(mean(&|r| r.rms_second_half_m)),
+            mm(worst(&|r| r.max_second_half_m)),
             rs.iter().map(|r| r.stopped_s).sum::<f64>() / n,
         );
     }
