@@ -75,6 +75,8 @@ impl Controller for ControlStage {
         row.omega_flow_var = Some(out.flow.variance);
         row.omega_posture_rad_s = out.posture.command;
         row.omega_posture_var = Some(out.posture.variance);
+        row.weight_flow = out.flow.valid.then_some(out.flow.weight);
+        row.weight_posture = out.posture.valid.then_some(out.posture.weight);
         row.omega_cmd_rad_s = Some(out.omega_command);
         row.speed_cmd_m_s = Some(out.forward_speed);
         row.saturated = out.saturated;

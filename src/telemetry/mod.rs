@@ -121,6 +121,10 @@ telemetry_row! {
     omega_posture_rad_s: Option<f64> => "omega_posture_rad_s",
     /// Running variance of ω_R2, rad²/s².
     omega_posture_var: Option<f64> => "omega_posture_var_rad2_s2",
+    /// The flow controller's weight in the fused command, in [0, 1].
+    weight_flow: Option<f64> => "weight_flow",
+    /// The posture controller's weight in the fused command, in [0, 1].
+    weight_posture: Option<f64> => "weight_posture",
     /// Fused command ω sent to the robot, rad/s.
     omega_cmd_rad_s: Option<f64> => "omega_cmd_rad_s",
     /// Forward speed command, m/s.
