@@ -138,6 +138,36 @@ enum Cmd {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
     },
+    /// Serve the simulated Pioneer 2-DX (the P2OS robot emulator in the configured corridor) to any P2OS
+    /// client: over TCP, as MobileSim and AMRISim do, or on a pseudo-terminal for serial clients.
+    RobotSim {
+        /// Address to listen on. Loopback by default; another address only when asked.
+        #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8101")]
+        listen: std::net::SocketAddr,
+        /// Serve on a new pseudo-terminal instead of TCP (its path is printed).
+        #[arg(long)]
+        pty: bool,
+        /// The config whose [world] and [robot] sections apply (default: the embedded config/sim.toml).
+        #[arg(long, short = 'c', value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Override one config value (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        #[command(flatten)]
+        log: LogArgs,
+    },
+    /// Decode a raw byte capture (a file, or - for stdin) into one line per P2OS packet, with checksum
+    /// status and a summary of drops.
+    Decode {
+        /// The capture.
+        file: PathBuf,
+        /// The input is a hex dump, not raw bytes.
+        #[arg(long)]
+        hex: bool,
+        /// The config whose [robot] conversion factors apply (default: the embedded config/sim.toml).
+        #[arg(long, short = 'c', value_name = "FILE")]
+        config: Option<PathBuf>,
+    },
     /// Feed a recording (`--record DIR`) back through the same pipeline under the virtual clock. A
     /// simulated recording reproduces its telemetry byte for byte (compare with DIR/telemetry.csv).
     Replay {
@@ -240,6 +270,14 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Some(Cmd::Run(args)) => run(&args),
+        Some(Cmd::RobotSim {
+            listen,
+            pty,
+            config,
+            sets,
+            log,
+        }) => robot_sim(listen, pty, config.as_deref(), &sets, &log),
+        Some(Cmd::Decode { file, hex, config }) => decode(&file, hex, config.as_deref()),
         Some(Cmd::Inspect {
             image,
             image2,
@@ -411,4 +449,83 @@ fn parse_center(s: &str) -> Result<[f64; 2], String> {
             .ok_or(format!("`{v}` is not a number"))
     };
     Ok([p(x)?, p(y)?])
+}
+
+fn robot_sim(
+    listen: std::net::SocketAddr,
+    pty: bool,
+    config: Option<&std::path::Path>,
+    sets: &[String],
+    log: &LogArgs,
+) -> ExitCode {
+    use std::sync::atomic::AtomicBool;
+    use std::sync::{Arc, Mutex};
+    init_logging(log);
+    let cfg = match load(config, sets) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    let world =
+        match agvd::sim::world::World::new(&cfg.world, &cfg.controllers.dynamics, cfg.run.seed) {
+            Ok(w) => agvd::daemon::robot::EmulatedCorridor::new(Arc::new(Mutex::new(w))),
+            Err(e) => {
+                eprintln!("agvd: {e}");
+                return ExitCode::from(EXIT_CONFIG);
+            }
+        };
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
+            eprintln!("agvd: cannot install the signal handlers: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    let params = agvd::p2os::emulator::EmulatorParams::default();
+    let served = if pty {
+        agvd::p2os::emulator::serve_pty(params, world, stop, |path| {
+            println!("robot-sim: serial port {path}")
+        })
+    } else {
+        println!("robot-sim: listening on tcp://{listen}");
+        agvd::p2os::emulator::serve_tcp(listen, params, world, stop)
+    };
+    match served {
+        Ok(stats) => {
+            println!("robot-sim: stopped; {stats:?}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("agvd: robot-sim: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn decode(file: &std::path::Path, hex: bool, config: Option<&std::path::Path>) -> ExitCode {
+    use std::io::Read;
+    let cfg = match load(config, &[]) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    let mut input = Vec::new();
+    let read = if file.as_os_str() == "-" {
+        std::io::stdin().read_to_end(&mut input).map(|_| ())
+    } else {
+        std::fs::File::open(file)
+            .and_then(|mut f| f.read_to_end(&mut input))
+            .map(|_| ())
+    };
+    if let Err(e) = read {
+        eprintln!("agvd: cannot read {}: {e}", file.display());
+        return ExitCode::from(EXIT_CONFIG);
+    }
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    match agvd::p2os::dump::decode_dump(&input, hex, &cfg.robot, &mut out) {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("agvd: decode {}: {e}", file.display());
+            ExitCode::from(EXIT_CONFIG)
+        }
+    }
 }

@@ -286,3 +286,80 @@ fn a_missing_camera_is_a_clear_error_or_sonar_only_when_allowed() {
     assert!(!stdout.contains("sonar valid:       0.0 s"), "{stdout}");
     assert!(String::from_utf8_lossy(&out.stderr).contains("running on sonar alone"));
 }
+
+#[test]
+fn agvd_drives_its_own_robot_sim_over_tcp() {
+    let port = 20000 + (std::process::id() % 20000) as u16;
+    let addr = format!("127.0.0.1:{port}");
+    let mut sim = Command::new(env!("CARGO_BIN_EXE_agvd"))
+        .args(["robot-sim", "--listen", &addr])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
+        .args([
+            "--config",
+            "config/sim.toml",
+            "--duration",
+            "4",
+            "--set",
+            "telemetry.figures=\"\"",
+        ])
+        .args([
+            "--set",
+            "link.kind=\"tcp\"",
+            "--set",
+            &format!("link.tcp_address=\"{addr}\""),
+        ])
+        .args([
+            "--set",
+            "camera.source=\"none\"",
+            "--set",
+            "control.mode=\"sonar-posture\"",
+        ])
+        .arg("--telemetry")
+        .arg(tmp("tcp.csv"))
+        .output()
+        .unwrap();
+    let _ = Command::new("kill")
+        .args(["-INT", &sim.id().to_string()])
+        .status();
+    let _ = sim.wait();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("stopped by:        duration elapsed"),
+        "{stdout}"
+    );
+    // It connected, read sonar and drove: the odometry distance is about 0.2 m/s over the run.
+    let text = std::fs::read_to_string(tmp("tcp.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = |n: &str| header.iter().position(|c| *c == n).unwrap();
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert!(
+        rows.iter()
+            .filter(|r| !r[col("sonar_lateral_m")].is_empty())
+            .count()
+            > 5,
+        "no sonar estimate"
+    );
+    let speeds: Vec<f64> = rows
+        .iter()
+        .filter_map(|r| r[col("speed_meas_m_s")].parse().ok())
+        .collect();
+    assert!(
+        speeds.iter().any(|v| (v - 0.2).abs() < 0.02),
+        "the robot never drove at 0.2 m/s: {speeds:?}"
+    );
+}

@@ -143,6 +143,17 @@ pub struct EmulatedCorridor {
     actual: (f64, f64),
 }
 
+impl EmulatedCorridor {
+    /// The emulator's view of `world`.
+    pub fn new(world: Arc<Mutex<World>>) -> EmulatedCorridor {
+        EmulatedCorridor {
+            world,
+            ranges: [None; 16],
+            actual: (0.0, 0.0),
+        }
+    }
+}
+
 impl EmulatedWorld for EmulatedCorridor {
     fn step(&mut self, v_m_s: f64, omega_paper_rad_s: f64, dt_s: f64) {
         let mut w = self.world.lock().unwrap_or_else(|e| e.into_inner());
