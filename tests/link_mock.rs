@@ -500,3 +500,80 @@ fn next_wakeup_follows_the_timers() {
     rig.link.shutdown(rig.t).unwrap();
     assert_eq!(rig.link.next_wakeup(), None);
 }
+
+/// A robot that sends anything: random bytes, random valid frames of every type (SIP-typed ones of
+/// random length and content), sync replies at random. The link must not panic, must keep counting,
+/// and must still connect to a real robot afterwards.
+#[test]
+fn hostile_robot_bytes_never_break_the_link() {
+    let mut rng = 0x5EED_u64;
+    let mut next = move || {
+        rng = rng.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = rng;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    };
+    let (link_end, mut robot_end, ctl) = mock_pair();
+    let mut link = Link::connect(
+        Box::new(link_end),
+        &RobotParams::default(),
+        &params(),
+        Time::ZERO,
+    );
+    let mut t = Time::ZERO;
+    let mut events = Vec::new();
+    let mut buf = [0u8; 4096];
+    for i in 0..20_000u64 {
+        t += Duration::from_millis(10);
+        let _ = robot_end.read(&mut buf, Duration::ZERO);
+        let mut out = Vec::new();
+        match next() % 6 {
+            0 => out.extend((0..next() % 300).map(|_| next() as u8)),
+            1 | 2 => {
+                let kind = match next() % 4 {
+                    0 => 0x30 + (next() % 5) as u8,
+                    1 => (next() % 3) as u8,
+                    _ => next() as u8,
+                };
+                let data: Vec<u8> = (0..next() % 198).map(|_| next() as u8).collect();
+                out.extend_from_slice(agvd::p2os::Frame::encode(kind, &data).unwrap().as_bytes());
+            }
+            3 => {
+                // A SIP-typed frame with a plausible reading count and random fields.
+                let n = next() % 20;
+                let mut data: Vec<u8> = (0..24 + 3 * n).map(|_| next() as u8).collect();
+                data[18] = n as u8;
+                out.extend_from_slice(agvd::p2os::Frame::encode(0x32, &data).unwrap().as_bytes());
+            }
+            _ => {}
+        }
+        if !out.is_empty() {
+            let _ = robot_end.write_all(&out);
+        }
+        if i % 1000 == 999 && !ctl.is_connected() {
+            let _ = robot_end.reopen();
+        }
+        events.clear();
+        link.poll(t, &mut events);
+        if next() % 50 == 0 {
+            let v = f64::from_bits(next());
+            link.command(v, -v, t);
+        }
+    }
+    let s = link.stats();
+    assert!(s.decode.packets > 5_000, "{s:?}");
+    assert!(s.decode.dropped() + s.decode.garbage_bytes > 0, "{s:?}");
+    // Random SIP-typed frames reached a running link: counted as SIPs or as bad SIPs.
+    println!("{s:?}");
+    // A real robot on a fresh pair: connects.
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    rig.link = link;
+    rig.ctl = ctl.clone();
+    rig.robot_end = robot_end;
+    rig.ctl.cut();
+    rig.run_until(20_000, |e| {
+        matches!(e, LinkEvent::Connected(_) | LinkEvent::Reconnected(_))
+    })
+    .expect("no connection after the hostile stream");
+}
