@@ -98,9 +98,18 @@ impl RobotPort for LinkPort {
             if now >= until || had {
                 return Ok(());
             }
-            if now == before
-                && clock.sleep_until(until.min(now + Duration::from_millis(1))) == Wake::Halted
-            {
+            // While the link is down or syncing, poll may return at once: sleep until the link's own
+            // next timer (a reconnect attempt, a SYNC timeout) or our deadline, not in a spin. A poll
+            // that took no time at all also yields a millisecond.
+            let mut wake = if self.link.is_running() {
+                now
+            } else {
+                self.link.next_wakeup().unwrap_or(until)
+            };
+            if now == before {
+                wake = wake.max(now + Duration::from_millis(1));
+            }
+            if wake > now && clock.sleep_until(wake.min(until)) == Wake::Halted {
                 return Ok(());
             }
         }
