@@ -46,16 +46,39 @@ struct Faults {
     command_cost: Option<Duration>,
     /// The sink takes this long per row.
     sink_cost: Option<Duration>,
+    /// The camera is unplugged from .0 to .1 (ms).
+    camera_gone: Option<(u64, u64)>,
 }
 
 struct FakeCamera {
     seq: u64,
     jitter: Jitter,
+    /// Unplugged over this interval: grabs and reopens fail.
+    gone: Option<(Time, Time)>,
+    /// When each reopen was tried.
+    reopens: Arc<Mutex<Vec<Time>>>,
+}
+
+impl FakeCamera {
+    fn new(jitter: Jitter) -> FakeCamera {
+        FakeCamera {
+            seq: 0,
+            jitter,
+            gone: None,
+            reopens: Arc::default(),
+        }
+    }
+    fn unplugged(&self, now: Time) -> bool {
+        self.gone.is_some_and(|(a, b)| now >= a && now < b)
+    }
 }
 
 impl Camera for FakeCamera {
     fn grab(&mut self, now: Time) -> Result<Frame, CameraFault> {
         self.jitter.poke();
+        if self.unplugged(now) {
+            return Err(CameraFault::Failed("unplugged".to_string()));
+        }
         let mut img = GrayImage::filled(32, 24, 0);
         for (i, p) in img.data_mut().iter_mut().enumerate() {
             *p = (40 + (i as u64 * 7 + self.seq * 13) % 160) as u8;
@@ -68,8 +91,13 @@ impl Camera for FakeCamera {
         self.seq += 1;
         Ok(f)
     }
-    fn reopen(&mut self, _now: Time) -> Result<(), CameraFault> {
-        Ok(())
+    fn reopen(&mut self, now: Time) -> Result<(), CameraFault> {
+        self.reopens.lock().unwrap().push(now);
+        if self.unplugged(now) {
+            Err(CameraFault::Failed("still unplugged".to_string()))
+        } else {
+            Ok(())
+        }
     }
 }
 
@@ -269,6 +297,7 @@ struct Outcome {
     log: Vec<String>,
     ctx: Ctx,
     flow_processed: Vec<u64>,
+    camera_reopens: Vec<Time>,
 }
 
 fn run_with(settings: Settings, faults: Faults, jitter: bool) -> Outcome {
@@ -279,8 +308,15 @@ fn run_with(settings: Settings, faults: Faults, jitter: bool) -> Outcome {
     let log = Arc::new(Mutex::new(Vec::new()));
     let buf = SharedBuf::default();
     let processed = Arc::new(Mutex::new(Vec::new()));
+    let reopens = Arc::new(Mutex::new(Vec::new()));
     let parts = Parts {
-        camera: Some(Box::new(FakeCamera { seq: 0, jitter })),
+        camera: Some(Box::new(FakeCamera {
+            gone: faults
+                .camera_gone
+                .map(|(a, b)| (Time::from_millis(a), Time::from_millis(b))),
+            reopens: reopens.clone(),
+            ..FakeCamera::new(jitter)
+        })),
         flow: Box::new(FakeFlow {
             clock: clock.clone(),
             faults: faults.clone(),
@@ -322,12 +358,14 @@ fn run_with(settings: Settings, faults: Faults, jitter: bool) -> Outcome {
     let csv = String::from_utf8(buf.0.lock().unwrap().clone()).unwrap();
     let log = log.lock().unwrap().clone();
     let flow_processed = processed.lock().unwrap().clone();
+    let camera_reopens = reopens.lock().unwrap().clone();
     Outcome {
         report,
         csv,
         log,
         ctx,
         flow_processed,
+        camera_reopens,
     }
 }
 
@@ -563,10 +601,7 @@ fn the_same_graph_runs_on_the_real_clock() {
     let log = Arc::new(Mutex::new(Vec::new()));
     let buf = SharedBuf::default();
     let parts = Parts {
-        camera: Some(Box::new(FakeCamera {
-            seq: 0,
-            jitter: Jitter(false),
-        })),
+        camera: Some(Box::new(FakeCamera::new(Jitter(false)))),
         flow: Box::new(FakeFlow {
             clock: clock.clone(),
             faults: Faults::default(),
@@ -605,4 +640,44 @@ fn the_same_graph_runs_on_the_real_clock() {
     assert_eq!(report.reason, Some(StopReason::Duration));
     assert!((2..=5).contains(&report.ticks), "{}", report.ticks);
     assert!(log.lock().unwrap().last().unwrap().ends_with("shutdown"));
+}
+
+#[test]
+fn an_unplugged_camera_makes_vision_absent_and_is_reopened_with_backoff() {
+    // Unplugged from 3.0 s to 6.2 s; the reopen backoff starts at 500 ms and doubles.
+    let faults = Faults {
+        camera_gone: Some((3000, 6200)),
+        ..Faults::default()
+    };
+    let out = run_with(secs(12), faults, false);
+    assert_eq!(out.report.reason, Some(StopReason::Duration));
+    assert_eq!(out.report.ticks, 61, "control ran on without the camera");
+    // Fault at 3.0 s; reopen tries at 3.5, 4.5 and 6.5 s (0.5, 1, 2 s waits); the third succeeds.
+    let tries: Vec<f64> = out.camera_reopens.iter().map(|t| t.as_secs_f64()).collect();
+    assert_eq!(tries, [3.5, 4.5, 6.5]);
+    assert_eq!(
+        out.ctx.stats.get("camera.faults"),
+        3,
+        "the fault and the two failed reopens"
+    );
+    let times: Vec<f64> = column(&out.csv, "time_s")
+        .iter()
+        .map(|t| t.parse().unwrap())
+        .collect();
+    let fresh = column(&out.csv, "vision_fresh");
+    for (t, f) in times.iter().zip(&fresh) {
+        if *t > 3.65 && *t < 6.5 {
+            assert_eq!(f, "0", "vision fresh at {t} with the camera unplugged");
+        }
+        if (1.0..2.9).contains(t) || *t > 7.0 {
+            assert_eq!(f, "1", "vision absent at {t} with the camera working");
+        }
+    }
+    // Meanwhile the sonar kept the controller going.
+    assert!(
+        column(&out.csv, "sonar_lateral_m")
+            .iter()
+            .skip(1)
+            .all(|c| !c.is_empty())
+    );
 }
