@@ -167,5 +167,26 @@ pub fn table(results: &[RunResult]) -> String {
             rs.iter().map(|r| r.stopped_s).sum::<f64>() / n,
         );
     }
+    let _ = writeln!(s);
+    let _ = writeln!(
+        s,
+        "| controllers | seed | collided | covered (m) | RMS after 10 m (mm) | max after 10 m (mm) | RMS textured (mm) | RMS plain (mm) | max plain (mm) |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+    for r in results {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.1} | {} | {} | {} | {} | {} |",
+            r.mode.as_str(),
+            r.seed,
+            if r.collided { "yes" } else { "no" },
+            r.covered_m,
+            mm(Some(r.rms_m)),
+            mm(Some(r.max_m)),
+            mm(r.rms_first_half_m),
+            mm(r.rms_second_half_m),
+            mm(r.max_second_half_m),
+        );
+    }
     s
 }
