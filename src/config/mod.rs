@@ -47,6 +47,68 @@ pub struct Config {
     pub controllers: crate::control::ControllerParams,
     /// The simulated world (link.kind = "sim"): corridor, start pose, sonar model, odometry noise.
     pub world: crate::sim::world::WorldConfig,
+    /// The safety envelope: the command slew limits and the blind stop.
+    pub safety: SafetyConfig,
+    /// Simulation only: faults injected into the sonar ring, the camera and the serial link
+    /// (default: none).
+    pub faults: crate::sim::faults::FaultsConfig,
+}
+
+/// The safety envelope around the controllers' commands (`[safety]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyConfig {
+    /// The commanded forward speed changes by at most this much per second when speeding up, mm/s²
+    /// (the P2DX firmware's TransAccel: 300); in (0, 5000].
+    pub trans_accel_mm_s2: f64,
+    /// ... and when slowing down, mm/s² (TransDecel: 300); in (0, 5000]. A stop is never limited.
+    pub trans_decel_mm_s2: f64,
+    /// The commanded rotational velocity changes by at most this much per second when speeding up,
+    /// deg/s² (RotAccel: 100); in (0, 2000].
+    pub rot_accel_deg_s2: f64,
+    /// ... and when slowing down, deg/s² (RotDecel: 100); in (0, 2000].
+    pub rot_decel_deg_s2: f64,
+    /// The longest time step the limiter allows for one change, ms (a command after a long gap moves
+    /// no further than after this one); in [10, 2000]. Default 200 (one control tick).
+    pub max_step_ms: u64,
+    /// With every sensing source the mode uses absent (sonar, vision, flow), the robot is stopped
+    /// at once (instead of coasting on the fused state's prediction) and drives on when one returns.
+    pub blind_stop: bool,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        SafetyConfig {
+            trans_accel_mm_s2: 300.0,
+            trans_decel_mm_s2: 300.0,
+            rot_accel_deg_s2: 100.0,
+            rot_decel_deg_s2: 100.0,
+            max_step_ms: 200,
+            blind_stop: true,
+        }
+    }
+}
+
+impl SafetyConfig {
+    /// Pushes a violation for every bad field, keys under `prefix`.
+    pub fn check(&self, prefix: &str, c: &mut Checker) {
+        let k = |f: &str| format!("{prefix}.{f}");
+        c.within(
+            &k("trans_accel_mm_s2"),
+            self.trans_accel_mm_s2,
+            1e-3,
+            5000.0,
+        );
+        c.within(
+            &k("trans_decel_mm_s2"),
+            self.trans_decel_mm_s2,
+            1e-3,
+            5000.0,
+        );
+        c.within(&k("rot_accel_deg_s2"), self.rot_accel_deg_s2, 1e-3, 2000.0);
+        c.within(&k("rot_decel_deg_s2"), self.rot_decel_deg_s2, 1e-3, 2000.0);
+        c.within_u64(&k("max_step_ms"), self.max_step_ms, 10, 2000);
+    }
 }
 
 /// The run's timing and reproducibility.
@@ -291,6 +353,14 @@ impl Config {
         self.fusion.check("fusion", &mut c);
         self.controllers.check("controllers", &mut c);
         self.sonar.check("sonar", &mut c);
+        self.safety.check("safety", &mut c);
+        self.faults.check("faults", &mut c);
+        c.check(
+            self.faults.is_empty() || l.kind == LinkKind::Sim,
+            "faults",
+            "(section)",
+            "faults are injected only into the simulated robot (link.kind = \"sim\")",
+        );
         if l.kind == LinkKind::Sim {
             self.world.check("world", &mut c);
             c.check(

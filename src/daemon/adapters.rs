@@ -16,6 +16,8 @@ pub struct ControlStage {
     mode: ControlMode,
     speed: f64,
     rejected_odometry: u64,
+    blind_stop: bool,
+    blind_ticks: u64,
 }
 
 impl ControlStage {
@@ -26,7 +28,23 @@ impl ControlStage {
             mode,
             speed,
             rejected_odometry: 0,
+            blind_stop: false,
+            blind_ticks: 0,
         }
+    }
+
+    /// With `on`, a tick at which every sensing source the mode uses is absent (sonar and vision
+    /// postures for the posture controller, flow for the flow controller) commands a stop at once,
+    /// rather than letting the posture controller coast on the fused state's prediction; the fusion
+    /// goes on predicting (at zero speed), and the first tick with a source back drives on.
+    pub fn with_blind_stop(mut self, on: bool) -> ControlStage {
+        self.blind_stop = on;
+        self
+    }
+
+    /// Ticks stopped because every sensing source was absent.
+    pub fn blind_ticks(&self) -> u64 {
+        self.blind_ticks
     }
 }
 
@@ -42,13 +60,17 @@ impl Controller for ControlStage {
         let sonar = inputs.robot.and_then(|r| r.sonar.posture);
         let vision = inputs.vision.and_then(|v| v.posture);
         let flow = inputs.flow.and_then(|f| f.flow);
+        let posture_seen = self.mode.uses_posture()
+            && (sonar.is_some() || (vision.is_some() && self.mode != ControlMode::SonarPosture));
+        let flow_seen = self.mode.uses_flow() && flow.is_some();
+        let blind = self.blind_stop && !posture_seen && !flow_seen;
         let out = self.ctl.step(&ControlInputs {
             now: inputs.now,
             sonar,
             vision,
             flow,
             mode: self.mode,
-            forward_speed: self.speed,
+            forward_speed: if blind { 0.0 } else { self.speed },
         });
         let put = |m: Option<PostureMeasurement>| (m.map(|p| p.x), m.map(|p| p.theta));
         (row.sonar_lateral_m, row.sonar_heading_rad) = put(sonar);
@@ -75,17 +97,27 @@ impl Controller for ControlStage {
         row.omega_flow_var = Some(out.flow.variance);
         row.omega_posture_rad_s = out.posture.command;
         row.omega_posture_var = Some(out.posture.variance);
-        row.omega_cmd_rad_s = Some(out.omega_command);
-        row.speed_cmd_m_s = Some(out.forward_speed);
-        row.saturated = out.saturated;
-        row.stop = out.stop_requested();
+        let (speed, omega) = if blind {
+            self.blind_ticks += 1;
+            tracing::debug!(
+                total = self.blind_ticks,
+                "no sensing source: stopping the robot"
+            );
+            (0.0, 0.0)
+        } else {
+            (out.forward_speed, out.omega_command)
+        };
+        row.omega_cmd_rad_s = Some(omega);
+        row.speed_cmd_m_s = Some(speed);
+        row.saturated = out.saturated && !blind;
+        row.stop = out.stop_requested() || blind;
         if let Some(why) = out.stop {
             tracing::debug!(reason = why.as_str(), "control requests a stop");
         }
         Command {
             stamp: inputs.now,
-            speed_m_s: out.forward_speed,
-            omega_rad_s: out.omega_command,
+            speed_m_s: speed,
+            omega_rad_s: omega,
         }
     }
 }

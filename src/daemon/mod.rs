@@ -20,7 +20,8 @@ use crate::p2os::transport::{SerialTransport, TcpTransport, Transport};
 use crate::pipeline::{self, Camera, ExtraStage, Parts, Settings, TelemetrySink, TruthSample};
 use crate::runtime::chan::{Policy, Receiver, channel};
 use crate::runtime::stage::Ctx;
-use crate::sim::pipe::{PipeEnd, pipe};
+use crate::sim::faults::{FaultPlan, FaultyCamera, FaultyTransport, SonarFaults};
+use crate::sim::pipe::pipe;
 use crate::sim::world::World;
 use crate::telemetry::CsvWriter;
 use crate::telemetry::record::{self, RecordingCamera, RecordingTransport, TruthLog};
@@ -128,13 +129,33 @@ pub fn run(cfg: &Config, inputs: Inputs) -> Result<Summary, String> {
     })
 }
 
+/// What [`simulated_robot`] returns: its stage, agvd's end of its serial line, its truth and its pose.
+type SimulatedRobot = (
+    ExtraStage,
+    Box<dyn Transport>,
+    Receiver<TruthSample>,
+    SharedPose,
+);
+
+/// The run's fault plan (`[faults]`), when it injects anything.
+fn fault_plan(cfg: &Config, ctx: &Ctx) -> Option<Arc<FaultPlan>> {
+    if cfg.faults.is_empty() {
+        return None;
+    }
+    let horizon = (cfg.run.duration_s > 0.0).then(|| Duration::from_secs_f64(cfg.run.duration_s));
+    let plan = FaultPlan::new(&cfg.faults, cfg.run.seed, ctx.clock.now(), horizon);
+    tracing::info!(windows = plan.windows().len(), "fault injection on");
+    Some(Arc::new(plan))
+}
+
 /// The simulated robot: the world, the emulator stage, the client end of its serial pipe, the truth
 /// channel and the pose the rendering camera reads.
 fn simulated_robot(
     cfg: &Config,
     ctx: &Ctx,
     truth_log: Option<TruthLog>,
-) -> Result<(ExtraStage, PipeEnd, Receiver<TruthSample>, SharedPose), String> {
+    faults: Option<&Arc<FaultPlan>>,
+) -> Result<SimulatedRobot, String> {
     let clock = &ctx.clock;
     let world = World::new(&cfg.world, &cfg.controllers.dynamics, cfg.run.seed)?;
     let start = world.truth().pose;
@@ -143,6 +164,17 @@ fn simulated_robot(
     let (truth_tx, truth_rx) =
         channel::<TruthSample>(clock, &ctx.stats, "truth", 4, Policy::LatestWins);
     let shared = SharedPose(Arc::new(Mutex::new(start)));
+    let epoch = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let client: Box<dyn Transport> = match faults {
+        Some(plan) if plan.has_link_faults() => Box::new(FaultyTransport::new(
+            Box::new(client),
+            plan.clone(),
+            clock,
+            &ctx.stats,
+            epoch.clone(),
+        )),
+        _ => Box::new(client),
+    };
     let sim = SimRobot {
         world,
         emulator: Default::default(),
@@ -151,6 +183,10 @@ fn simulated_robot(
         truth_log,
         pose: shared.clone(),
         step: SIM_STEP,
+        sonar_faults: faults
+            .filter(|p| p.has_sonar_faults())
+            .map(|p| SonarFaults::new(p.clone(), &ctx.stats)),
+        epoch: Some(epoch),
     };
     let stage = ExtraStage {
         name: "sim-robot".to_string(),
@@ -178,6 +214,10 @@ pub fn assemble(
         _ => None,
     };
 
+    let faults = match inputs {
+        Inputs::Replay(_) => None,
+        _ => fault_plan(cfg, ctx),
+    };
     let mut replay_frames = None;
     let transport: Box<dyn Transport> = match inputs {
         Inputs::Replay(rec) => {
@@ -210,11 +250,12 @@ pub fn assemble(
             ),
             LinkKind::Sim => {
                 let log = record.as_deref().map(TruthLog::create).transpose()?;
-                let (stage, client, truth_rx, shared) = simulated_robot(cfg, ctx, log)?;
+                let (stage, client, truth_rx, shared) =
+                    simulated_robot(cfg, ctx, log, faults.as_ref())?;
                 extra.push(stage);
                 truth = Some(truth_rx);
                 pose = Some(shared);
-                Box::new(client)
+                client
             }
         },
     };
@@ -223,13 +264,22 @@ pub fn assemble(
         None => transport,
     };
     let link = Link::connect(transport, &cfg.robot, &cfg.link.timing, clock.now());
-    let robot = LinkPort::new(link, &cfg.sonar);
+    let robot = LinkPort::new(link, &cfg.sonar)
+        .with_safety(&cfg.safety)
+        .with_stats(&ctx.stats);
 
     let camera: Option<Box<dyn Camera>> = match replay_frames {
         Some(frames) if frames.is_empty() || cfg.camera.source == CameraSourceKind::None => None,
         Some(frames) => Some(Box::new(ReplayCamera::new(frames))),
         None => open_camera(cfg, &camera_model, pose)?,
     };
+    let camera: Option<Box<dyn Camera>> =
+        match (camera, &faults) {
+            (Some(cam), Some(plan)) if plan.has_camera_faults() => Some(Box::new(
+                FaultyCamera::new(cam, plan.clone(), &cfg.vision.faults, &ctx.stats),
+            )),
+            (cam, _) => cam,
+        };
     let camera: Option<Box<dyn Camera>> = match (camera, &record) {
         (Some(cam), Some(dir)) => Some(Box::new(RecordingCamera::new(cam, dir)?)),
         (cam, _) => cam,
@@ -245,11 +295,10 @@ pub fn assemble(
         flow: Box::new(FlowStage::new(flow, &cfg.vision.camera)),
         lines: Box::new(LinesStage(lines)),
         robot: Box::new(robot),
-        controller: Box::new(ControlStage::new(
-            ctl,
-            cfg.control.mode,
-            cfg.control.forward_speed_m_s,
-        )),
+        controller: Box::new(
+            ControlStage::new(ctl, cfg.control.mode, cfg.control.forward_speed_m_s)
+                .with_blind_stop(cfg.safety.blind_stop),
+        ),
         telemetry,
         truth,
         extra,

@@ -2,10 +2,12 @@
 //! TCP simulator and the built-in simulated robot alike), and the simulated robot itself, the P2OS
 //! emulator driving the simulated [`World`] at the far end of an in-process byte pipe.
 
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use crate::clock::{Clock, Time, Wake};
+use crate::config::SafetyConfig;
 use crate::fusion::PostureMeasurement;
 use crate::p2os::emulator::{Emulator, EmulatorParams, World as EmulatedWorld};
 use crate::p2os::link::{Link, LinkEvent as P2osEvent};
@@ -14,11 +16,142 @@ use crate::p2os::transport::Transport;
 use crate::pipeline::{LinkEvent, PostureSample, RobotPort, RobotSample, TruthSample};
 use crate::runtime::chan::Sender;
 use crate::runtime::stage::{Ctx, StageResult, StopReason};
+use crate::runtime::stats::Stats;
+use crate::sim::faults::SonarFaults;
 use crate::sim::pipe::PipeEnd;
 use crate::sim::world::{Truth, World};
 use crate::sonar::{self, SonarParams};
 use crate::telemetry::record::TruthLog;
 use crate::vision::RobotPose;
+
+/// The command slew limiter: the commanded forward and rotational velocities change no faster than
+/// the robot's acceleration limits ([`SafetyConfig`]), so that the robot can follow what it is told
+/// and the inverse-dynamics model stays valid. A stop is passed at once (the robot's own deceleration
+/// applies) and resets the limiter, as does a reconnect (the robot was stopped).
+#[derive(Debug, Clone)]
+pub struct SlewLimiter {
+    limits: SafetyConfig,
+    last: Option<(Time, f64, f64)>,
+    limited: u64,
+}
+
+impl SlewLimiter {
+    /// A limiter with the limits of `limits`, starting from rest.
+    pub fn new(limits: &SafetyConfig) -> SlewLimiter {
+        SlewLimiter {
+            limits: limits.clone(),
+            last: None,
+            limited: 0,
+        }
+    }
+
+    /// Forgets the previous command: the robot is at rest.
+    pub fn reset(&mut self) {
+        self.last = None;
+    }
+
+    /// Commands limited so far.
+    pub fn limited(&self) -> u64 {
+        self.limited
+    }
+
+    /// The command to send at `now` for the wanted `v` (m/s) and `omega` (rad/s, paper sign).
+    pub fn limit(&mut self, now: Time, v: f64, omega: f64) -> (f64, f64) {
+        if (v == 0.0 && omega == 0.0) || !v.is_finite() || !omega.is_finite() {
+            self.last = None;
+            return (v, omega);
+        }
+        let (t0, v0, w0) = self.last.unwrap_or((now, 0.0, 0.0));
+        let dt = now
+            .saturating_since(t0)
+            .min(Duration::from_millis(self.limits.max_step_ms))
+            .as_secs_f64();
+        let dt = if self.last.is_none() {
+            self.limits.max_step_ms as f64 / 1000.0
+        } else {
+            dt
+        };
+        let step = |cur: f64, want: f64, acc: f64, dec: f64| -> f64 {
+            let speeding_up = want.abs() > cur.abs() && want * cur >= 0.0;
+            let max = if speeding_up { acc } else { dec } * dt;
+            cur + (want - cur).clamp(-max, max)
+        };
+        let l = &self.limits;
+        let v1 = step(
+            v0,
+            v,
+            l.trans_accel_mm_s2 / 1000.0,
+            l.trans_decel_mm_s2 / 1000.0,
+        );
+        let w1 = step(
+            w0,
+            omega,
+            l.rot_accel_deg_s2.to_radians(),
+            l.rot_decel_deg_s2.to_radians(),
+        );
+        if v1 != v || w1 != omega {
+            self.limited += 1;
+        }
+        self.last = Some((now, v1, w1));
+        (v1, w1)
+    }
+}
+
+/// The link's counters as the run's counters (`link.*`), refreshed at every poll.
+struct LinkCounters {
+    packets: Arc<AtomicU64>,
+    garbage_bytes: Arc<AtomicU64>,
+    bad_checksum: Arc<AtomicU64>,
+    truncated: Arc<AtomicU64>,
+    bad_count: Arc<AtomicU64>,
+    sips: Arc<AtomicU64>,
+    bad_sips: Arc<AtomicU64>,
+    skipped: Arc<AtomicU64>,
+    commands_dropped: Arc<AtomicU64>,
+    commands_saturated: Arc<AtomicU64>,
+    commands_slewed: Arc<AtomicU64>,
+    reopen_failures: Arc<AtomicU64>,
+    sync_failures: Arc<AtomicU64>,
+}
+
+impl LinkCounters {
+    fn new(stats: &Stats) -> LinkCounters {
+        let c = |n: &str| stats.counter(n);
+        LinkCounters {
+            packets: c("link.packets"),
+            garbage_bytes: c("link.garbage_bytes"),
+            bad_checksum: c("link.dropped.bad_checksum"),
+            truncated: c("link.dropped.truncated"),
+            bad_count: c("link.dropped.bad_count"),
+            sips: c("link.sips"),
+            bad_sips: c("link.dropped.bad_sips"),
+            skipped: c("link.skipped_packets"),
+            commands_dropped: c("link.commands_dropped"),
+            commands_saturated: c("link.commands_saturated"),
+            commands_slewed: c("link.commands_slew_limited"),
+            reopen_failures: c("link.reopen_failures"),
+            sync_failures: c("link.sync_failures"),
+        }
+    }
+
+    fn publish(&self, link: &Link, slew: &SlewLimiter) {
+        let s = link.stats();
+        let set = |c: &AtomicU64, v: u64| c.store(v, Ordering::Relaxed);
+        set(&self.packets, s.decode.packets);
+        set(&self.garbage_bytes, s.decode.garbage_bytes);
+        set(&self.bad_checksum, s.decode.bad_checksum);
+        set(&self.truncated, s.decode.truncated);
+        set(&self.bad_count, s.decode.bad_count);
+        set(&self.sips, s.sips);
+        set(&self.bad_sips, s.bad_sips);
+        set(&self.skipped, s.skipped_packets);
+        set(&self.commands_dropped, s.commands_dropped);
+        set(&self.commands_saturated, s.commands_saturated);
+        set(&self.commands_slewed, slew.limited());
+        set(&self.reopen_failures, s.reopen_failures);
+        set(&self.sync_failures, s.sync_failures);
+    }
+}
 
 /// The P2OS link as the graph's robot port.
 pub struct LinkPort {
@@ -27,10 +160,13 @@ pub struct LinkPort {
     events: Vec<P2osEvent>,
     seq: u64,
     rvel_carry: f64,
+    slew: SlewLimiter,
+    counters: Option<LinkCounters>,
 }
 
 impl LinkPort {
-    /// Wraps a link (already connecting); `sonar` configures the sonar posture estimate.
+    /// Wraps a link (already connecting); `sonar` configures the sonar posture estimate. Commands go
+    /// out unlimited until [`LinkPort::with_safety`].
     pub fn new(link: Link, sonar: &SonarParams) -> LinkPort {
         LinkPort {
             link,
@@ -38,7 +174,28 @@ impl LinkPort {
             events: Vec::with_capacity(8),
             seq: 0,
             rvel_carry: 0.0,
+            slew: SlewLimiter::new(&SafetyConfig {
+                trans_accel_mm_s2: 5000.0,
+                trans_decel_mm_s2: 5000.0,
+                rot_accel_deg_s2: 2000.0,
+                rot_decel_deg_s2: 2000.0,
+                max_step_ms: 2000,
+                blind_stop: false,
+            }),
+            counters: None,
         }
+    }
+
+    /// Limits the commands' rates of change to `safety`'s acceleration limits.
+    pub fn with_safety(mut self, safety: &SafetyConfig) -> LinkPort {
+        self.slew = SlewLimiter::new(safety);
+        self
+    }
+
+    /// Publishes the link's counters (decoder drops, SIPs, dropped commands...) as `link.*` in `stats`.
+    pub fn with_stats(mut self, stats: &Stats) -> LinkPort {
+        self.counters = Some(LinkCounters::new(stats));
+        self
     }
 
     /// The link's counters.
@@ -60,9 +217,11 @@ impl RobotPort for LinkPort {
                     }
                     P2osEvent::Reconnected(id) => {
                         tracing::info!(name = %id.name, "robot reconnected; it was stopped");
+                        self.slew.reset();
                         out.push(LinkEvent::Restored);
                     }
                     P2osEvent::Lost { reason, at } => {
+                        self.slew.reset();
                         out.push(LinkEvent::Lost(format!("{reason:?} at {at}")))
                     }
                     P2osEvent::Robot(u) => {
@@ -94,6 +253,9 @@ impl RobotPort for LinkPort {
                     }
                 }
             }
+            if let Some(c) = &self.counters {
+                c.publish(&self.link, &self.slew);
+            }
             let now = clock.now();
             if now >= until || had {
                 return Ok(());
@@ -111,19 +273,28 @@ impl RobotPort for LinkPort {
         // (|ω| < 0.5 deg/s) would all round to zero and the robot would never finish turning. The
         // rounding error is carried to the next command (error feedback), so the mean rotation over a
         // few ticks is the one asked for. A stop is exact and clears the carry.
-        let omega = if command.omega_rad_s == 0.0 || !command.omega_rad_s.is_finite() {
-            self.rvel_carry = 0.0;
-            command.omega_rad_s
+        let (speed, omega) = if self.link.is_running() {
+            self.slew.limit(now, command.speed_m_s, command.omega_rad_s)
         } else {
-            let want = rvel_deg_s_from_paper_omega(command.omega_rad_s) + self.rvel_carry;
+            (command.speed_m_s, command.omega_rad_s)
+        };
+        let omega = if omega == 0.0 || !omega.is_finite() {
+            self.rvel_carry = 0.0;
+            omega
+        } else {
+            let want = rvel_deg_s_from_paper_omega(omega) + self.rvel_carry;
             let sent = want.round();
             self.rvel_carry = (want - sent).clamp(-0.5, 0.5);
             paper_omega_from_rvel_deg_s(sent)
         };
         // A command while the link is down is dropped by the link (counted): after a reconnect the robot
         // is stopped and only the next command moves it.
-        if self.link.command(command.speed_m_s, omega, now).is_none() {
+        if self.link.command(speed, omega, now).is_none() {
             self.rvel_carry = 0.0;
+            self.slew.reset();
+        }
+        if let Some(c) = &self.counters {
+            c.publish(&self.link, &self.slew);
         }
         Ok(())
     }
@@ -137,6 +308,8 @@ impl RobotPort for LinkPort {
 /// at; its sonar ranges come from the corridor model.
 pub struct EmulatedCorridor {
     world: Arc<Mutex<World>>,
+    /// Injected sonar faults, with the time of the step being taken.
+    faults: Option<(SonarFaults, Time)>,
     /// The range each transducer read at its last firing (the emulator asks per transducer).
     ranges: [Option<f64>; 16],
     /// The odometric (v, ω) of the last step: the plant's actual motion, with encoder noise.
@@ -151,6 +324,9 @@ impl EmulatedWorld for EmulatedCorridor {
         }
         for (i, r) in self.ranges.iter_mut().enumerate() {
             *r = w.fire_sonar(i);
+            if let Some((f, now)) = &mut self.faults {
+                *r = f.apply(*now, i, *r);
+            }
         }
         self.actual = w.odometry();
     }
@@ -161,6 +337,40 @@ impl EmulatedWorld for EmulatedCorridor {
 
     fn actual_motion(&self) -> Option<(f64, f64)> {
         Some(self.actual)
+    }
+}
+
+/// The simulated robot's counters as the run's counters (`robot.*`): what it sent, and the client
+/// packets its decoder dropped.
+struct EmulatorCounters {
+    sips: Arc<AtomicU64>,
+    packets: Arc<AtomicU64>,
+    dropped: Arc<AtomicU64>,
+    bad_commands: Arc<AtomicU64>,
+    watchdog: Arc<AtomicU64>,
+    opens: Arc<AtomicU64>,
+}
+
+impl EmulatorCounters {
+    fn new(stats: &Stats) -> EmulatorCounters {
+        EmulatorCounters {
+            sips: stats.counter("robot.sips_sent"),
+            packets: stats.counter("robot.packets"),
+            dropped: stats.counter("robot.dropped.packets"),
+            bad_commands: stats.counter("robot.dropped.bad_commands"),
+            watchdog: stats.counter("robot.watchdog_trips"),
+            opens: stats.counter("robot.opens"),
+        }
+    }
+
+    fn publish(&self, s: &crate::p2os::emulator::EmulatorStats) {
+        let set = |c: &AtomicU64, v: u64| c.store(v, Ordering::Relaxed);
+        set(&self.sips, s.sips);
+        set(&self.packets, s.decode.packets);
+        set(&self.dropped, s.decode.dropped());
+        set(&self.bad_commands, s.bad_commands);
+        set(&self.watchdog, s.watchdog_trips);
+        set(&self.opens, s.opens);
     }
 }
 
@@ -192,6 +402,11 @@ pub struct SimRobot {
     pub pose: SharedPose,
     /// The emulator's time step.
     pub step: Duration,
+    /// Injected sonar faults.
+    pub sonar_faults: Option<SonarFaults>,
+    /// Bumped by the fault layer when the link reconnects after a cut: the robot drops its connection
+    /// and waits for SYNC0, as after a reset.
+    pub epoch: Option<Arc<AtomicU64>>,
 }
 
 impl SimRobot {
@@ -200,6 +415,7 @@ impl SimRobot {
         let clock = &ctx.clock;
         let corridor = EmulatedCorridor {
             world: self.world.clone(),
+            faults: self.sonar_faults.take().map(|f| (f, clock.now())),
             ranges: [None; 16],
             actual: (0.0, 0.0),
         };
@@ -208,8 +424,21 @@ impl SimRobot {
         let mut output = Vec::with_capacity(4096);
         let mut collided = false;
         let mut next = clock.now();
+        let mut epoch = self.epoch.as_ref().map_or(0, |e| e.load(Ordering::Acquire));
+        let emu_counters = EmulatorCounters::new(&ctx.stats);
         loop {
             let now = clock.now();
+            if let Some(e) = &self.epoch {
+                let cur = e.load(Ordering::Acquire);
+                if cur != epoch {
+                    epoch = cur;
+                    tracing::info!("simulated robot: fresh connection (after a link fault)");
+                    emu.disconnect();
+                }
+            }
+            if let Some((_, t)) = &mut emu.world_mut().faults {
+                *t = now;
+            }
             let n = match self.pipe.read(&mut input, Duration::ZERO) {
                 Ok(n) => n,
                 Err(_) => break, // the link hung up: the run is over
@@ -240,11 +469,13 @@ impl SimRobot {
                 collided = true;
                 ctx.stop.request(StopReason::Collision);
             }
+            emu_counters.publish(&emu.stats());
             next += self.step;
             if clock.sleep_until(next) == Wake::Halted {
                 break;
             }
         }
+        emu_counters.publish(&emu.stats());
         if let Some(log) = &self.truth_log {
             log.flush();
         }
