@@ -20,6 +20,7 @@ use crate::p2os::transport::{SerialTransport, TcpTransport, Transport};
 use crate::pipeline::{self, Camera, ExtraStage, Parts, Settings, TelemetrySink, TruthSample};
 use crate::runtime::chan::{Policy, Receiver, channel};
 use crate::runtime::stage::Ctx;
+use crate::runtime::stats::Stats;
 use crate::sim::faults::{FaultPlan, FaultyCamera, FaultyTransport, SonarFaults};
 use crate::sim::pipe::pipe;
 use crate::sim::world::World;
@@ -69,6 +70,11 @@ pub enum Inputs {
 
 /// Runs the daemon described by `cfg` until it stops; returns the summary.
 pub fn run(cfg: &Config, inputs: Inputs) -> Result<Summary, String> {
+    run_with_stats(cfg, inputs).map(|(s, _)| s)
+}
+
+/// [`run`], also returning the run's counters (every channel and named counter) for inspection.
+pub fn run_with_stats(cfg: &Config, inputs: Inputs) -> Result<(Summary, Stats), String> {
     let virtual_clock = cfg.uses_virtual_clock() || matches!(inputs, Inputs::Replay(_));
     let clock = if virtual_clock {
         Clock::virtual_clock()
@@ -120,13 +126,16 @@ pub fn run(cfg: &Config, inputs: Inputs) -> Result<Summary, String> {
         })?;
         outputs.push(format!("{} (recording)", dir.display()));
     }
-    Ok(Summary {
-        report,
-        totals,
-        stats: ctx.stats.report(),
-        telemetry: cfg.telemetry.csv.display().to_string(),
-        outputs,
-    })
+    Ok((
+        Summary {
+            report,
+            totals,
+            stats: ctx.stats.report(),
+            telemetry: cfg.telemetry.csv.display().to_string(),
+            outputs,
+        },
+        ctx.stats.clone(),
+    ))
 }
 
 /// What [`simulated_robot`] returns: its stage, agvd's end of its serial line, its truth and its pose.

@@ -420,6 +420,11 @@ impl SimRobot {
             actual: (0.0, 0.0),
         };
         let mut emu = Emulator::new(corridor, self.emulator.clone(), clock.now());
+        // The robot's side of "stop first": after every OPEN, is the first VEL a zero one?
+        emu.set_logging(true);
+        let mut awaiting_vel = false;
+        let stopped_first = ctx.stats.counter("robot.opens_stopped_first");
+        let moved_first = ctx.stats.counter("robot.opens_moved_first");
         let mut input = vec![0u8; 4096];
         let mut output = Vec::with_capacity(4096);
         let mut collided = false;
@@ -445,6 +450,17 @@ impl SimRobot {
             };
             output.clear();
             emu.handle(now, &input[..n], &mut output);
+            for (_, c) in emu.take_log() {
+                match c {
+                    crate::p2os::command::Command::Open => awaiting_vel = true,
+                    crate::p2os::command::Command::Vel(v) if awaiting_vel => {
+                        awaiting_vel = false;
+                        let c = if v == 0 { &stopped_first } else { &moved_first };
+                        c.fetch_add(1, Ordering::Relaxed);
+                    }
+                    _ => {}
+                }
+            }
             if !output.is_empty() && self.pipe.write_all(&output).is_err() {
                 break;
             }

@@ -562,7 +562,8 @@ impl Camera for FaultyCamera {
             ));
         }
         self.inner.reopen(now)?;
-        self.monitor.reset();
+        // The monitor keeps the last picture: a camera still delivering the frozen frame after the
+        // reopen is caught at its first frame, not after `frozen_after` more.
         self.reopens.fetch_add(1, Ordering::Relaxed);
         Ok(())
     }
