@@ -274,7 +274,10 @@ pub fn assemble(
     };
     let link = Link::connect(transport, &cfg.robot, &cfg.link.timing, clock.now());
     let robot = LinkPort::new(link, &cfg.sonar)
-        .with_safety(&cfg.safety)
+        .with_safety(
+            &cfg.safety,
+            Duration::from_millis(cfg.run.max_estimate_age_ms),
+        )
         .with_stats(&ctx.stats);
 
     let camera: Option<Box<dyn Camera>> = match replay_frames {

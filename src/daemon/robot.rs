@@ -110,6 +110,7 @@ struct LinkCounters {
     commands_dropped: Arc<AtomicU64>,
     commands_saturated: Arc<AtomicU64>,
     commands_slewed: Arc<AtomicU64>,
+    stale_refused: Arc<AtomicU64>,
     reopen_failures: Arc<AtomicU64>,
     sync_failures: Arc<AtomicU64>,
 }
@@ -129,12 +130,13 @@ impl LinkCounters {
             commands_dropped: c("link.commands_dropped"),
             commands_saturated: c("link.commands_saturated"),
             commands_slewed: c("link.commands_slew_limited"),
+            stale_refused: c("link.stale_refused"),
             reopen_failures: c("link.reopen_failures"),
             sync_failures: c("link.sync_failures"),
         }
     }
 
-    fn publish(&self, link: &Link, slew: &SlewLimiter) {
+    fn publish(&self, link: &Link, slew: &SlewLimiter, stale_refused: u64) {
         let s = link.stats();
         let set = |c: &AtomicU64, v: u64| c.store(v, Ordering::Relaxed);
         set(&self.packets, s.decode.packets);
@@ -148,6 +150,7 @@ impl LinkCounters {
         set(&self.commands_dropped, s.commands_dropped);
         set(&self.commands_saturated, s.commands_saturated);
         set(&self.commands_slewed, slew.limited());
+        set(&self.stale_refused, stale_refused);
         set(&self.reopen_failures, s.reopen_failures);
         set(&self.sync_failures, s.sync_failures);
     }
@@ -161,6 +164,8 @@ pub struct LinkPort {
     seq: u64,
     rvel_carry: f64,
     slew: SlewLimiter,
+    max_age: Option<Duration>,
+    stale_refused: u64,
     counters: Option<LinkCounters>,
 }
 
@@ -182,14 +187,23 @@ impl LinkPort {
                 max_step_ms: 2000,
                 blind_stop: false,
             }),
+            max_age: None,
+            stale_refused: 0,
             counters: None,
         }
     }
 
-    /// Limits the commands' rates of change to `safety`'s acceleration limits.
-    pub fn with_safety(mut self, safety: &SafetyConfig) -> LinkPort {
+    /// Limits the commands' rates of change to `safety`'s acceleration limits, and refuses a motion
+    /// command older than `max_age` (stamp to sending), sending a stop in its place.
+    pub fn with_safety(mut self, safety: &SafetyConfig, max_age: Duration) -> LinkPort {
         self.slew = SlewLimiter::new(safety);
+        self.max_age = Some(max_age);
         self
+    }
+
+    /// Motion commands refused (a stop sent instead) because they were older than their age limit.
+    pub fn stale_refused(&self) -> u64 {
+        self.stale_refused
     }
 
     /// Publishes the link's counters (decoder drops, SIPs, dropped commands...) as `link.*` in `stats`.
@@ -254,7 +268,7 @@ impl RobotPort for LinkPort {
                 }
             }
             if let Some(c) = &self.counters {
-                c.publish(&self.link, &self.slew);
+                c.publish(&self.link, &self.slew, self.stale_refused);
             }
             let now = clock.now();
             if now >= until || had {
@@ -269,6 +283,17 @@ impl RobotPort for LinkPort {
     }
 
     fn command(&mut self, now: Time, command: &crate::pipeline::Command) -> Result<(), String> {
+        // No command older than its age limit reaches the robot, whoever hands it over late.
+        let stop;
+        let command = match self.max_age {
+            Some(max) if !command.is_stop() && now.saturating_since(command.stamp) > max => {
+                self.stale_refused += 1;
+                tracing::warn!(age = ?now.saturating_since(command.stamp), "stale command refused: stopping the robot");
+                stop = crate::pipeline::Command::stop(now);
+                &stop
+            }
+            _ => command,
+        };
         // RVEL is a whole number of deg/s, so the small corrections of a robot near the centreline
         // (|ω| < 0.5 deg/s) would all round to zero and the robot would never finish turning. The
         // rounding error is carried to the next command (error feedback), so the mean rotation over a
@@ -294,7 +319,7 @@ impl RobotPort for LinkPort {
             self.slew.reset();
         }
         if let Some(c) = &self.counters {
-            c.publish(&self.link, &self.slew);
+            c.publish(&self.link, &self.slew, self.stale_refused);
         }
         Ok(())
     }
