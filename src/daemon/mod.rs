@@ -6,6 +6,7 @@ pub mod adapters;
 pub mod experiment;
 pub mod robot;
 pub mod signals;
+pub mod soak;
 pub mod summary;
 
 use std::path::PathBuf;

@@ -620,6 +620,18 @@ impl FaultyTransport {
         }
     }
 
+    /// Reads and throws away whatever the robot has sent: on a dead line its bytes go nowhere (and
+    /// the simulated robot is never held up by a line nobody reads).
+    fn discard(&mut self) {
+        let mut sink = [0u8; 512];
+        while let Ok(n) = self.inner.read(&mut sink, Duration::ZERO) {
+            if n == 0 {
+                break;
+            }
+            self.lost.fetch_add(n as u64, Ordering::Relaxed);
+        }
+    }
+
     /// Corrupts `scratch` in place as the active faults say; returns nothing, counts everything.
     fn corrupt(&mut self, now: Time) {
         let l = &self.plan.config.link;
@@ -677,7 +689,10 @@ impl Transport for FaultyTransport {
     fn read(&mut self, buf: &mut [u8], timeout: Duration) -> Result<usize, TransportError> {
         let now = self.clock.now();
         match self.line_down(now) {
-            Some(true) => return Err(self.closed()),
+            Some(true) => {
+                self.discard();
+                return Err(self.closed());
+            }
             Some(false) => {
                 // Whatever the robot sent is lost on the silent line.
                 let n = self.inner.read(buf, Duration::ZERO)?;
@@ -690,6 +705,7 @@ impl Transport for FaultyTransport {
             None => {}
         }
         if self.cut {
+            self.discard();
             return Err(self.closed());
         }
         let corrupting = self.plan.config.link.direction.toward_agvd()
@@ -720,14 +736,19 @@ impl Transport for FaultyTransport {
     fn write_all(&mut self, bytes: &[u8]) -> Result<(), TransportError> {
         let now = self.clock.now();
         match self.line_down(now) {
-            Some(true) => return Err(self.closed()),
+            Some(true) => {
+                self.discard();
+                return Err(self.closed());
+            }
             Some(false) => {
+                self.discard();
                 self.lost.fetch_add(bytes.len() as u64, Ordering::Relaxed);
                 return Ok(());
             }
             None => {}
         }
         if self.cut {
+            self.discard();
             return Err(self.closed());
         }
         if !self.plan.config.link.direction.to_robot() {
@@ -744,20 +765,15 @@ impl Transport for FaultyTransport {
 
     fn reopen(&mut self) -> Result<(), TransportError> {
         let now = self.clock.now();
+        self.discard();
         if self.plan.active(FaultKind::LinkCut, now) {
             return Err(TransportError::Reopen {
                 endpoint: self.inner.describe().to_string(),
                 reason: "injected cut: the line is down",
             });
         }
-        // A fresh connection: whatever was in flight on the old one is gone, and the robot starts over.
-        let mut sink = [0u8; 512];
-        while let Ok(n) = self.inner.read(&mut sink, Duration::ZERO) {
-            if n == 0 {
-                break;
-            }
-            self.lost.fetch_add(n as u64, Ordering::Relaxed);
-        }
+        // A fresh connection: whatever was in flight on the old one is gone (discarded above), and the
+        // robot starts over.
         self.cut = false;
         self.epoch.fetch_add(1, Ordering::AcqRel);
         self.reconnects.fetch_add(1, Ordering::Relaxed);
