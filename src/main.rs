@@ -168,6 +168,24 @@ enum Cmd {
         #[arg(long, short = 'c', value_name = "FILE")]
         config: Option<PathBuf>,
     },
+    /// Soak test: the simulated mission lap after lap for HOURS of robot time under the virtual clock,
+    /// with random faults injected (seeded); reports memory, queue depths, drops and their causes.
+    Soak {
+        /// Robot time to simulate, hours.
+        #[arg(long, value_name = "HOURS", default_value_t = 2.0)]
+        hours: f64,
+        /// Seed of the injected faults and the noise.
+        #[arg(long, value_name = "N", default_value_t = 1)]
+        seed: u64,
+        /// The scenario (default: the embedded config/sim.toml).
+        #[arg(long, short = 'c', value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Override one config value (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        #[command(flatten)]
+        log: LogArgs,
+    },
     /// Feed a recording (`--record DIR`) back through the same pipeline under the virtual clock. A
     /// simulated recording reproduces its telemetry byte for byte (compare with DIR/telemetry.csv).
     Replay {
@@ -270,6 +288,31 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Some(Cmd::Run(args)) => run(&args),
+        Some(Cmd::Soak {
+            hours,
+            seed,
+            config,
+            sets,
+            log,
+        }) => {
+            init_logging(&LogArgs {
+                log_level: log.log_level.or_else(|| Some("error".to_string())),
+            });
+            let cfg = match load(config.as_deref(), &sets) {
+                Ok(c) => c,
+                Err(code) => return code,
+            };
+            match agvd::daemon::soak::soak(&cfg, hours, seed) {
+                Ok(report) => {
+                    print!("{report}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("agvd: soak: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
         Some(Cmd::RobotSim {
             listen,
             pty,
