@@ -475,9 +475,11 @@ impl SimRobot {
             };
             output.clear();
             emu.handle(now, &input[..n], &mut output);
+            let opened = emu.status().open;
             for (_, c) in emu.take_log() {
                 match c {
-                    crate::p2os::command::Command::Open => awaiting_vel = true,
+                    // An OPEN the robot obeyed (one before the handshake is ignored by it).
+                    crate::p2os::command::Command::Open if opened => awaiting_vel = true,
                     crate::p2os::command::Command::Vel(v) if awaiting_vel => {
                         awaiting_vel = false;
                         let c = if v == 0 { &stopped_first } else { &moved_first };
