@@ -48,6 +48,8 @@ struct Faults {
     sink_cost: Option<Duration>,
     /// The camera is unplugged from .0 to .1 (ms).
     camera_gone: Option<(u64, u64)>,
+    /// The controller stalls this long at this tick, then returns its (by then old) command.
+    control_stall: Option<(u64, Duration)>,
 }
 
 struct FakeCamera {
@@ -238,7 +240,11 @@ struct FakeController {
 impl Controller for FakeController {
     fn on_robot(&mut self, _sample: &RobotSample) {}
     fn tick(&mut self, inputs: &TickInputs, row: &mut TelemetryRow) -> Command {
-        let _ = (&self.clock, &self.faults);
+        if let Some((at, d)) = self.faults.control_stall
+            && inputs.tick == at
+        {
+            self.clock.sleep(d);
+        }
         let vision = inputs.vision.and_then(|v| v.posture);
         let sonar = inputs.robot.and_then(|r| r.sonar.posture);
         row.vision_lateral_m = vision.map(|p| p.x);
@@ -679,5 +685,37 @@ fn an_unplugged_camera_makes_vision_absent_and_is_reopened_with_backoff() {
             .iter()
             .skip(1)
             .all(|c| !c.is_empty())
+    );
+}
+
+#[test]
+fn a_command_handed_over_late_never_reaches_the_robot() {
+    // Control stalls 2 s inside tick 10 (t = 2 s), then hands over the command it computed at 2 s.
+    let faults = Faults {
+        control_stall: Some((10, Duration::from_secs(2))),
+        ..Faults::default()
+    };
+    let out = run_with(secs(8), faults, false);
+    assert!(out.ctx.stats.get("link.stale_commands") >= 1);
+    let secs_of = |s: &str| -> f64 { s.trim_end_matches('s').parse().unwrap() };
+    let mut sent_moving = 0;
+    for line in &out.log {
+        let Some((at, rest)) = line.split_once(" cmd stamp=") else {
+            continue;
+        };
+        let stamp = rest.split(' ').next().unwrap();
+        let moving = !rest.contains("v=0 w=0");
+        if moving {
+            sent_moving += 1;
+            let age = secs_of(at) - secs_of(stamp);
+            assert!(
+                age <= 0.6 + 1e-9,
+                "a {age} s old command reached the robot: {line}"
+            );
+        }
+    }
+    assert!(
+        sent_moving > 20,
+        "the robot drove before and after the stall"
     );
 }

@@ -406,6 +406,14 @@ fn link_stage(
         let now = clock.now();
         match commands.latest() {
             Ok(Some((cmd, _))) => {
+                // A command handed over late (a stalled control stage) is not sent: a stop goes instead.
+                let cmd = if !cmd.is_stop() && now.saturating_since(cmd.stamp) > s.command_max_age {
+                    stale.fetch_add(1, Ordering::Relaxed);
+                    tracing::warn!(age = ?now.saturating_since(cmd.stamp), "a command arrived too old: stopping the robot");
+                    Command::stop(now)
+                } else {
+                    cmd
+                };
                 if let Err(e) = port.command(now, &cmd) {
                     outcome = Err(format!("sending a command: {e}"));
                     break;
