@@ -401,33 +401,31 @@ fn link_stage(
         let mut r = report.lock().unwrap_or_else(|e| e.into_inner());
         *r = (*sent, Some(cmd));
     };
+    let too_old = |cmd: &Command, now: Time| {
+        !cmd.is_stop() && now.saturating_since(cmd.stamp) > s.command_max_age
+    };
     let mut stop_seen: Option<Time> = None;
     loop {
         let now = clock.now();
         match commands.latest() {
             Ok(Some((cmd, _))) => {
-                // A command handed over late (a stalled control stage) is not sent: a stop goes instead.
-                let cmd = if !cmd.is_stop() && now.saturating_since(cmd.stamp) > s.command_max_age {
-                    stale.fetch_add(1, Ordering::Relaxed);
-                    tracing::warn!(age = ?now.saturating_since(cmd.stamp), "a command arrived too old: stopping the robot");
-                    Command::stop(now)
-                } else {
-                    cmd
-                };
-                if let Err(e) = port.command(now, &cmd) {
-                    outcome = Err(format!("sending a command: {e}"));
-                    break;
-                }
-                note(cmd, &mut sent);
+                // A command handed over late (a stalled control stage) is not sent: the watchdog below
+                // sends a stop in its place.
                 last = Some(cmd);
+                if !too_old(&cmd, now) {
+                    if let Err(e) = port.command(now, &cmd) {
+                        outcome = Err(format!("sending a command: {e}"));
+                        break;
+                    }
+                    note(cmd, &mut sent);
+                }
             }
             Ok(None) => {}
             Err(_) => break,
         }
         // The watchdog: a command older than its age limit never keeps the robot moving.
         if let Some(cmd) = last
-            && !cmd.is_stop()
-            && now.saturating_since(cmd.stamp) > s.command_max_age
+            && too_old(&cmd, now)
         {
             stale.fetch_add(1, Ordering::Relaxed);
             tracing::warn!(age = ?now.saturating_since(cmd.stamp), "no fresh command: stopping the robot");
