@@ -9,6 +9,7 @@ use std::fmt;
 use crate::config::{Config, LinkKind};
 use crate::runtime::chan::Policy;
 use crate::runtime::stage::StopReason;
+use crate::runtime::stats::ChannelSnapshot;
 use crate::sim::faults::{FaultKind, FaultPlan, RandomFaults};
 
 use super::Inputs;
@@ -40,25 +41,6 @@ impl Memory {
     }
 }
 
-/// One channel over the whole soak.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ChannelTotals {
-    /// The channel's name.
-    pub name: String,
-    /// Its bound, messages.
-    pub capacity: usize,
-    /// Its overflow policy.
-    pub policy: Policy,
-    /// Messages sent, all laps.
-    pub sent: u64,
-    /// Messages dropped (latest-wins), all laps.
-    pub dropped: u64,
-    /// Messages superseded (commands), all laps.
-    pub superseded: u64,
-    /// The deepest the queue was in any lap.
-    pub max_depth: usize,
-}
-
 /// What the soak found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SoakReport {
@@ -76,8 +58,8 @@ pub struct SoakReport {
     pub memory_first_lap: Memory,
     /// Memory after the last lap.
     pub memory_end: Memory,
-    /// Every channel.
-    pub channels: Vec<ChannelTotals>,
+    /// Every channel, its counts summed over the laps and its deepest queue over all laps.
+    pub channels: Vec<ChannelSnapshot>,
     /// Every named counter, summed over the laps, in first-seen order.
     pub counters: Vec<(String, u64)>,
     /// Faults injected: kind, windows, total seconds.
@@ -106,7 +88,7 @@ impl SoakReport {
     }
 
     /// The channel named `name`.
-    pub fn channel(&self, name: &str) -> Option<&ChannelTotals> {
+    pub fn channel(&self, name: &str) -> Option<&ChannelSnapshot> {
         self.channels.iter().find(|c| c.name == name)
     }
 
@@ -368,15 +350,7 @@ pub fn soak(base: &Config, robot_hours: f64, seed: u64) -> Result<SoakReport, St
                     t.superseded += c.superseded;
                     t.max_depth = t.max_depth.max(c.max_depth);
                 }
-                None => report.channels.push(ChannelTotals {
-                    name: c.name,
-                    capacity: c.capacity,
-                    policy: c.policy,
-                    sent: c.sent,
-                    dropped: c.dropped,
-                    superseded: c.superseded,
-                    max_depth: c.max_depth,
-                }),
+                None => report.channels.push(c),
             }
         }
         for (n, v) in stats.counters() {
