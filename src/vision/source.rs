@@ -25,6 +25,17 @@ use crate::vision::camera::RobotPose;
 use crate::vision::render::{Renderer, mix64};
 use crate::vision::{Frame, GrayImage, VisionError};
 
+/// The next frame of a source: `img` stamped `now` with the source's next sequence number.
+fn numbered(seq: &mut u64, now: Time, img: GrayImage) -> Frame {
+    let frame = Frame {
+        seq: *seq,
+        stamp: now,
+        image: std::sync::Arc::new(img),
+    };
+    *seq += 1;
+    frame
+}
+
 /// A source of grey frames.
 pub trait FrameSource: Send {
     /// The next frame, stamped `now`; an error says why there is none (the source may be reopened).
@@ -273,13 +284,7 @@ impl FrameSource for V4l2Camera {
             Err(e) => return Err(e),
         };
         self.faults.check(&img)?;
-        let frame = Frame {
-            seq: self.seq,
-            stamp: now,
-            image: std::sync::Arc::new(img),
-        };
-        self.seq += 1;
-        Ok(frame)
+        Ok(numbered(&mut self.seq, now, img))
     }
 
     fn reopen(&mut self) -> Result<(), VisionError> {
@@ -343,15 +348,7 @@ impl FrameSource for VideoFile {
     fn grab(&mut self, now: Time) -> Result<Frame, VisionError> {
         let cap = self.cap.as_mut().ok_or(VisionError::EndOfStream)?;
         match read_capture(cap, &mut self.buf, self.size)? {
-            Some(img) => {
-                let frame = Frame {
-                    seq: self.seq,
-                    stamp: now,
-                    image: std::sync::Arc::new(img),
-                };
-                self.seq += 1;
-                Ok(frame)
-            }
+            Some(img) => Ok(numbered(&mut self.seq, now, img)),
             None => Err(VisionError::EndOfStream),
         }
     }
@@ -427,13 +424,7 @@ impl FrameSource for ImageDir {
                 want_h: self.size.1,
             });
         }
-        let frame = Frame {
-            seq: self.seq,
-            stamp: now,
-            image: std::sync::Arc::new(img),
-        };
-        self.seq += 1;
-        Ok(frame)
+        Ok(numbered(&mut self.seq, now, img))
     }
 
     fn reopen(&mut self) -> Result<(), VisionError> {
@@ -506,13 +497,7 @@ impl FrameSource for RenderSource {
         let pose = (self.pose)(now);
         // The sequence number keys the sensor noise: every frame has fresh noise, deterministically.
         let img = self.renderer.render(&pose, self.seq)?;
-        let frame = Frame {
-            seq: self.seq,
-            stamp: now,
-            image: std::sync::Arc::new(img),
-        };
-        self.seq += 1;
-        Ok(frame)
+        Ok(numbered(&mut self.seq, now, img))
     }
 
     fn reopen(&mut self) -> Result<(), VisionError> {
