@@ -230,15 +230,92 @@ fn run_with_outages(
     (xs, outs)
 }
 
-/// Largest rise of V above its running minimum, relative to V at the start.
-fn lyapunov_rise(v: &[f64]) -> f64 {
+/// How V behaves along a run that may start by rising: sampled once per step.
+struct Rise {
+    /// Largest rise of V above its running minimum, relative to V at the start.
+    total: f64,
+    /// Steps until V is back at or below its starting value (`len` if never).
+    back_after: usize,
+    /// Largest growth of V in one step after that, relative to V at the start.
+    later_step: f64,
+}
+
+fn lyapunov_rise(v: &[f64]) -> Rise {
     let mut min = v[0];
-    let mut rise = 0.0f64;
+    let mut total = 0.0f64;
     for &x in v {
-        rise = rise.max(x - min);
+        total = total.max(x - min);
         min = min.min(x);
     }
-    rise / v[0]
+    let back_after = v
+        .iter()
+        .skip(1)
+        .position(|&x| x <= v[0])
+        .map_or(v.len(), |i| i + 1);
+    let later_step = v[back_after.min(v.len())..]
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .fold(0.0f64, f64::max);
+    Rise {
+        total: total / v[0],
+        back_after,
+        later_step: later_step / v[0],
+    }
+}
+
+/// Eq. (30) written out from `method.md` with the paper's gains (K_s1 = 0.24, a₁ = 0.2, K_s2 = 0.48,
+/// a₂ = 0.1), independently of `PostureGains`: the desired rotation at (x̃, θ) and speed `V`.
+fn eq30_omega_d(x: f64, theta: f64) -> f64 {
+    let k_theta = 0.24 / (0.2 + theta.abs());
+    let k_x = 0.48 / (0.1 + x.abs());
+    let sinc = if theta.abs() < 1e-9 {
+        1.0
+    } else {
+        theta.sin() / theta
+    };
+    -k_theta * theta - k_x * x * V * sinc
+}
+
+/// `V = θ²/2 + K_s2 (|x̃| − a₂ ln(1 + |x̃|/a₂))`, the closed form of `∫₀^x̃ K_x(s) s ds`.
+fn eq30_lyapunov(x: f64, theta: f64) -> f64 {
+    let ax = x.abs();
+    0.5 * theta * theta + 0.48 * (ax - 0.1 * (ax / 0.1).ln_1p())
+}
+
+/// The continuous-time reference for the start of a run: the kinematics (ẋ̃ = v sin θ, θ̇ = ω) with the
+/// inner loop a perfect model gives (method.md: ω̃̈ + k_dω ω̃̇ + k_pω ω̃ = 0, ω̃ = ω_d − ω, k_pω = 10,
+/// k_dω = 6), from rest (ω = ω̇ = 0), by RK4 at 1 ms. No tick, no zero-order hold, no estimation: the rise
+/// of V it shows is the least the paper's gains allow. Returns V every 1 ms.
+fn ideal_inner_loop_v(x0: f64, theta0: f64, seconds: f64) -> Vec<f64> {
+    let (k_p, k_d, dt) = (10.0, 6.0, 1e-3);
+    let h = 1e-6;
+    let dwd_dx = (eq30_omega_d(x0 + h, theta0) - eq30_omega_d(x0 - h, theta0)) / (2.0 * h);
+    // State (x̃, θ, ω̃, ω̃̇); at rest ω̃ = ω_d and ω̃̇ = ω̇_d = ∂ω_d/∂x̃ · v sin θ (the θ term has ω = 0).
+    let mut s = [
+        x0,
+        theta0,
+        eq30_omega_d(x0, theta0),
+        dwd_dx * V * theta0.sin(),
+    ];
+    let f = |s: [f64; 4]| {
+        let omega = eq30_omega_d(s[0], s[1]) - s[2];
+        [V * s[1].sin(), omega, s[3], -k_d * s[3] - k_p * s[2]]
+    };
+    let n = (seconds / dt).round() as usize;
+    let mut v = Vec::with_capacity(n + 1);
+    v.push(eq30_lyapunov(s[0], s[1]));
+    for _ in 0..n {
+        let at = |k: [f64; 4], c: f64| std::array::from_fn(|j| s[j] + c * k[j]);
+        let k1 = f(s);
+        let k2 = f(at(k1, dt / 2.0));
+        let k3 = f(at(k2, dt / 2.0));
+        let k4 = f(at(k3, dt));
+        for j in 0..4 {
+            s[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+        }
+        v.push(eq30_lyapunov(s[0], s[1]));
+    }
+    v
 }
 
 #[test]
@@ -294,33 +371,62 @@ fn posture_controller_from_the_corners_stays_in_the_corridor() {
                 .map(|w| (w[1] - w[0]) / w[0])
                 .fold(0.0f64, f64::max);
         let settle = settling_time(&t.x, 0.02);
+        // The test's V is the same function as the reference's, computed independently.
+        assert!((t.v[0] - eq30_lyapunov(x0, th0)).abs() < 1e-12 * t.v[0]);
+        let ideal = lyapunov_rise(&ideal_inner_loop_v(x0, th0, 20.0));
         eprintln!(
             "posture from x̃ = {x0:+} m, θ = {:+.0}°: max |x̃| {max_abs:.4} m, V rise {:.2} % of V0 \
-             (largest single tick {:.2} %), |x̃| < 2 cm from {settle:?} s",
+             (largest single tick {:.2} %; back below V0 after {} ticks, then at most {:.1e} V0 per \
+             tick); continuous perfect inner loop: {:.2} %, back after {:.3} s; |x̃| < 2 cm from \
+             {settle:?} s",
             th0.to_degrees(),
-            rise * 100.0,
-            per_tick * 100.0
+            rise.total * 100.0,
+            per_tick * 100.0,
+            rise.back_after,
+            rise.later_step,
+            ideal.total * 100.0,
+            ideal.back_after as f64 * 1e-3,
         );
         assert!(
             max_abs < HALF_WIDTH - ROBOT_HALF_WIDTH,
             "left the corridor: {max_abs}"
         );
         assert!(t.outs.iter().all(|o| o.stop.is_none()));
-        // Heading toward the near wall (x̃ θ > 0), the inner loop's lag lets V rise briefly: ω starts
-        // at 0 while eq. (30) asks −0.21 rad/s, and V̇ = θ ω + K_x x̃ v sin θ is +0.020/s until ω catches
-        // up. Measured: 5.0 % of V0 in all (2.4 % in the first, largest, tick); 5.1 % with the plant's
-        // exact ω, ω̇ at the 200 ms tick, and still 3.2 % at a 10 ms tick (the continuous-time lag of
-        // k_pω = 10, k_dω = 6), so the issue's "about 2 %" holds per tick, not in total, with the
-        // paper's gains. Bounds: 6 % in total, 3 % per tick. Heading away, V never rises.
         if x0 * th0 > 0.0 {
-            assert!(rise < 0.06, "V rose by {:.2} %", rise * 100.0);
+            // Heading toward the near wall (x̃ θ > 0), V̇ = −K_θ θ² − θ ω̃ (ω̃ = ω_d − ω): ω starts at
+            // 0 while eq. (30) asks −0.21 rad/s, so V rises until the inner loop has caught up. Even a
+            // perfect, continuous inner loop with the paper's k_pω = 10, k_dω = 6 (time constant
+            // ≈ 0.5 s) lets it rise 3.14 % and takes 0.9 s to bring it back below V0: that is the
+            // floor the paper's gains set, above the issue's "about 2 %". The 200 ms tick's zero-order
+            // hold and the 100 ms SIPs add 1.9 points (measured 5.03 %, 2.4 % in the largest tick,
+            // back below V0 after 13 ticks). Bounds: at most 2.5 points above the reference, 3 % in
+            // one tick, back below V0 within 3 s, and from then on no tick adds more than 0.1 % of V0.
+            assert!(
+                (0.025..0.04).contains(&ideal.total),
+                "reference rise {:.3} %",
+                ideal.total * 100.0
+            );
+            assert!(
+                rise.total < ideal.total + 0.025,
+                "V rose by {:.2} % against the reference's {:.2} %",
+                rise.total * 100.0,
+                ideal.total * 100.0
+            );
             assert!(
                 per_tick < 0.03,
                 "V rose by {:.2} % in one tick",
                 per_tick * 100.0
             );
+            assert!(
+                rise.back_after <= 15,
+                "V above V0 for {} ticks",
+                rise.back_after
+            );
+            assert!(rise.later_step < 1e-3, "later rise {:e}", rise.later_step);
         } else {
-            assert!(rise < 1e-9, "V rose by {rise:e}");
+            // Heading away: V never rises, in the reference or at the tick.
+            assert!(ideal.total < 1e-9, "reference rose by {:e}", ideal.total);
+            assert!(rise.total < 1e-9, "V rose by {:e}", rise.total);
         }
         assert!(settle.is_some_and(|s| s <= 60.0));
     }
@@ -368,7 +474,9 @@ fn flow_controller_centres_and_the_literal_law_does_not() {
 
 /// The measurement noise of the fused-control comparison: sonar x̃ 1 cm and θ 0.03 rad (7 mm over
 /// the 226 mm baseline), vision x̃ 1 cm (2.5 px of δ_x) and θ 5 mrad (4.5 px of x_v), flow 0.25 px/s per
-/// window (0.05 px per 200 ms frame), odometric ω 3 mrad/s per SIP (the wheel-speed quantum).
+/// window (0.05 px per 200 ms frame), odometric ω 3 mrad/s per SIP. The last is pessimistic: it is the
+/// P2DX's wheel-speed quantum (1 mm/s per wheel, × DiffConvFactor/2 = 2.8 mrad/s) taken as a standard
+/// deviation, where rounding both wheels alone would give 2.8 mrad/s × √2/√12 = 1.14 mrad/s.
 fn sensor_noise() -> Noise {
     Noise {
         sonar_x: 0.01,
@@ -380,26 +488,38 @@ fn sensor_noise() -> Noise {
     }
 }
 
-#[test]
-fn fused_control_is_no_worse_than_the_better_single_controller() {
-    // 20 seeds × 3 modes, 150 s each from 0.1 m off centre; steady state = the last 90 s. The same
-    // seed gives every mode the same noise sequence.
+/// Steady-state lateral error of the fused, posture-alone and flow-alone controllers, each mode
+/// driven by the same noise sequence per seed.
+struct Comparison {
+    /// Pooled RMS of x̃ over the last 90 s of each 150 s run from 0.1 m off centre, m: fused, posture,
+    /// flow.
+    rms: [f64; 3],
+    /// Per seed, fused RMS / posture RMS.
+    fused_over_posture: Vec<f64>,
+    /// Mean weight of the flow controller in the fused command over the steady state.
+    flow_weight: f64,
+}
+
+const MODES: [ControlMode; 3] = [ControlMode::Fused, ControlMode::Posture, ControlMode::Flow];
+
+fn compare(noise: Noise, seeds: u64, modes: &[ControlMode]) -> Comparison {
     let p = ControllerParams::default();
-    let modes = [ControlMode::Fused, ControlMode::Posture, ControlMode::Flow];
     let mut sum_sq = [0.0f64; 3];
     let mut count = 0usize;
-    let mut worst_ratio = 0.0f64;
+    let mut fused_over_posture = Vec::new();
     let (mut w_sum, mut w_n) = (0.0f64, 0usize);
-    for seed in 0..20u64 {
-        let mut std = [0.0f64; 3];
-        for (m, mode) in modes.into_iter().enumerate() {
-            let mut r = Run::new(&p, 0.1, 0.0, mode).noisy(sensor_noise(), 1000 + seed);
+    for seed in 0..seeds {
+        let mut ss = [0.0f64; 3];
+        for (m, &mode) in MODES.iter().enumerate() {
+            if !modes.contains(&mode) {
+                continue;
+            }
+            let mut r = Run::new(&p, 0.1, 0.0, mode).noisy(noise, 1000 + seed);
             let t = run(&mut r, 150.0, &p.posture);
             assert!(t.outs.iter().all(|o| o.stop.is_none()));
             let tail = &t.x[t.x.len() - 450..];
-            let ss: f64 = tail.iter().map(|x| x * x).sum();
-            sum_sq[m] += ss;
-            std[m] = (ss / tail.len() as f64).sqrt();
+            ss[m] = tail.iter().map(|x| x * x).sum();
+            sum_sq[m] += ss[m];
             if m == 0 {
                 count += tail.len();
                 for o in &t.outs[t.outs.len() - 450..] {
@@ -408,28 +528,107 @@ fn fused_control_is_no_worse_than_the_better_single_controller() {
                 }
             }
         }
-        worst_ratio = worst_ratio.max(std[0] / std[1].min(std[2]));
+        fused_over_posture.push((ss[0] / ss[1]).sqrt());
     }
-    let rms: Vec<f64> = sum_sq.iter().map(|s| (s / count as f64).sqrt()).collect();
-    let ratio = rms[0] / rms[1].min(rms[2]);
-    eprintln!(
-        "steady-state lateral RMS over 20 seeds: fused {:.6} m, posture {:.6} m, flow {:.6} m; \
-         fused / better single = {ratio:.5} (worst seed {worst_ratio:.5}); mean flow weight {:.2e}",
-        rms[0],
-        rms[1],
-        rms[2],
-        w_sum / w_n as f64
+    Comparison {
+        rms: sum_sq.map(|s| (s / count as f64).sqrt()),
+        fused_over_posture,
+        flow_weight: w_sum / w_n as f64,
+    }
+}
+
+#[test]
+fn fused_control_beats_both_single_controllers_when_the_sensors_limit() {
+    // The paper's claim where its premise holds: the controllers' errors come from their own
+    // measurements (sonar, vision, flow noise as in `sensor_noise`), odometry is exact. 20 seeds.
+    let c = compare(
+        Noise {
+            omega: 0.0,
+            ..sensor_noise()
+        },
+        20,
+        &MODES,
     );
-    // The flow law centres about 24× more weakly than the posture law, so in steady state the DIF
-    // gives it almost no weight (about 0.1 %) and the fused error equals the posture controller's to
-    // within 0.5 % (measured: +0.05 % pooled, +0.11 % on the worst seed). Strictly below it is not:
-    // any flow share adds lateral error here (`any_fixed_flow_weight_adds_lateral_error`).
+    let worst = c.fused_over_posture.iter().cloned().fold(0.0f64, f64::max);
+    eprintln!(
+        "exact odometry, 20 seeds: steady-state lateral RMS fused {:.3} mm, posture {:.3} mm, flow \
+         {:.3} mm; fused / posture {:.4} (worst seed {worst:.4}); mean flow weight {:.3}",
+        c.rms[0] * 1e3,
+        c.rms[1] * 1e3,
+        c.rms[2] * 1e3,
+        c.rms[0] / c.rms[1],
+        c.flow_weight
+    );
+    // Measured: 1.198 mm against posture 1.241 mm and flow 1.683 mm (0.966×), every seed below
+    // posture (worst 0.985×), flow weight 0.115.
+    assert!(c.rms[0] < 0.98 * c.rms[1].min(c.rms[2]));
+    assert!(worst < 1.0, "a seed where fused is {worst} × posture");
+    assert!(
+        c.flow_weight > 0.05,
+        "flow barely took part: {}",
+        c.flow_weight
+    );
+}
+
+#[test]
+fn fused_control_matches_the_posture_controller_when_odometry_limits() {
+    // With the pessimistic 3 mrad/s of odometric noise (`sensor_noise`), over 20 seeds.
+    let c = compare(sensor_noise(), 20, &MODES);
+    let ratio = c.rms[0] / c.rms[1].min(c.rms[2]);
+    let worst = c.fused_over_posture.iter().cloned().fold(0.0f64, f64::max);
+    eprintln!(
+        "3 mrad/s odometric noise, 20 seeds: steady-state lateral RMS fused {:.3} mm, posture \
+         {:.3} mm, flow {:.3} mm; fused / better single = {ratio:.5} (worst seed {worst:.5}); mean \
+         flow weight {:.2e}",
+        c.rms[0] * 1e3,
+        c.rms[1] * 1e3,
+        c.rms[2] * 1e3,
+        c.flow_weight
+    );
+    // Here the odometric noise dominates (3.9 of the posture controller's 4.5 mm): it enters both
+    // commands through the shared inverse-dynamics compensation, so neither controller's variance
+    // sees it, and a controller that corrects x̃ 24× more weakly lets it drift further. The best
+    // blend is then no flow at all (`any_fixed_flow_weight_adds_lateral_error`); the DIF gives flow
+    // about 0.1 % and the fused error is the posture controller's to within 0.5 % (measured
+    // +0.05 % pooled, +0.11 % on the worst seed). `the_flow_share_pays_off_below_an_odometric_noise`
+    // shows where the regime changes.
     assert!(
         ratio <= 1.005,
         "fused is {ratio} × the better single controller"
     );
-    assert!(worst_ratio <= 1.01);
-    assert!(rms[0] < 0.5 * rms[2]);
+    assert!(worst <= 1.01);
+    assert!(c.rms[0] < 0.5 * c.rms[2]);
+}
+
+#[test]
+fn the_flow_share_pays_off_below_an_odometric_noise() {
+    // Fused / posture over 20 seeds as the odometric noise grows: the DIF lowers the flow weight as
+    // the flow command's own variance grows, fused stays below posture up to about 0.5 mrad/s and
+    // never goes more than 0.5 % above it. Measured: 0.966, 0.997, 1.001, 1.0005 at 0, 0.4, 1.14,
+    // 3 mrad/s; flow weight 0.115, 0.031, 0.0054, 0.0012.
+    let mut last_weight = f64::INFINITY;
+    let mut ratios = Vec::new();
+    for omega in [0.0, 0.0004, 0.00114, 0.003] {
+        let c = compare(
+            Noise {
+                omega,
+                ..sensor_noise()
+            },
+            20,
+            &[ControlMode::Fused, ControlMode::Posture],
+        );
+        let ratio = c.rms[0] / c.rms[1];
+        eprintln!(
+            "odometric noise {:.2} mrad/s: fused / posture {ratio:.4}, flow weight {:.2e}",
+            omega * 1e3,
+            c.flow_weight
+        );
+        assert!(c.flow_weight < last_weight);
+        last_weight = c.flow_weight;
+        ratios.push(ratio);
+    }
+    assert!(ratios[0] < 0.98 && ratios[1] < 1.0, "{ratios:?}");
+    assert!(ratios.iter().all(|&r| r <= 1.005), "{ratios:?}");
 }
 
 #[test]

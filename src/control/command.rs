@@ -21,10 +21,16 @@
 //! lateral error. The posture controller's authority is `K_s2/a₂` (eq. 30 at x̃ = 0), the centring flow
 //! controller's `g ρ²/(D² (1 + ρ²))` (see [`FlowGains::lateral_authority`](super::FlowGains::lateral_authority)):
 //! with the paper's gains and 2 m corridor the flow law corrects about 24× more weakly, so the same rad/s
-//! of command noise counts 24² times more against it. Any fixed share of the flow command adds
-//! steady-state lateral error under sensor noise (a 50/50 blend: 1.28× the posture controller's alone,
-//! `any_fixed_flow_weight_adds_lateral_error` in `tests/control_closed_loop.rs`), and the recursive
-//! variances of the commands alone do not see it: they measure noise, not corrective strength.
+//! of command noise counts 24² times more against it.
+//!
+//! What stage 2 can and cannot buy (`tests/control_closed_loop.rs`, 20 seeds each): when the
+//! controllers' errors come from their own measurements (exact odometry), the flow controller gets
+//! about 11.5 % of the weight and the fused steady-state lateral error is 0.966× the posture
+//! controller's alone, below it on every seed. Odometric ω noise enters both commands through the
+//! shared compensation `(b ω̇ + a ω)/(k a)`, which neither variance sees, and the weaker law lets it
+//! drift further; above about 0.5 mrad/s per SIP the best blend is no flow at all (a fixed 50/50
+//! blend is 1.28× worse at 3 mrad/s), the weights here give flow 0.5 % to 0.1 %, and the fused error
+//! stays within 0.1 % of the posture controller's.
 //!
 //! The prior carries no information because every tick's commands are recomputed from fresh
 //! measurements; the appendix's global combination then reduces to inverse-variance weighting. A
