@@ -119,3 +119,80 @@ fn the_paper_experiment() {
         "fused is {to_vision} m from vision and {to_sonar} m from sonar at the door"
     );
 }
+
+/// Twenty seeds of fused, posture-alone and flow-alone control through the whole daemon: the fused
+/// mean RMS |x̃| after the first 10 m is no larger than either single controller's. About 7 minutes in
+/// release on two threads: `cargo test --release --test paper_experiment -- --ignored`.
+#[test]
+#[ignore = "60 full runs: run in release (see the doc comment)"]
+fn fused_is_no_worse_than_either_single_controller_over_twenty_seeds() {
+    let base = scenario();
+    let dir = work().join("twenty");
+    std::fs::create_dir_all(&dir).unwrap();
+    let modes = [ControlMode::Fused, ControlMode::Posture, ControlMode::Flow];
+    let jobs: Vec<(ControlMode, u64)> = modes
+        .iter()
+        .flat_map(|&m| (1..=20u64).map(move |s| (m, s)))
+        .collect();
+    let results: Vec<RunResult> = std::thread::scope(|s| {
+        let handles: Vec<_> = [0usize, 1]
+            .map(|half| {
+                let (base, dir, jobs) = (&base, &dir, &jobs);
+                s.spawn(move || {
+                    jobs.iter()
+                        .skip(half)
+                        .step_by(2)
+                        .map(|&(m, seed)| run_one(base, m, seed, dir).unwrap())
+                        .collect::<Vec<_>>()
+                })
+            })
+            .into();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap())
+            .collect()
+    });
+    let mean = |m: ControlMode| {
+        let v: Vec<f64> = results
+            .iter()
+            .filter(|r| r.mode == m)
+            .map(|r| r.rms_m)
+            .collect();
+        assert_eq!(v.len(), 20);
+        v.iter().sum::<f64>() / 20.0
+    };
+    let (fused, posture, flow) = (
+        mean(ControlMode::Fused),
+        mean(ControlMode::Posture),
+        mean(ControlMode::Flow),
+    );
+    let wins = (1..=20u64)
+        .filter(|&s| {
+            let get = |m| {
+                results
+                    .iter()
+                    .find(|r| r.mode == m && r.seed == s)
+                    .unwrap()
+                    .rms_m
+            };
+            get(ControlMode::Fused) < get(ControlMode::Posture)
+        })
+        .count();
+    eprintln!(
+        "20 seeds, mean RMS |x̃| after 10 m: fused {:.2} mm, posture {:.2} mm, flow {:.2} mm; fused \
+         below posture on {wins} seeds",
+        fused * 1e3,
+        posture * 1e3,
+        flow * 1e3
+    );
+    // Measured: fused 2.63 mm, posture 2.76 mm, flow 11.6 mm; fused below posture on 11 of 20.
+    assert!(
+        results
+            .iter()
+            .filter(|r| r.mode == ControlMode::Fused)
+            .all(|r| !r.collided)
+    );
+    assert!(fused <= posture, "fused {fused} vs posture {posture}");
+    assert!(fused <= flow, "fused {fused} vs flow {flow}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
