@@ -238,6 +238,8 @@ struct Rise {
     back_after: usize,
     /// Largest growth of V in one step after that, relative to V at the start.
     later_step: f64,
+    /// Largest growth of V in any one step, relative to V before that step.
+    largest_step: f64,
 }
 
 fn lyapunov_rise(v: &[f64]) -> Rise {
@@ -256,10 +258,15 @@ fn lyapunov_rise(v: &[f64]) -> Rise {
         .windows(2)
         .map(|w| w[1] - w[0])
         .fold(0.0f64, f64::max);
+    let largest_step = v
+        .windows(2)
+        .map(|w| (w[1] - w[0]) / w[0])
+        .fold(0.0f64, f64::max);
     Rise {
         total: total / v[0],
         back_after,
         later_step: later_step / v[0],
+        largest_step,
     }
 }
 
@@ -366,10 +373,6 @@ fn posture_controller_from_the_corners_stays_in_the_corridor() {
         let t = run(&mut r, 80.0, &p.posture);
         let max_abs = t.x.iter().fold(0.0f64, |m, x| m.max(x.abs()));
         let rise = lyapunov_rise(&t.v);
-        let per_tick =
-            t.v.windows(2)
-                .map(|w| (w[1] - w[0]) / w[0])
-                .fold(0.0f64, f64::max);
         let settle = settling_time(&t.x, 0.02);
         // The test's V is the same function as the reference's, computed independently.
         assert!((t.v[0] - eq30_lyapunov(x0, th0)).abs() < 1e-12 * t.v[0]);
@@ -381,7 +384,7 @@ fn posture_controller_from_the_corners_stays_in_the_corridor() {
              {settle:?} s",
             th0.to_degrees(),
             rise.total * 100.0,
-            per_tick * 100.0,
+            rise.largest_step * 100.0,
             rise.back_after,
             rise.later_step,
             ideal.total * 100.0,
@@ -413,9 +416,9 @@ fn posture_controller_from_the_corners_stays_in_the_corridor() {
                 ideal.total * 100.0
             );
             assert!(
-                per_tick < 0.03,
+                rise.largest_step < 0.03,
                 "V rose by {:.2} % in one tick",
-                per_tick * 100.0
+                rise.largest_step * 100.0
             );
             assert!(
                 rise.back_after <= 15,
@@ -507,7 +510,7 @@ fn compare(noise: Noise, seeds: u64, modes: &[ControlMode]) -> Comparison {
     let mut sum_sq = [0.0f64; 3];
     let mut count = 0usize;
     let mut fused_over_posture = Vec::new();
-    let (mut w_sum, mut w_n) = (0.0f64, 0usize);
+    let mut w_sum = 0.0f64;
     for seed in 0..seeds {
         let mut ss = [0.0f64; 3];
         for (m, &mode) in MODES.iter().enumerate() {
@@ -524,7 +527,6 @@ fn compare(noise: Noise, seeds: u64, modes: &[ControlMode]) -> Comparison {
                 count += tail.len();
                 for o in &t.outs[t.outs.len() - 450..] {
                     w_sum += o.flow.weight;
-                    w_n += 1;
                 }
             }
         }
@@ -533,7 +535,7 @@ fn compare(noise: Noise, seeds: u64, modes: &[ControlMode]) -> Comparison {
     Comparison {
         rms: sum_sq.map(|s| (s / count as f64).sqrt()),
         fused_over_posture,
-        flow_weight: w_sum / w_n as f64,
+        flow_weight: w_sum / count as f64,
     }
 }
 

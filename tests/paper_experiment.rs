@@ -18,6 +18,33 @@ fn scenario() -> config::Config {
         .expect("the scenario is valid")
 }
 
+/// Runs every `(mode, seed)` job on `threads` threads (job `i` on thread `i mod threads`); the
+/// results in no particular order.
+fn run_jobs(
+    base: &config::Config,
+    dir: &Path,
+    jobs: &[(ControlMode, u64)],
+    threads: usize,
+) -> Vec<RunResult> {
+    std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads)
+            .map(|k| {
+                s.spawn(move || {
+                    jobs.iter()
+                        .skip(k)
+                        .step_by(threads)
+                        .map(|&(m, seed)| run_one(base, m, seed, dir).unwrap())
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap())
+            .collect()
+    })
+}
+
 #[test]
 fn the_paper_experiment() {
     let base = scenario();
@@ -29,16 +56,8 @@ fn the_paper_experiment() {
         ControlMode::SonarPosture,
         ControlMode::Flow,
     ];
-    let results: Vec<RunResult> = std::thread::scope(|s| {
-        let handles: Vec<_> = modes
-            .iter()
-            .map(|&m| {
-                let (base, dir) = (&base, &dir);
-                s.spawn(move || run_one(base, m, 1, dir).unwrap())
-            })
-            .collect();
-        handles.into_iter().map(|h| h.join().unwrap()).collect()
-    });
+    let jobs = modes.map(|m| (m, 1));
+    let results = run_jobs(&base, &dir, &jobs, jobs.len());
     let get = |m: ControlMode| results.iter().find(|r| r.mode == m).unwrap();
     let fused = get(ControlMode::Fused);
     for r in &results {
@@ -134,24 +153,7 @@ fn fused_is_no_worse_than_either_single_controller_over_twenty_seeds() {
         .iter()
         .flat_map(|&m| (1..=20u64).map(move |s| (m, s)))
         .collect();
-    let results: Vec<RunResult> = std::thread::scope(|s| {
-        let handles: Vec<_> = [0usize, 1]
-            .map(|half| {
-                let (base, dir, jobs) = (&base, &dir, &jobs);
-                s.spawn(move || {
-                    jobs.iter()
-                        .skip(half)
-                        .step_by(2)
-                        .map(|&(m, seed)| run_one(base, m, seed, dir).unwrap())
-                        .collect::<Vec<_>>()
-                })
-            })
-            .into();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap())
-            .collect()
-    });
+    let results = run_jobs(&base, &dir, &jobs, 2);
     let mean = |m: ControlMode| {
         let v: Vec<f64> = results
             .iter()
