@@ -3,43 +3,22 @@
 //! then the robot goes silent (a dead cable): the loss is seen within 1 s; when it talks again it is
 //! still open, so the link must CLOSE it, resync, and stop it before any new motion; shutdown last.
 
+mod link_common;
+
 use std::io::{Read, Write};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use agvd::clock::{Clock, Time};
+use agvd::clock::Clock;
 use agvd::p2os::Command;
 use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
 use agvd::p2os::link::{Link, LinkEvent, LinkParams, LossReason};
 use agvd::p2os::robot::RobotParams;
 use agvd::p2os::transport::SerialTransport;
 use agvd::sonar::{SonarParams, estimate};
+use link_common::{SHUTDOWN, enable_positions, last_robot_update, poll_for, poll_until};
 use serialport::SerialPort;
-
-fn poll_until(
-    link: &mut Link,
-    clock: &Clock,
-    within: Duration,
-    all: &mut Vec<(Time, LinkEvent)>,
-    pred: impl Fn(&LinkEvent) -> bool,
-) -> Option<Time> {
-    let end = clock.now() + within;
-    let mut ev = Vec::new();
-    while clock.now() < end {
-        ev.clear();
-        let now = clock.now();
-        link.poll(now, &mut ev);
-        // Events are stamped when the caller sees them: after the poll returns.
-        let seen = clock.now();
-        let hit = ev.iter().any(&pred);
-        all.extend(ev.drain(..).map(|e| (seen, e)));
-        if hit {
-            return Some(seen);
-        }
-    }
-    None
-}
 
 #[test]
 fn pty_connect_drive_sonar_silence_resync_shutdown() {
@@ -100,45 +79,20 @@ fn pty_connect_drive_sonar_silence_resync_shutdown() {
     // Drive: 0.15 m/s turning gently left (the paper's ω < 0 is counter-clockwise).
     let m = link.command(0.15, -0.05, clock.now()).unwrap();
     assert_eq!((m.vel_mm_s, m.rvel_deg_s), (150, 3));
-    poll_until(
-        &mut link,
-        &clock,
-        Duration::from_millis(1200),
-        &mut all,
-        |_| false,
-    );
-    let last = all
-        .iter()
-        .rev()
-        .find_map(|(_, e)| match e {
-            LinkEvent::Robot(u) => Some(*u),
-            _ => None,
-        })
-        .unwrap();
+    poll_for(&mut link, &clock, Duration::from_millis(1200), &mut all);
+    let last = last_robot_update(&all).unwrap();
     assert!((last.state.v_mm_s - 150.0).abs() <= 1.0, "{:?}", last.state);
     assert!(last.state.omega_ccw_rad_s > 0.04, "{:?}", last.state);
     // Sonar: every side transducer read, and the posture estimate near the world's.
     link.command(0.0, 0.0, clock.now()).unwrap();
-    poll_until(
-        &mut link,
-        &clock,
-        Duration::from_millis(1000),
-        &mut all,
-        |_| false,
-    );
+    poll_for(&mut link, &clock, Duration::from_millis(1000), &mut all);
     let e = estimate(link.sonar(), clock.now(), &SonarParams::default()).expect("sonar valid");
     assert!((e.x_tilde_m + 0.15).abs() < 0.02, "{e:?}");
     assert!(e.theta_rad < -0.01, "{e:?}"); // turned left: heading toward the left wall
 
     // The robot goes silent: the loss within 1 s.
     link.command(0.2, 0.0, clock.now()).unwrap();
-    poll_until(
-        &mut link,
-        &clock,
-        Duration::from_millis(300),
-        &mut all,
-        |_| false,
-    );
+    poll_for(&mut link, &clock, Duration::from_millis(300), &mut all);
     mute.store(true, Ordering::SeqCst);
     let muted = clock.now();
     let lost = poll_until(&mut link, &clock, Duration::from_secs(2), &mut all, |e| {
@@ -171,27 +125,14 @@ fn pty_connect_drive_sonar_silence_resync_shutdown() {
     stop.store(true, Ordering::SeqCst);
     let mut emu = robot.join().unwrap();
     let log: Vec<Command> = emu.take_log().into_iter().map(|(_, c)| c).collect();
-    let enables: Vec<usize> = log
-        .iter()
-        .enumerate()
-        .filter(|(_, c)| **c == Command::Enable(1))
-        .map(|(i, _)| i)
-        .collect();
+    let enables = enable_positions(&log);
     assert_eq!(enables.len(), 2, "{log:?}");
     let after = &log[enables[1]..];
     assert!(
         !after.contains(&Command::Vel(200)),
         "stale command replayed: {after:?}"
     );
-    assert_eq!(
-        &log[log.len() - 4..],
-        &[
-            Command::Vel(0),
-            Command::RVel(0),
-            Command::Enable(0),
-            Command::Close
-        ]
-    );
+    assert_eq!(&log[log.len() - SHUTDOWN.len()..], &SHUTDOWN);
     assert!(!emu.status().open);
 }
 

@@ -3,39 +3,18 @@
 //! seen within 1 s, the link must reconnect, and the robot must be stopped before any new motion (the
 //! stale command is never replayed).
 
+mod link_common;
+
 use std::time::Duration;
 
-use agvd::clock::{Clock, Time};
+use agvd::clock::Clock;
 use agvd::p2os::Command;
 use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams, RobotServer};
 use agvd::p2os::link::{Link, LinkEvent, LinkParams, LossReason};
 use agvd::p2os::robot::RobotParams;
 use agvd::p2os::transport::TcpTransport;
 use agvd::sonar::{SonarParams, estimate};
-
-fn poll_until(
-    link: &mut Link,
-    clock: &Clock,
-    within: Duration,
-    all: &mut Vec<(Time, LinkEvent)>,
-    pred: impl Fn(&LinkEvent) -> bool,
-) -> Option<Time> {
-    let end = clock.now() + within;
-    let mut ev = Vec::new();
-    while clock.now() < end {
-        ev.clear();
-        let now = clock.now();
-        link.poll(now, &mut ev);
-        // Events are stamped when the caller sees them: after the poll returns.
-        let seen = clock.now();
-        let hit = ev.iter().any(&pred);
-        all.extend(ev.drain(..).map(|e| (seen, e)));
-        if hit {
-            return Some(seen);
-        }
-    }
-    None
-}
+use link_common::{SHUTDOWN, enable_positions, last_robot_update, poll_for, poll_until};
 
 #[test]
 fn tcp_connect_drive_sonar_socket_close_reconnect() {
@@ -78,24 +57,11 @@ fn tcp_connect_drive_sonar_socket_close_reconnect() {
 
     // Drive straight at 0.2 m/s for 1.5 s; the sonar sees the 0.2 m offset all along.
     link.command(0.2, 0.0, clock.now()).unwrap();
-    poll_until(
-        &mut link,
-        &clock,
-        Duration::from_millis(1500),
-        &mut all,
-        |_| false,
-    );
+    poll_for(&mut link, &clock, Duration::from_millis(1500), &mut all);
     let e = estimate(link.sonar(), clock.now(), &SonarParams::default()).expect("sonar valid");
     assert!((e.x_tilde_m - 0.2).abs() < 0.005, "{e:?}");
     assert!(e.theta_rad.abs() < 0.01, "{e:?}");
-    let last = all
-        .iter()
-        .rev()
-        .find_map(|(_, e)| match e {
-            LinkEvent::Robot(u) => Some(*u),
-            _ => None,
-        })
-        .unwrap();
+    let last = last_robot_update(&all).unwrap();
     assert!((last.state.v_mm_s - 200.0).abs() <= 1.0, "{:?}", last.state);
     // 300 mm/s² to 200 mm/s then cruising: at least 150 mm covered (odometry x is forward).
     assert!(last.state.x_mm > 150.0, "{:?}", last.state);
@@ -128,21 +94,9 @@ fn tcp_connect_drive_sonar_socket_close_reconnect() {
     );
     assert_eq!(link.motion(), None);
     // New motion only when asked.
-    poll_until(
-        &mut link,
-        &clock,
-        Duration::from_millis(300),
-        &mut all,
-        |_| false,
-    );
+    poll_for(&mut link, &clock, Duration::from_millis(300), &mut all);
     link.command(0.1, 0.0, clock.now()).unwrap();
-    poll_until(
-        &mut link,
-        &clock,
-        Duration::from_millis(500),
-        &mut all,
-        |_| false,
-    );
+    poll_for(&mut link, &clock, Duration::from_millis(500), &mut all);
     link.shutdown(clock.now()).unwrap();
     // Give the server a moment to read the shutdown bytes before stopping it.
     std::thread::sleep(Duration::from_millis(100));
@@ -152,12 +106,7 @@ fn tcp_connect_drive_sonar_socket_close_reconnect() {
     assert_eq!(emu.stats().opens, 2);
     assert_eq!(emu.stats().watchdog_trips, 0);
     let log: Vec<Command> = emu.take_log().into_iter().map(|(_, c)| c).collect();
-    let enables: Vec<usize> = log
-        .iter()
-        .enumerate()
-        .filter(|(_, c)| **c == Command::Enable(1))
-        .map(|(i, _)| i)
-        .collect();
+    let enables = enable_positions(&log);
     assert_eq!(enables.len(), 2, "{log:?}");
     let after = &log[enables[1]..];
     let first_vel = after.iter().find(|c| matches!(c, Command::Vel(_)));
@@ -167,15 +116,7 @@ fn tcp_connect_drive_sonar_socket_close_reconnect() {
         "stale command replayed: {after:?}"
     );
     assert!(after.contains(&Command::Vel(100)));
-    assert_eq!(
-        &log[log.len() - 4..],
-        &[
-            Command::Vel(0),
-            Command::RVel(0),
-            Command::Enable(0),
-            Command::Close
-        ]
-    );
+    assert_eq!(&log[log.len() - SHUTDOWN.len()..], &SHUTDOWN);
     let st = link.stats();
     assert_eq!((st.connects, st.losses), (2, 1));
     assert_eq!(st.decode.dropped(), 0, "{st:?}");
