@@ -60,6 +60,24 @@ pub enum TransportError {
     },
 }
 
+impl TransportError {
+    /// [`TransportError::Closed`] for `endpoint`.
+    pub fn closed(endpoint: impl Into<String>) -> Self {
+        TransportError::Closed {
+            endpoint: endpoint.into(),
+        }
+    }
+
+    /// [`TransportError::Io`]: `action` on `endpoint` failed with `source`.
+    pub fn io(endpoint: &str, action: &'static str, source: std::io::Error) -> Self {
+        TransportError::Io {
+            endpoint: endpoint.to_string(),
+            action,
+            source,
+        }
+    }
+}
+
 /// A bidirectional byte stream to the robot.
 pub trait Transport: Send {
     /// Reads available bytes into `buf`, waiting at most `timeout` for the first one (`Duration::ZERO`:
@@ -166,17 +184,11 @@ impl TcpTransport {
     }
 
     fn io(&self, action: &'static str, source: std::io::Error) -> TransportError {
-        TransportError::Io {
-            endpoint: self.endpoint.clone(),
-            action,
-            source,
-        }
+        TransportError::io(&self.endpoint, action, source)
     }
 
     fn closed(&self) -> TransportError {
-        TransportError::Closed {
-            endpoint: self.endpoint.clone(),
-        }
+        TransportError::closed(&self.endpoint)
     }
 }
 
@@ -194,11 +206,7 @@ impl Transport for TcpTransport {
                     .and_then(|_| stream.set_read_timeout(Some(t))),
                 None => stream.set_nonblocking(true),
             };
-            r.map_err(|e| TransportError::Io {
-                endpoint: self.endpoint.clone(),
-                action: "set read timeout",
-                source: e,
-            })?;
+            r.map_err(|e| TransportError::io(&self.endpoint, "set read timeout", e))?;
             self.read_timeout = Some(timeout);
         }
         match stream.read(buf) {
@@ -224,11 +232,7 @@ impl Transport for TcpTransport {
             // Non-blocking for reads; writes must block (with their timeout).
             stream
                 .set_nonblocking(false)
-                .map_err(|e| TransportError::Io {
-                    endpoint: self.endpoint.clone(),
-                    action: "set blocking",
-                    source: e,
-                })?;
+                .map_err(|e| TransportError::io(&self.endpoint, "set blocking", e))?;
             self.read_timeout = None;
         }
         match stream.write_all(bytes) {
@@ -356,17 +360,11 @@ impl SerialTransport {
     }
 
     fn io(&self, action: &'static str, source: std::io::Error) -> TransportError {
-        TransportError::Io {
-            endpoint: self.endpoint.clone(),
-            action,
-            source,
-        }
+        TransportError::io(&self.endpoint, action, source)
     }
 
     fn closed(&self) -> TransportError {
-        TransportError::Closed {
-            endpoint: self.endpoint.clone(),
-        }
+        TransportError::closed(&self.endpoint)
     }
 }
 
@@ -534,9 +532,7 @@ impl Transport for MockTransport {
         }
         // Bytes written before a graceful close are still delivered, then the close is seen.
         if !s.connected && s.to[self.end].is_empty() {
-            return Err(TransportError::Closed {
-                endpoint: "mock".to_string(),
-            });
+            return Err(TransportError::closed("mock"));
         }
         let q = &mut s.to[self.end];
         let n = buf.len().min(q.len());
@@ -549,9 +545,7 @@ impl Transport for MockTransport {
     fn write_all(&mut self, bytes: &[u8]) -> Result<(), TransportError> {
         let mut s = self.shared.lock();
         if !s.connected {
-            return Err(TransportError::Closed {
-                endpoint: "mock".to_string(),
-            });
+            return Err(TransportError::closed("mock"));
         }
         s.to[1 - self.end].extend(bytes);
         self.shared.cond.notify_all();

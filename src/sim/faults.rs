@@ -615,9 +615,7 @@ impl FaultyTransport {
     }
 
     fn closed(&self) -> TransportError {
-        TransportError::Closed {
-            endpoint: format!("{} (injected cut)", self.inner.describe()),
-        }
+        TransportError::closed(format!("{} (injected cut)", self.inner.describe()))
     }
 
     /// Reads and throws away whatever the robot has sent: on a dead line its bytes go nowhere (and

@@ -58,9 +58,7 @@ pub fn pipe(clock: &Clock, stats: &Stats, name: &str, capacity: usize) -> (PipeE
 
 impl PipeEnd {
     fn closed(&self) -> TransportError {
-        TransportError::Closed {
-            endpoint: self.name.clone(),
-        }
+        TransportError::closed(self.name.as_str())
     }
 
     /// Moves every chunk already queued into `pending`, without waiting. `Err` when the peer is gone

@@ -154,9 +154,7 @@ impl ReplayTransport {
 impl Transport for ReplayTransport {
     fn read(&mut self, buf: &mut [u8], timeout: Duration) -> Result<usize, TransportError> {
         if self.closed {
-            return Err(TransportError::Closed {
-                endpoint: self.name.clone(),
-            });
+            return Err(TransportError::closed(self.name.as_str()));
         }
         let deadline = self.clock.now() + timeout;
         let Some((at, _)) = &self.next else {
@@ -169,9 +167,7 @@ impl Transport for ReplayTransport {
             return Ok(0);
         }
         if self.clock.sleep_until(*at) == Wake::Halted {
-            return Err(TransportError::Closed {
-                endpoint: self.name.clone(),
-            });
+            return Err(TransportError::closed(self.name.as_str()));
         }
         let Some((at, mut data)) = self.next.take() else {
             return Ok(0);
@@ -188,9 +184,7 @@ impl Transport for ReplayTransport {
     }
     fn write_all(&mut self, _bytes: &[u8]) -> Result<(), TransportError> {
         if self.closed {
-            return Err(TransportError::Closed {
-                endpoint: self.name.clone(),
-            });
+            return Err(TransportError::closed(self.name.as_str()));
         }
         Ok(())
     }
