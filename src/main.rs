@@ -215,8 +215,18 @@ fn init_logging(args: &LogArgs) {
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(log_colour(
+            std::io::IsTerminal::is_terminal(&std::io::stderr()),
+            std::env::var_os("NO_COLOR").is_some(),
+        ))
         .with_target(false)
         .init();
+}
+
+/// Colour in the logs only on a terminal, and never when `NO_COLOR` is set (to anything: a log file
+/// or a pipe gets plain text).
+fn log_colour(stderr_is_terminal: bool, no_color_set: bool) -> bool {
+    stderr_is_terminal && !no_color_set
 }
 
 fn print_config_errors(errors: &[config::ConfigError]) {
@@ -429,11 +439,7 @@ fn finish(result: Result<agvd::daemon::Summary, String>) -> ExitCode {
     match result {
         Ok(summary) => {
             print!("{summary}");
-            if summary.failed() {
-                ExitCode::FAILURE
-            } else {
-                ExitCode::SUCCESS
-            }
+            ExitCode::from(summary.outcome().exit_code())
         }
         Err(e) => {
             eprintln!("agvd: {e}");
@@ -508,14 +514,13 @@ fn robot_sim(
         Ok(c) => c,
         Err(code) => return code,
     };
-    let world =
-        match agvd::sim::world::World::new(&cfg.world, &cfg.controllers.dynamics, cfg.run.seed) {
-            Ok(w) => agvd::daemon::robot::EmulatedCorridor::new(Arc::new(Mutex::new(w))),
-            Err(e) => {
-                eprintln!("agvd: {e}");
-                return ExitCode::from(EXIT_CONFIG);
-            }
-        };
+    let world = match agvd::sim::world::World::new(&cfg.world, cfg.run.seed) {
+        Ok(w) => agvd::daemon::robot::EmulatedCorridor::new(Arc::new(Mutex::new(w))),
+        Err(e) => {
+            eprintln!("agvd: {e}");
+            return ExitCode::from(EXIT_CONFIG);
+        }
+    };
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
@@ -523,7 +528,7 @@ fn robot_sim(
             return ExitCode::FAILURE;
         }
     }
-    let params = agvd::p2os::emulator::EmulatorParams::default();
+    let params = agvd::p2os::emulator::EmulatorParams::for_model(cfg.world.model());
     let served = if pty {
         agvd::p2os::emulator::serve_pty(params, world, stop, |path| {
             println!("robot-sim: serial port {path}")
@@ -564,7 +569,7 @@ fn decode(file: &std::path::Path, hex: bool, config: Option<&std::path::Path>) -
     }
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
-    match agvd::p2os::dump::decode_dump(&input, hex, &cfg.robot, &mut out) {
+    match agvd::p2os::dump::decode_dump(&input, hex, &cfg.robot.provisional(), &mut out) {
         Ok(_) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("agvd: decode {}: {e}", file.display());

@@ -346,7 +346,16 @@ pub fn estimate_robust(
     now: Time,
     p: &SonarParams,
 ) -> Result<(SonarPosture, Sides), SonarInvalid> {
-    let ring = &P2DX_SONAR_RING;
+    estimate_robust_with_ring(table, now, p, &P2DX_SONAR_RING)
+}
+
+/// [`estimate_robust`] with the sonar ring of another sub-model ([`crate::p2os::model`]).
+pub fn estimate_robust_with_ring(
+    table: &SonarTable,
+    now: Time,
+    p: &SonarParams,
+    ring: &[SonarPose; SONAR_COUNT],
+) -> Result<(SonarPosture, Sides), SonarInvalid> {
     let half = p.corridor_width_m / 2.0;
     let make = |(theta, dist, at): (f64, f64, Time), left: bool| {
         let x = if left { dist - half } else { half - dist };

@@ -10,7 +10,7 @@ use agvd::config::SafetyConfig;
 use agvd::daemon::robot::{LinkPort, SlewLimiter};
 use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
 use agvd::p2os::link::{Link, LinkEvent, LinkParams};
-use agvd::p2os::robot::RobotParams;
+use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::{MockTransport, Transport, mock_pair};
 use agvd::pipeline::{Command, RobotPort};
 use agvd::sonar::SonarParams;
@@ -39,7 +39,7 @@ impl Rig {
         };
         let mut link = Link::connect(
             Box::new(link_end),
-            &RobotParams::default(),
+            &RobotConfig::default(),
             &params,
             Time::ZERO,
         );

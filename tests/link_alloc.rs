@@ -10,7 +10,7 @@ use agvd::clock::Time;
 use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
 use agvd::p2os::link::{Link, LinkEvent, LinkParams};
 use agvd::p2os::packet::StreamDecoder;
-use agvd::p2os::robot::RobotParams;
+use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::{Transport, mock_pair};
 
 struct Counting;
@@ -80,7 +80,7 @@ fn link_and_emulator_steady_state_allocate_nothing() {
     };
     let mut link = Link::connect(
         Box::new(link_end),
-        &RobotParams::default(),
+        &RobotConfig::default(),
         &params,
         Time::ZERO,
     );

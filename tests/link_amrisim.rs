@@ -9,7 +9,7 @@ use agvd::clock::Time;
 use agvd::p2os::Command;
 use agvd::p2os::link::{Link, LinkEvent, LinkParams};
 use agvd::p2os::packet::StreamDecoder;
-use agvd::p2os::robot::RobotParams;
+use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::{Transport, mock_pair};
 use agvd::sonar::{SonarParams, estimate};
 
@@ -23,7 +23,7 @@ fn amrisim_capture_through_the_link() {
     };
     let mut link = Link::connect(
         Box::new(link_end),
-        &RobotParams::p2de(),
+        &RobotConfig::default(),
         &params,
         Time::ZERO,
     );
@@ -79,12 +79,15 @@ fn amrisim_capture_through_the_link() {
         (id.name.as_str(), id.class.as_str(), id.subclass.as_str()),
         ("AMRISim", "Pioneer", "p2de")
     );
-    // SYNC0/1/2 (each with the stop-first VEL 0 / RVEL 0 ahead of SYNC0), OPEN, ENABLE 1, SONAR 1.
+    // The sub-model comes from the SYNC2 subclass: p2de's distance unit (ARIA's params/p2de.p), not the
+    // P2DX's 0.84, which reads 13 % short on this robot.
+    assert_eq!(link.model().name, "p2de");
+    assert_eq!(link.robot().dist_conv_factor, 0.969);
+    // Nothing but SYNC0/1/2 before the SYNC2 reply (AMRISim echoes anything else as an out-of-sequence
+    // SYNC and never connects), then OPEN, ENABLE 1, SONAR 1 and a zero velocity.
     assert_eq!(
-        &received[..10],
+        &received[..8],
         &[
-            Command::Vel(0),
-            Command::RVel(0),
             Command::Pulse,
             Command::Open,
             Command::Close,

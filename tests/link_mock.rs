@@ -8,7 +8,7 @@ use agvd::clock::Time;
 use agvd::p2os::Command;
 use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
 use agvd::p2os::link::{Link, LinkEvent, LinkParams, LossReason};
-use agvd::p2os::robot::RobotParams;
+use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::{MockControl, MockTransport, Transport, mock_pair};
 use agvd::sonar::{SonarParams, estimate};
 
@@ -49,7 +49,7 @@ impl Rig {
         emu.set_logging(true);
         let link = Link::connect(
             Box::new(link_end),
-            &RobotParams::default(),
+            &RobotConfig::default(),
             &params(),
             Time::ZERO,
         );
@@ -132,7 +132,9 @@ impl Rig {
 fn connects_names_the_robot_and_opens_it() {
     let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
     let t = rig.connect();
-    assert!(t <= Time::from_millis(50), "handshake took until {t}");
+    // 250 ms of listening (link.timing.listen_ms), then SYNC0, SYNC1, SYNC2 and their replies, one
+    // 10 ms tick of the rig each way.
+    assert!(t <= Time::from_millis(300), "handshake took until {t}");
     let id = rig.link.robot_id().unwrap().clone();
     assert_eq!(
         (id.name.as_str(), id.class.as_str(), id.subclass.as_str()),
@@ -140,14 +142,12 @@ fn connects_names_the_robot_and_opens_it() {
     );
     let s = rig.emu.status();
     assert!(s.open && s.motors_enabled && s.sonar_on);
-    // The exact sequence the robot obeyed: stop-first (ignored while unsynced), SYNC0/1/2, OPEN,
-    // ENABLE 1, SONAR 1, zero velocity.
+    // The exact sequence the robot got: nothing but SYNC0/1/2 before the handshake, then OPEN,
+    // ENABLE 1, SONAR 1, zero velocity and a CONFIG request.
     let log: Vec<Command> = rig.emu.take_log().into_iter().map(|(_, c)| c).collect();
     assert_eq!(
         log,
         [
-            Command::Vel(0),
-            Command::RVel(0),
             Command::Pulse,
             Command::Open,
             Command::Close,
@@ -156,8 +156,10 @@ fn connects_names_the_robot_and_opens_it() {
             Command::Sonar(1),
             Command::Vel(0),
             Command::RVel(0),
+            Command::Config(1),
         ]
     );
+    assert_eq!(rig.emu.stats().configs_sent, 1);
     // SIPs stream at 10 Hz.
     rig.run_ms(1000);
     let n = rig
@@ -304,11 +306,9 @@ fn silence_is_a_loss_within_one_second_and_reconnect_stops_first() {
         back.saturating_since(plugged)
     );
     let log: Vec<Command> = rig.emu.take_log().into_iter().map(|(_, c)| c).collect();
-    // The first packet the robot gets stops it: a zero VEL (sent ahead of every SYNC0) or a CLOSE.
-    assert!(
-        matches!(log[0], Command::Vel(0) | Command::Close),
-        "{log:?}"
-    );
+    // The first packet the robot gets is CLOSE, which stops it: the link listens before every SYNC0,
+    // hears the SIPs, and never sends a SYNC0 (a PULSE to an open robot, which resumes its motion).
+    assert_eq!(log[0], Command::Close, "{log:?}");
     assert!(log.contains(&Command::Close), "{log:?}");
     assert!(rig.link.stats().closes_during_sync >= 1);
     assert!(
@@ -321,8 +321,7 @@ fn silence_is_a_loss_within_one_second_and_reconnect_stops_first() {
     assert_eq!((s.target_v_mm_s, s.target_w_deg_s), (0.0, 0.0));
     assert!(s.open && s.motors_enabled);
     assert_eq!(rig.link.motion(), None);
-    // The robot's peak speed after the cable came back stays near zero (it resumed for at most the
-    // few ms between the first PULSE and the stop).
+    // The robot never moves again until commanded.
     rig.run_ms(500);
     assert!(rig.emu.status().v_mm_s.abs() < 1e-9);
     // New commands drive it again.
@@ -343,7 +342,7 @@ fn a_robot_left_open_is_closed_and_resynced() {
     rig.ctl = ctl;
     rig.link = Link::connect(
         Box::new(link_end),
-        &RobotParams::default(),
+        &RobotConfig::default(),
         &params(),
         rig.t,
     );
@@ -368,11 +367,13 @@ fn a_silent_robot_fails_sync_and_is_retried_with_backoff() {
             .iter()
             .any(|(_, e)| matches!(e, LinkEvent::Connected(_)))
     );
-    // Each attempt: 3 SYNC0s 500 ms apart, failed 1.5 s after it started; then a backoff of 250, 500,
-    // 1000, 2000, 4000 ms. Attempts start at 0, 1.75, 3.75, 6.25, 9.75 and 15.25 s and fail at 1.5,
-    // 3.25, 5.25, 7.75, 11.25 and 16.75 s; the seventh starts at 20.75 s.
-    assert_eq!(s.sync_failures, 6, "{s:?}");
-    assert_eq!(s.sync_timeouts, 6 * 3, "{s:?}");
+    // Each attempt: listen 0.25 s, SYNC0, 1 s timeout; listen, SYNC0, timeout; CLOSE, settle 0.3 s,
+    // listen, SYNC0, timeout: it fails 3 × 0.25 + 3 × 1 + 0.3 = 4.05 s after it started. Then a backoff
+    // of 250, 500, 1000, 2000 ms: attempts start at 0, 4.3, 8.85, 13.9 and 19.95 s and fail at 4.05,
+    // 8.35, 12.9 and 17.95 s; the fifth is still listening at 20 s.
+    assert_eq!(s.sync_failures, 4, "{s:?}");
+    assert_eq!(s.sync_timeouts, 4 * 3, "{s:?}");
+    assert_eq!(s.closes_on_silence, 4, "{s:?}");
     assert!(rig.link.command(0.1, 0.0, rig.t).is_none());
     // Once the robot answers, the link connects at the next attempt.
     rig.robot_mute = false;
@@ -396,9 +397,9 @@ fn socket_close_is_a_loss_at_once_and_the_link_reconnects() {
     let back = rig
         .run_until(5000, |e| matches!(e, LinkEvent::Reconnected(_)))
         .expect("no reconnect");
-    // First retry after the 250 ms backoff, then a 4-packet handshake.
+    // First retry after the 250 ms backoff, 250 ms of listening, then a 4-packet handshake.
     assert!(
-        back.saturating_since(lost) <= Duration::from_millis(400),
+        back.saturating_since(lost) <= Duration::from_millis(550),
         "{back} {lost}"
     );
     assert_eq!(rig.emu.status().target_v_mm_s, 0.0);
@@ -458,13 +459,14 @@ fn refused_reopens_back_off_then_reconnect() {
     let back = rig
         .run_until(10_000, |e| matches!(e, LinkEvent::Reconnected(_)))
         .expect("no reconnect");
-    // The next attempt is 4 s after the fifth: at +11.75 s.
+    // The next attempt is 4 s after the fifth, at +11.75 s; it listens 250 ms before its SYNC0.
     let after = back.saturating_since(lost_at);
     assert!(
-        after >= Duration::from_millis(11_750) && after <= Duration::from_millis(11_800),
+        after >= Duration::from_millis(12_000) && after <= Duration::from_millis(12_050),
         "{after:?}"
     );
-    // A successful connect resets the backoff: the next loss retries after 250 ms again.
+    // A successful connect resets the backoff: the next loss retries after 250 ms again (then 250 ms
+    // of listening and the handshake).
     rig.tick();
     rig.ctl.cut();
     let lost = rig
@@ -473,14 +475,14 @@ fn refused_reopens_back_off_then_reconnect() {
     let back = rig
         .run_until(2000, |e| matches!(e, LinkEvent::Reconnected(_)))
         .unwrap();
-    assert!(back.saturating_since(lost) <= Duration::from_millis(300));
+    assert!(back.saturating_since(lost) <= Duration::from_millis(550));
 }
 
 #[test]
 fn next_wakeup_follows_the_timers() {
     let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
-    // SYNC0 sent at 0: its timeout at 500 ms.
-    assert_eq!(rig.link.next_wakeup(), Some(Time::from_millis(500)));
+    // Listening until 250 ms, then SYNC0.
+    assert_eq!(rig.link.next_wakeup(), Some(Time::from_millis(250)));
     rig.connect();
     let w = rig.link.next_wakeup().unwrap();
     // Running: the next keep-alive (400 ms after the last write) comes before the loss deadline.
@@ -517,7 +519,7 @@ fn hostile_robot_bytes_never_break_the_link() {
     let (link_end, mut robot_end, ctl) = mock_pair();
     let mut link = Link::connect(
         Box::new(link_end),
-        &RobotParams::default(),
+        &RobotConfig::default(),
         &params(),
         Time::ZERO,
     );

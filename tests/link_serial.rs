@@ -14,7 +14,7 @@ use agvd::clock::Clock;
 use agvd::p2os::Command;
 use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
 use agvd::p2os::link::{Link, LinkEvent, LinkParams, LossReason};
-use agvd::p2os::robot::RobotParams;
+use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::SerialTransport;
 use agvd::sonar::{SonarParams, estimate};
 use link_common::{SHUTDOWN, enable_positions, last_robot_update, poll_for, poll_until};
@@ -64,7 +64,7 @@ fn pty_connect_drive_sonar_silence_resync_shutdown() {
     assert!(transport_is_pty(&transport));
     let mut link = Link::connect(
         Box::new(transport),
-        &RobotParams::default(),
+        &RobotConfig::default(),
         &LinkParams::default(),
         clock.now(),
     );
@@ -165,7 +165,7 @@ fn serve_pty_serves_a_link_that_opens_the_path() {
     let clock = Clock::real();
     let mut link = Link::connect(
         Box::new(transport),
-        &RobotParams::default(),
+        &RobotConfig::default(),
         &LinkParams::default(),
         clock.now(),
     );

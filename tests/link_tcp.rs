@@ -11,7 +11,7 @@ use agvd::clock::Clock;
 use agvd::p2os::Command;
 use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams, RobotServer};
 use agvd::p2os::link::{Link, LinkEvent, LinkParams, LossReason};
-use agvd::p2os::robot::RobotParams;
+use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::TcpTransport;
 use agvd::sonar::{SonarParams, estimate};
 use link_common::{SHUTDOWN, enable_positions, last_robot_update, poll_for, poll_until};
@@ -42,7 +42,7 @@ fn tcp_connect_drive_sonar_socket_close_reconnect() {
     .unwrap();
     let mut link = Link::connect(
         Box::new(transport),
-        &RobotParams::default(),
+        &RobotConfig::default(),
         &LinkParams::default(),
         clock.now(),
     );
@@ -169,7 +169,7 @@ fn serve_tcp_serves_until_stopped_and_reports_a_busy_port() {
     }
     let mut link = Link::connect(
         Box::new(transport.expect("robot-sim not listening")),
-        &RobotParams::default(),
+        &RobotConfig::default(),
         &LinkParams::default(),
         clock.now(),
     );
@@ -202,7 +202,7 @@ fn a_link_started_before_the_simulator_connects_when_it_comes_up() {
     let clock = Clock::real();
     let mut link = Link::connect(
         Box::new(transport),
-        &RobotParams::default(),
+        &RobotConfig::default(),
         &LinkParams::default(),
         clock.now(),
     );

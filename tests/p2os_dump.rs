@@ -1,4 +1,5 @@
-//! The `agvd decode` tool's library side on the AMRISim capture, raw and as hex, and on a damaged copy.
+//! The `agvd decode` tool's library side on the AMRISim capture, raw and as hex, on a damaged copy and
+//! on AMRISim's CONFIG reply.
 
 use agvd::p2os::dump::decode_dump;
 use agvd::p2os::robot::RobotParams;
@@ -70,4 +71,22 @@ fn damaged_capture_reports_each_drop() {
         "{out}"
     );
     assert!(out.ends_with("summary: 4334 bytes, 47 packets ok, 2 dropped (bad checksum 1, truncated 1, bad count 0), 147 garbage bytes\n"), "{out}");
+}
+
+#[test]
+fn amrisim_config_reply_is_summarised() {
+    // AMRISim's CONFIG reply for p2de (/work/research/amrisim.md §3).
+    let hex = "FA FB 79 20 50 69 6F 6E 65 65 72 00 70 32 64 65 00 53 49 4D 00 00 0F 27 0F 27 0F 27 0F 27 90 01
+        41 4D 52 49 53 69 6D 00 64 00 00 00 00 01 00 01 00 00 00 00 D0 07 00 00 00 00 00 00 00 00 00 96
+        00 B8 0B 64 00 64 00 00 00 00 00 00 00 2C 01 2C 01 00 00 00 00 00 00 00 00 00 00 02 00 00 00 00
+        00 00 00 00 00 53 2E 30 00 00 00 00 00 00 0F 27 0F 27 00 00 00 00 00 00 00 00 7F 5F";
+    let (out, s) = run(hex.as_bytes(), true);
+    assert_eq!((s.packets, s.dropped()), (1, 0));
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(
+        lines[1],
+        "        robot CONFIG type=\"Pioneer\" subtype=\"p2de\" serial=\"SIM\" name=\"AMRISim\" \
+         firmware=\"S.0\" sip=100ms watchdog=2000ms TransVelTop=9999 RotVelTop=9999 TransVelMax=3000 \
+         RotVelMax=150 TransAccel=300 TransDecel=300 RotAccel=100 RotDecel=100 autobaud=2 (118 data bytes)"
+    );
 }

@@ -268,7 +268,7 @@ proptest! {
         p2de in any::<bool>(),
     ) {
         let robot = if p2de { RobotParams::p2de() } else { RobotParams::default() };
-        let mut e = opened(EmulatorParams { robot: robot.clone(), ..instant() });
+        let mut e = opened(EmulatorParams { robot, ..instant() });
         let mut out = Vec::new();
         e.handle(Time::ZERO, &bytes(&[Command::Vel(v), Command::RVel(w)]), &mut out);
         e.set_odometry(x, y, th);

@@ -33,8 +33,9 @@ pub struct Config {
     pub camera: CameraConfig,
     /// Where telemetry goes.
     pub telemetry: TelemetryConfig,
-    /// The robot: P2DX conversion factors and limits.
-    pub robot: crate::p2os::robot::RobotParams,
+    /// The robot: its sub-model (`auto`: as it names itself) and any conversion factor or limit that
+    /// overrides the model's.
+    pub robot: crate::p2os::robot::RobotConfig,
     /// The sonar posture estimate: corridor width, reading age, validity limits.
     pub sonar: crate::sonar::SonarParams,
     /// The vision pipeline: camera model (the paper's α, λ, γ, h, image size, principal point),
@@ -185,6 +186,10 @@ pub struct LinkConfig {
     pub baud: u32,
     /// TCP address `host:port` (kind = tcp).
     pub tcp_address: String,
+    /// At start, no robot completing the P2OS handshake within this many seconds is a failure: agvd
+    /// exits 1 naming the port and what it heard. In [0.5, 600]. Default 10. (A link lost later is
+    /// reconnected for as long as the run lasts.)
+    pub connect_timeout_s: f64,
     /// The link's timing: sync timeouts and retries, keep-alive, loss detection, reconnect backoff.
     pub timing: crate::p2os::link::LinkParams,
 }
@@ -196,6 +201,7 @@ impl Default for LinkConfig {
             serial_port: PathBuf::from("/dev/ttyS0"),
             baud: 9600,
             tcp_address: "127.0.0.1:8101".to_string(),
+            connect_timeout_s: 10.0,
             timing: crate::p2os::link::LinkParams::default(),
         }
     }
@@ -289,6 +295,7 @@ impl Config {
             1.0,
         );
         let l = &self.link;
+        c.within("link.connect_timeout_s", l.connect_timeout_s, 0.5, 600.0);
         c.check(
             [9600, 19200, 38400, 57600, 115200].contains(&l.baud),
             "link.baud",

@@ -17,7 +17,7 @@ use crate::clock::Clock;
 use crate::config::{CameraSourceKind, Config, LinkKind};
 use crate::control::ControlLoop;
 use crate::p2os::link::Link;
-use crate::p2os::transport::{SerialTransport, TcpTransport, Transport};
+use crate::p2os::transport::{SerialTransport, TcpTransport, Transport, TransportError};
 use crate::pipeline::{self, Camera, ExtraStage, Parts, Settings, TelemetrySink, TruthSample};
 use crate::runtime::chan::{Policy, Receiver, channel};
 use crate::runtime::stage::Ctx;
@@ -36,7 +36,7 @@ use crate::vision::{
 use adapters::{ControlStage, FlowStage, LinesStage, SourceCamera};
 use robot::{LinkPort, SharedPose, SimRobot};
 
-pub use summary::{Summary, SummarySink, Totals};
+pub use summary::{Outcome, Summary, SummarySink, Totals};
 
 /// The graph's timing from the config.
 pub fn settings(cfg: &Config) -> Settings {
@@ -167,7 +167,7 @@ fn simulated_robot(
     faults: Option<&Arc<FaultPlan>>,
 ) -> Result<SimulatedRobot, String> {
     let clock = &ctx.clock;
-    let world = World::new(&cfg.world, &cfg.controllers.dynamics, cfg.run.seed)?;
+    let world = World::new(&cfg.world, cfg.run.seed)?;
     let start = world.truth().pose;
     let world = Arc::new(Mutex::new(world));
     let (client, robot_end) = pipe(clock, &ctx.stats, "serial", 64);
@@ -187,7 +187,7 @@ fn simulated_robot(
     };
     let sim = SimRobot {
         world,
-        emulator: Default::default(),
+        emulator: crate::p2os::emulator::EmulatorParams::for_model(cfg.world.model()),
         pipe: robot_end,
         truth: truth_tx,
         truth_log,
@@ -254,10 +254,27 @@ pub fn assemble(
                 )
                 .map_err(|e| format!("link.serial_port: {e}"))?,
             ),
-            LinkKind::Tcp => Box::new(
-                TcpTransport::connect(&cfg.link.tcp_address, IO_TIMEOUT, IO_TIMEOUT)
-                    .map_err(|e| format!("link.tcp_address: {e}"))?,
-            ),
+            // A simulator that is not up yet is retried with backoff until `link.connect_timeout_s`
+            // (then the run fails, saying what was heard); an address that does not parse fails now.
+            LinkKind::Tcp => {
+                let address = &cfg.link.tcp_address;
+                match TcpTransport::connect(address, IO_TIMEOUT, IO_TIMEOUT) {
+                    Ok(t) => Box::new(t),
+                    Err(e @ TransportError::Address { .. }) => {
+                        return Err(format!("link.tcp_address: {e}"));
+                    }
+                    Err(e) => {
+                        tracing::warn!(
+                            "{e}; retrying for up to {} s (link.connect_timeout_s)",
+                            cfg.link.connect_timeout_s
+                        );
+                        Box::new(
+                            TcpTransport::unconnected(address, IO_TIMEOUT, IO_TIMEOUT)
+                                .map_err(|e| format!("link.tcp_address: {e}"))?,
+                        )
+                    }
+                }
+            }
             LinkKind::Sim => {
                 let log = record.as_deref().map(TruthLog::create).transpose()?;
                 let (stage, client, truth_rx, shared) =
@@ -273,7 +290,8 @@ pub fn assemble(
         Some(dir) => Box::new(RecordingTransport::new(transport, clock.clone(), dir)?),
         None => transport,
     };
-    let link = Link::connect(transport, &cfg.robot, &cfg.link.timing, clock.now());
+    let link = Link::connect(transport, &cfg.robot, &cfg.link.timing, clock.now())
+        .give_up_after(Duration::from_secs_f64(cfg.link.connect_timeout_s));
     let robot = LinkPort::new(link, &cfg.sonar)
         .with_safety(
             &cfg.safety,

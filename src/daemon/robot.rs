@@ -113,6 +113,11 @@ struct LinkCounters {
     stale_refused: Arc<AtomicU64>,
     reopen_failures: Arc<AtomicU64>,
     sync_failures: Arc<AtomicU64>,
+    sync_timeouts: Arc<AtomicU64>,
+    sync_out_of_sequence: Arc<AtomicU64>,
+    closes_during_sync: Arc<AtomicU64>,
+    closes_on_silence: Arc<AtomicU64>,
+    connects: Arc<AtomicU64>,
 }
 
 impl LinkCounters {
@@ -133,6 +138,11 @@ impl LinkCounters {
             stale_refused: c("link.stale_refused"),
             reopen_failures: c("link.reopen_failures"),
             sync_failures: c("link.sync_failures"),
+            sync_timeouts: c("link.sync_timeouts"),
+            sync_out_of_sequence: c("link.sync_out_of_sequence"),
+            closes_during_sync: c("link.closes_during_sync"),
+            closes_on_silence: c("link.closes_on_silence"),
+            connects: c("link.connects"),
         }
     }
 
@@ -153,6 +163,11 @@ impl LinkCounters {
         set(&self.stale_refused, stale_refused);
         set(&self.reopen_failures, s.reopen_failures);
         set(&self.sync_failures, s.sync_failures);
+        set(&self.sync_timeouts, s.sync_timeouts);
+        set(&self.sync_out_of_sequence, s.sync_out_of_sequence);
+        set(&self.closes_during_sync, s.closes_during_sync);
+        set(&self.closes_on_silence, s.closes_on_silence);
+        set(&self.connects, s.connects);
     }
 }
 
@@ -226,20 +241,30 @@ impl RobotPort for LinkPort {
             let had = !self.events.is_empty();
             for ev in self.events.drain(..) {
                 match ev {
-                    P2osEvent::Connected(id) => {
-                        tracing::info!(name = %id.name, class = %id.class, subclass = %id.subclass, endpoint = self.link.endpoint(), "robot connected");
-                    }
+                    P2osEvent::Connected(_) => out.push(LinkEvent::Connected),
                     P2osEvent::Reconnected(id) => {
                         tracing::info!(name = %id.name, "robot reconnected; it was stopped");
                         self.slew.reset();
                         out.push(LinkEvent::Restored);
+                    }
+                    P2osEvent::Failed(why) => {
+                        if let Some(c) = &self.counters {
+                            c.publish(&self.link, &self.slew, self.stale_refused);
+                        }
+                        return Err(why.to_string());
                     }
                     P2osEvent::Lost { reason, at } => {
                         self.slew.reset();
                         out.push(LinkEvent::Lost(format!("{reason:?} at {at}")))
                     }
                     P2osEvent::Robot(u) => {
-                        let posture = match sonar::estimate_robust(&u.sonar, u.at, &self.sonar) {
+                        let ring = &self.link.model().sonar;
+                        let posture = match sonar::estimate_robust_with_ring(
+                            &u.sonar,
+                            u.at,
+                            &self.sonar,
+                            ring,
+                        ) {
                             Ok((p, _)) => Some(PostureMeasurement {
                                 x: p.x_tilde_m,
                                 theta: p.theta_rad,

@@ -120,15 +120,53 @@ pub struct Summary {
     pub outputs: Vec<String>,
 }
 
+/// The process exit status of a run (documented in the README): 0 ran as configured, 1 failed, 3
+/// degraded (2 is a bad config or command line, before anything runs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// Ran as configured, to its duration, a signal or the end of its input: exit 0.
+    Completed,
+    /// Completed, but the robot link was lost (and restored) during the run: exit 3.
+    Degraded,
+    /// A stage failed (a connection never made included), the robot collided, or the run ended with
+    /// the link down (the final stop never reached the robot): exit 1.
+    Failed,
+}
+
+impl Outcome {
+    /// The exit status.
+    pub fn exit_code(self) -> u8 {
+        match self {
+            Outcome::Completed => 0,
+            Outcome::Failed => 1,
+            Outcome::Degraded => 3,
+        }
+    }
+}
+
 impl Summary {
-    /// True when the run ended by a failure (a stage error, a collision), not by its duration, a
-    /// signal or the end of its input.
+    /// True when the run ended by a failure (a stage error, a collision, a robot never connected or
+    /// unreachable at the end), not by its duration, a signal or the end of its input.
     pub fn failed(&self) -> bool {
+        let link = &self.report.link;
         !self.report.errors.is_empty()
             || matches!(
                 self.report.reason,
                 Some(StopReason::StageFailed { .. } | StopReason::Collision)
             )
+            || link.connected_at.is_none()
+            || link.down_at_end
+    }
+
+    /// How the run ended, for the exit status.
+    pub fn outcome(&self) -> Outcome {
+        if self.failed() {
+            Outcome::Failed
+        } else if self.report.link.degraded() {
+            Outcome::Degraded
+        } else {
+            Outcome::Completed
+        }
     }
 }
 
@@ -195,6 +233,23 @@ impl fmt::Display for Summary {
             secs(t.stop_rows),
             secs(t.saturated_rows)
         )?;
+        let link = &self.report.link;
+        match link.connected_at {
+            None => writeln!(f, "  robot link:        NEVER CONNECTED")?,
+            Some(_) if link.losses == 0 => writeln!(f, "  robot link:        up the whole run")?,
+            Some(_) => writeln!(
+                f,
+                "  robot link:        DEGRADED: lost {} time{}, down {:.1} s in all{}",
+                link.losses,
+                if link.losses == 1 { "" } else { "s" },
+                link.down.as_secs_f64(),
+                if link.down_at_end {
+                    "; DOWN AT THE END (the final stop did not reach the robot)"
+                } else {
+                    "; up at the end"
+                }
+            )?,
+        }
         writeln!(
             f,
             "  collision:         {}",

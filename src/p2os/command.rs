@@ -5,6 +5,11 @@
 //! then the absolute value; a string is `2B`, a length byte and the characters (plus a NUL, as ARIA
 //! sends). SYNC0/1/2 share their numbers and bytes with PULSE/OPEN/CLOSE; [`Command::from_packet`]
 //! returns the PULSE/OPEN/CLOSE names and the receiver decides by its state.
+//!
+//! Parsing accepts the forms real clients send, as a P2OS robot does: ARIA sends OPEN and CLOSE with an
+//! integer argument (`comInt(OPEN, 1)`), the ROS p2os driver sends SETO with a lone argument-type byte,
+//! and a CONFIG request may come with or without its argument. A command that takes no argument ignores
+//! whatever follows it; CONFIG without an argument reads as `CONFIG 0`, which a robot answers the same.
 
 use super::packet::{Frame, MAX_DATA, Packet};
 
@@ -75,6 +80,8 @@ pub mod num {
     pub const HOSTBAUD: u8 = 50;
     /// E_STOP.
     pub const E_STOP: u8 = 55;
+    /// BATTERYINFO (ARIA sends it on every connect; a P2DX has no battery packet and ignores it).
+    pub const BATTERYINFO: u8 = 62;
 }
 
 /// A string argument in a fixed buffer (no allocation).
@@ -190,6 +197,8 @@ pub enum Command {
     HostBaud(i16),
     /// E_STOP (55): emergency stop, ignoring deceleration.
     EStop,
+    /// BATTERYINFO (62): battery packets, 0 stop, 1 once, 2 continuous (ARIA; newer firmware only).
+    BatteryInfo(i16),
 }
 
 /// Why a packet is not a valid client command.
@@ -276,6 +285,7 @@ impl Command {
             BumpStall(_) => num::BUMP_STALL,
             HostBaud(_) => num::HOSTBAUD,
             EStop => num::E_STOP,
+            BatteryInfo(_) => num::BATTERYINFO,
         }
     }
 
@@ -287,7 +297,7 @@ impl Command {
             POLLING | SAY => ArgKind::Str,
             ENABLE | SETA | SETV | MOVE | ROTATE | SETRV | VEL | HEAD | DHEAD | CONFIG
             | ENCODER | RVEL | DCHEAD | SETRA | SONAR | DIGOUT | VEL2 | IOREQUEST | BUMP_STALL
-            | HOSTBAUD => ArgKind::Int,
+            | HOSTBAUD | BATTERYINFO => ArgKind::Int,
             _ => return None,
         })
     }
@@ -327,6 +337,7 @@ impl Command {
             BumpStall(_) => "BUMP_STALL",
             HostBaud(_) => "HOSTBAUD",
             EStop => "E_STOP",
+            BatteryInfo(_) => "BATTERYINFO",
         }
     }
 
@@ -337,7 +348,7 @@ impl Command {
             Polling(s) | Say(s) => Arg::Str(s),
             Enable(v) | SetA(v) | SetV(v) | Move(v) | Rotate(v) | SetRv(v) | Vel(v) | Head(v)
             | DHead(v) | Config(v) | Encoder(v) | RVel(v) | DcHead(v) | SetRa(v) | Sonar(v)
-            | DigOut(v) | IoRequest(v) | BumpStall(v) | HostBaud(v) => Arg::Int(v),
+            | DigOut(v) | IoRequest(v) | BumpStall(v) | HostBaud(v) | BatteryInfo(v) => Arg::Int(v),
             // The two wheel bytes travel as one raw 16-bit value: low byte right, high byte left.
             Vel2 { left, right } => Arg::Raw(u16::from_le_bytes([right as u8, left as u8])),
         }
@@ -395,22 +406,17 @@ impl Command {
         let kind = Command::arg_kind(cmd).ok_or(CommandError::Unknown(cmd))?;
         let data = p.data();
         match kind {
-            ArgKind::None => {
-                if !data.is_empty() {
-                    return Err(CommandError::TrailingBytes {
-                        cmd,
-                        extra: data.len(),
-                    });
-                }
-                Ok(match cmd {
-                    num::PULSE => Pulse,
-                    num::OPEN => Open,
-                    num::CLOSE => Close,
-                    num::SETO => SetO,
-                    num::STOP => Stop,
-                    _ => EStop,
-                })
-            }
+            // Whatever follows a command without argument is ignored (ARIA's OPEN 1 and CLOSE 1, the
+            // ROS driver's SETO with a lone type byte).
+            ArgKind::None => Ok(match cmd {
+                num::PULSE => Pulse,
+                num::OPEN => Open,
+                num::CLOSE => Close,
+                num::SETO => SetO,
+                num::STOP => Stop,
+                _ => EStop,
+            }),
+            ArgKind::Int if cmd == num::CONFIG && data.is_empty() => Ok(Config(0)),
             ArgKind::Int => {
                 let (v, raw) = parse_int(cmd, data)?;
                 Ok(match cmd {
@@ -439,6 +445,7 @@ impl Command {
                     }
                     num::IOREQUEST => IoRequest(v),
                     num::BUMP_STALL => BumpStall(v),
+                    num::BATTERYINFO => BatteryInfo(v),
                     _ => HostBaud(v),
                 })
             }

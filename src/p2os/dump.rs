@@ -10,6 +10,7 @@ use std::io::Write;
 use crate::clock::Time;
 
 use super::command::Command;
+use super::config_packet::ConfigPacket;
 use super::packet::{DecodeEvent, DecodeStats, DropKind, Packet, StreamDecoder};
 use super::robot::RobotParams;
 use super::sip::{RobotPacket, SkipKind, sonar_range_mm};
@@ -153,6 +154,13 @@ pub fn describe_packet(p: &Packet, robot: &RobotParams) -> String {
                 }
                 views.push(v);
             }
+            // A VEL2 command shares type 0x20; a packet that reads as one is not decoded as CONFIG.
+            Ok(RobotPacket::Skipped(SkipKind::Config)) if views.is_empty() => {
+                match ConfigPacket::decode(p) {
+                    Ok(c) => views.push(describe_config(&c, data.len())),
+                    Err(e) => views.push(format!("robot malformed CONFIG: {e}")),
+                }
+            }
             Ok(RobotPacket::Skipped(k)) => {
                 let name = match k {
                     SkipKind::Config => "CONFIG".to_string(),
@@ -173,6 +181,31 @@ pub fn describe_packet(p: &Packet, robot: &RobotParams) -> String {
         views.push(format!("unknown 0x{:02X}", p.kind()));
     }
     views.join(" | ")
+}
+
+/// The CONFIG summary: identity, firmware, cycle times, limits, current values and autobaud.
+fn describe_config(c: &ConfigPacket, len: usize) -> String {
+    format!(
+        "robot CONFIG type={:?} subtype={:?} serial={:?} name={:?} firmware={:?} sip={}ms watchdog={}ms \
+         TransVelTop={} RotVelTop={} TransVelMax={} RotVelMax={} TransAccel={} TransDecel={} \
+         RotAccel={} RotDecel={} autobaud={} ({len} data bytes)",
+        c.robot_type,
+        c.subtype,
+        c.serial_number,
+        c.name,
+        c.firmware_version,
+        c.sip_cycle_time,
+        c.watchdog,
+        c.trans_vel_top,
+        c.rot_vel_top,
+        c.trans_vel_max,
+        c.rot_vel_max,
+        c.trans_accel,
+        c.trans_decel,
+        c.rot_accel,
+        c.rot_decel,
+        c.reset_baud,
+    )
 }
 
 fn int_arg(c: &Command) -> Option<i16> {
@@ -333,6 +366,45 @@ mod tests {
             out.ends_with(
                 "summary: 26 bytes, 2 packets ok, 1 dropped (bad checksum 1, truncated 0, bad count 0), 9 garbage bytes\n"
             ),
+            "{out}"
+        );
+    }
+
+    #[test]
+    fn config_packet_summary_and_vel2() {
+        let c = ConfigPacket::p2dx(
+            "agvd-sim", "P2DX", "E1", 2000, 100, 300, 300, 100, 100, 750, 120,
+        );
+        let text: String = c
+            .encode(crate::p2os::config_packet::FIELD_COUNT)
+            .unwrap()
+            .as_bytes()
+            .iter()
+            .map(|b| format!("{b:02X} "))
+            .collect();
+        let mut out = Vec::new();
+        decode_dump(text.as_bytes(), true, &RobotParams::default(), &mut out).unwrap();
+        let out = String::from_utf8(out).unwrap();
+        let lines: Vec<&str> = out.lines().collect();
+        assert_eq!(
+            lines[1],
+            "        robot CONFIG type=\"Pioneer\" subtype=\"P2DX\" serial=\"E1\" name=\"agvd-sim\" \
+             firmware=\"agvd-emulator\" sip=100ms watchdog=2000ms TransVelTop=2200 RotVelTop=500 \
+             TransVelMax=750 RotVelMax=120 TransAccel=300 TransDecel=300 RotAccel=100 RotDecel=100 \
+             autobaud=0 (146 data bytes)"
+        );
+        // VEL2 shares the number 0x20: a packet that reads as VEL2 is not summarised as CONFIG.
+        let mut out = Vec::new();
+        decode_dump(
+            b"FA FB 06 20 3B 05 FE 26 39",
+            true,
+            &RobotParams::default(),
+            &mut out,
+        )
+        .unwrap();
+        let out = String::from_utf8(out).unwrap();
+        assert!(
+            out.contains("client VEL2 left=-2 right=5 | robot CONFIG (3 data bytes)"),
             "{out}"
         );
     }

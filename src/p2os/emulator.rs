@@ -21,6 +21,7 @@ use crate::clock::{Clock, Time};
 use crate::config::Checker;
 
 use super::command::{Command, num};
+use super::config_packet::{ConfigPacket, FIELD_COUNT};
 use super::packet::{DecodeStats, Frame, StreamDecoder};
 use super::robot::{
     P2DX_SONAR_RING, RobotParams, SONAR_COUNT, ccw_rad_s_from_paper_omega,
@@ -199,6 +200,16 @@ impl Default for EmulatorParams {
 }
 
 impl EmulatorParams {
+    /// The emulated robot as sub-model `model`: its SYNC2 subclass (upper case, as P2OS firmware gives
+    /// it), conversion factors and limits; everything else as [`EmulatorParams::default`].
+    pub fn for_model(model: &super::model::RobotModel) -> EmulatorParams {
+        EmulatorParams {
+            subclass: model.name.to_uppercase(),
+            robot: model.params,
+            ..EmulatorParams::default()
+        }
+    }
+
     /// Pushes a violation for every bad range, keys prefixed by `prefix`.
     pub fn check(&self, prefix: &str, c: &mut Checker) {
         let k = |f: &str| format!("{prefix}.{f}");
@@ -243,6 +254,10 @@ pub struct EmulatorStats {
     pub watchdog_trips: u64,
     /// Connections opened (OPEN received).
     pub opens: u64,
+    /// Commands ignored before OPEN (not part of the handshake in the robot's state).
+    pub ignored_unopened: u64,
+    /// CONFIG packets sent.
+    pub configs_sent: u64,
 }
 
 /// The emulator's state, for tests and logs.
@@ -461,46 +476,7 @@ impl<W: World> Emulator<W> {
             log.push((now, c));
         }
         if !self.open {
-            // Sync: the numbers 0, 1, 2 are SYNC0/1/2; anything else is ignored.
-            match c.number() {
-                num::PULSE => {
-                    Self::send(out, Command::Sync0.encode());
-                    self.sync_state = 1;
-                }
-                num::OPEN if self.sync_state == 3 => {
-                    self.open = true;
-                    self.stats.opens += 1;
-                    self.sonar_on = true;
-                    self.motors = false;
-                    self.target_v = 0.0;
-                    self.target_w = 0.0;
-                    self.next_sip = now + Duration::from_millis(self.p.sip_period_ms);
-                    self.next_sonar = now + Duration::from_millis(self.p.sonar_period_ms);
-                    self.disc = [0, 8];
-                    tracing::info!("emulator: opened");
-                }
-                num::OPEN if self.sync_state >= 1 => {
-                    Self::send(out, Command::Sync1.encode());
-                    self.sync_state = 2;
-                }
-                num::CLOSE if self.sync_state >= 2 => {
-                    let mut data = [0u8; 128];
-                    let mut n = 0;
-                    for s in [&self.p.name, &self.p.class, &self.p.subclass] {
-                        let b = s.as_bytes();
-                        let b = b.get(..b.len().min(40)).unwrap_or(&[]);
-                        if let Some(dst) = data.get_mut(n..n + b.len()) {
-                            dst.copy_from_slice(b);
-                        }
-                        n += b.len() + 1;
-                    }
-                    if let Ok(f) = Frame::encode(num::CLOSE, data.get(..n).unwrap_or(&[])) {
-                        Self::send(out, f);
-                    }
-                    self.sync_state = 3;
-                }
-                _ => {}
-            }
+            self.obey_unopened(now, c, out);
             return;
         }
         let max_v = self.p.robot.max_velocity_mm_s;
@@ -510,6 +486,7 @@ impl<W: World> Emulator<W> {
                 tracing::info!("emulator: closed by the client");
                 self.close();
             }
+            Command::Config(_) => self.send_config(out),
             Command::Enable(v) => {
                 self.motors = v != 0;
                 if !self.motors {
@@ -562,6 +539,96 @@ impl<W: World> Emulator<W> {
             }
             // PULSE, OPEN and everything else: nothing to do (the watchdog was fed above).
             _ => {}
+        }
+    }
+
+    /// The handshake, as a P2OS robot keeps it: SYNC0, SYNC1, SYNC2 in order, each echoed (SYNC2 answered
+    /// with name, class and subclass), then OPEN. A SYNC0 restarts the handshake from any step before
+    /// the last; after SYNC2 the robot waits for OPEN and ignores a PULSE (the same bytes as SYNC0),
+    /// while CLOSE returns it to waiting for SYNC0 (ARIA's recovery of a robot left synced). Anything
+    /// else is ignored, never echoed.
+    fn obey_unopened(&mut self, now: Time, c: Command, out: &mut Vec<u8>) {
+        match (self.sync_state, c.number()) {
+            (0..=2, num::PULSE) => {
+                Self::send(out, Command::Sync0.encode());
+                self.sync_state = 1;
+            }
+            (1, num::OPEN) => {
+                Self::send(out, Command::Sync1.encode());
+                self.sync_state = 2;
+            }
+            (2, num::CLOSE) => {
+                let mut data = [0u8; 128];
+                let mut n = 0;
+                for s in [&self.p.name, &self.p.class, &self.p.subclass] {
+                    let b = s.as_bytes();
+                    let b = b.get(..b.len().min(40)).unwrap_or(&[]);
+                    if let Some(dst) = data.get_mut(n..n + b.len()) {
+                        dst.copy_from_slice(b);
+                    }
+                    n += b.len() + 1;
+                }
+                if let Ok(f) = Frame::encode(num::CLOSE, data.get(..n).unwrap_or(&[])) {
+                    Self::send(out, f);
+                }
+                self.sync_state = 3;
+            }
+            (3, num::OPEN) => {
+                self.open = true;
+                self.stats.opens += 1;
+                self.sonar_on = true;
+                self.motors = false;
+                self.target_v = 0.0;
+                self.target_w = 0.0;
+                // Odometry starts again at (0, 0, 0) with every connection.
+                self.x = 0.0;
+                self.y = 0.0;
+                self.th = 0.0;
+                self.next_sip = now + Duration::from_millis(self.p.sip_period_ms);
+                self.next_sonar = now + Duration::from_millis(self.p.sonar_period_ms);
+                self.disc = [0, 8];
+                tracing::info!("emulator: opened");
+            }
+            (3, num::CLOSE) => {
+                tracing::debug!("emulator: CLOSE while synced: waiting for SYNC0 again");
+                self.sync_state = 0;
+            }
+            (3, num::CONFIG) => self.send_config(out),
+            _ => {
+                self.stats.ignored_unopened += 1;
+                tracing::debug!(
+                    command = c.name(),
+                    sync_state = self.sync_state,
+                    "emulator: ignored before OPEN"
+                );
+            }
+        }
+    }
+
+    /// Answers CONFIG with the robot's CONFIG packet (type 0x20), whatever its argument.
+    fn send_config(&mut self, out: &mut Vec<u8>) {
+        let u = |x: f64| x.round().clamp(0.0, f64::from(u16::MAX)) as u16;
+        let (a, d, ra, rd) = self.accel;
+        let r = &self.p.robot;
+        let config = ConfigPacket::p2dx(
+            &self.p.name,
+            &self.p.subclass,
+            &self.p.name,
+            u(self.p.watchdog_ms as f64),
+            self.p.sip_period_ms.min(255) as u8,
+            u(a),
+            u(d),
+            u(ra),
+            u(rd),
+            u(r.max_velocity_mm_s),
+            u(r.max_rot_velocity_deg_s),
+        );
+        match config.encode(FIELD_COUNT) {
+            Ok(f) => {
+                Self::send(out, f);
+                self.stats.configs_sent += 1;
+            }
+            Err(e) => tracing::warn!("emulator: cannot encode the CONFIG packet: {e}"),
         }
     }
 

@@ -206,6 +206,17 @@ impl DecodeStats {
     pub fn dropped(&self) -> u64 {
         self.bad_checksum + self.truncated + self.bad_count
     }
+
+    /// What was counted since the snapshot `base` (field by field).
+    pub fn since(&self, base: &DecodeStats) -> DecodeStats {
+        DecodeStats {
+            packets: self.packets.saturating_sub(base.packets),
+            garbage_bytes: self.garbage_bytes.saturating_sub(base.garbage_bytes),
+            bad_checksum: self.bad_checksum.saturating_sub(base.bad_checksum),
+            truncated: self.truncated.saturating_sub(base.truncated),
+            bad_count: self.bad_count.saturating_sub(base.bad_count),
+        }
+    }
 }
 
 /// Why the decoder dropped a candidate packet.

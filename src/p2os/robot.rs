@@ -1,8 +1,11 @@
-//! The Pioneer 2-DX's physical constants: unit conversion factors, limits, dimensions and the sonar ring,
-//! with the one conversion between the paper's angular velocity and P2OS's RVEL.
+//! The robot's physical constants: unit conversion factors, limits, dimensions and the sonar ring (the
+//! P2DX's by default; every sub-model's are in [`super::model`]), the `[robot]` config section that picks
+//! a sub-model and overrides its values, and the one conversion between the paper's angular velocity and
+//! P2OS's RVEL.
 
-/// Unit conversion factors and limits of the robot (ARIA's p2dx parameter file by default).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+/// Unit conversion factors and limits of the robot (ARIA's p2dx parameter file by default), as resolved
+/// for one connection: the sub-model's values with the config's overrides.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobotParams {
     /// Radians per heading unit (> 0); 4096 units make a turn. Default 0.001534.
@@ -88,6 +91,137 @@ impl RobotParams {
                 "must be within (0, 32767]",
             );
         }
+    }
+}
+
+/// The `[robot]` choice `model = "auto"`: the sub-model the robot names in its SYNC2 reply.
+pub const AUTO_MODEL: &str = "auto";
+
+macro_rules! robot_config {
+    ($($(#[$doc:meta])* $field:ident),* $(,)?) => {
+        /// The `[robot]` config section: which sub-model the robot is, and any value that overrides the
+        /// model's. Unset values come from the model (ARIA's parameter file for it, [`super::model`]); a
+        /// value set here always wins.
+        #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+        #[serde(deny_unknown_fields, default)]
+        pub struct RobotConfig {
+            /// `"auto"` (default): the sub-model named by the robot's SYNC2 subclass (AMRISim's `p2de`,
+            /// a P2OS robot's `P2DX`, ...); or one of the known model names, to force it.
+            pub model: String,
+            $(
+                $(#[$doc])*
+                #[serde(skip_serializing_if = "Option::is_none")]
+                pub $field: Option<f64>,
+            )*
+        }
+
+        impl Default for RobotConfig {
+            fn default() -> Self {
+                RobotConfig {
+                    model: AUTO_MODEL.to_string(),
+                    $($field: None,)*
+                }
+            }
+        }
+
+        impl RobotConfig {
+            /// `base` with every value this section sets, and the names of those values.
+            pub fn apply(&self, base: &RobotParams) -> (RobotParams, Vec<&'static str>) {
+                let mut p = base.clone();
+                let mut set = Vec::new();
+                $(
+                    if let Some(v) = self.$field {
+                        p.$field = v;
+                        set.push(stringify!($field));
+                    }
+                )*
+                (p, set)
+            }
+        }
+    };
+}
+
+robot_config! {
+    /// Radians per heading unit; unset: the model's (0.001534 on every Pioneer, 4096 units a turn).
+    angle_conv_factor,
+    /// Millimetres per odometry position unit; unset: the model's (p2dx 0.84, p2de 0.969, p3dx 0.485).
+    dist_conv_factor,
+    /// Millimetres per second per wheel-velocity unit; unset: the model's (1.0).
+    vel_conv_factor,
+    /// Millimetres per sonar range unit; unset: the model's (0.268 on the classic sonar board, 1.0 on
+    /// later ones).
+    range_conv_factor,
+    /// ω (rad/s) = (vR − vL)/2 × this; unset: the model's (0.0056 on the DX models).
+    diff_conv_factor,
+    /// Millimetres per second per VEL2 unit; unset: the model's (20).
+    vel2_divisor,
+    /// Largest translational velocity the link will command, mm/s (≤ 32767); unset: the model's.
+    max_velocity_mm_s,
+    /// Largest rotational velocity the link will command, deg/s (≤ 32767); unset: the model's.
+    max_rot_velocity_deg_s,
+    /// Robot radius, mm; unset: the model's.
+    robot_radius_mm,
+    /// Robot width, mm; unset: the model's.
+    robot_width_mm,
+    /// Robot length, mm; unset: the model's.
+    robot_length_mm,
+    /// Sonar readings at or beyond this range are "no echo", mm; unset: 5000.
+    sonar_max_range_mm,
+}
+
+/// The robot as resolved for one connection: its model and its parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResolvedRobot {
+    /// The sub-model.
+    pub model: &'static super::model::RobotModel,
+    /// Its values, with the config's overrides.
+    pub params: RobotParams,
+    /// The names of the values the config set.
+    pub overridden: Vec<&'static str>,
+}
+
+impl RobotConfig {
+    /// The model the config forces, or `None` for `auto` (or a name that [`RobotConfig::check`]
+    /// rejects).
+    pub fn fixed_model(&self) -> Option<&'static super::model::RobotModel> {
+        if self.model.eq_ignore_ascii_case(AUTO_MODEL) {
+            None
+        } else {
+            super::model::find(&self.model)
+        }
+    }
+
+    /// The robot for a SYNC2 `subclass`: the forced model, or the one the subclass names. `None` when
+    /// the model is `auto` and the subclass is unknown.
+    pub fn resolve(&self, subclass: &str) -> Option<ResolvedRobot> {
+        let model = match self.fixed_model() {
+            Some(m) => m,
+            None => super::model::find(subclass)?,
+        };
+        let (params, overridden) = self.apply(&model.params);
+        Some(ResolvedRobot {
+            model,
+            params,
+            overridden,
+        })
+    }
+
+    /// The parameters before any robot has answered: the forced model's, or the P2DX's.
+    pub fn provisional(&self) -> RobotParams {
+        let model = self.fixed_model().unwrap_or_else(super::model::p2dx);
+        self.apply(&model.params).0
+    }
+
+    /// Pushes a violation for an unknown model or any bad value, keys prefixed by `prefix`.
+    pub fn check(&self, prefix: &str, c: &mut crate::config::Checker) {
+        c.check(
+            self.model.eq_ignore_ascii_case(AUTO_MODEL)
+                || super::model::find(&self.model).is_some(),
+            &format!("{prefix}.model"),
+            &self.model,
+            &format!("must be \"auto\" or one of {}", super::model::known_names()),
+        );
+        self.provisional().check(prefix, c);
     }
 }
 

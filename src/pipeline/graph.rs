@@ -145,10 +145,41 @@ pub struct RunReport {
     pub commands_sent: u64,
     /// The last command the link sent before shutting down (a stop, always).
     pub last_command: Option<Command>,
+    /// The robot link's health over the run.
+    pub link: LinkHealth,
     /// Stages that failed, with their errors.
     pub errors: Vec<(String, String)>,
     /// The virtual or real time at which the run ended.
     pub ended_at: Time,
+}
+
+/// How the robot link fared over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LinkHealth {
+    /// When the first connection was made (`None`: never).
+    pub connected_at: Option<Time>,
+    /// Losses of the connection during the run.
+    pub losses: u64,
+    /// The time the link was down after the first connection, in all (until the end of the run when
+    /// it was down then).
+    pub down: Duration,
+    /// The link was down when the run ended: the final stop did not reach the robot.
+    pub down_at_end: bool,
+}
+
+impl LinkHealth {
+    /// A degraded run: the link was lost at least once after it connected.
+    pub fn degraded(&self) -> bool {
+        self.losses > 0
+    }
+}
+
+/// What the link stage hands back: commands sent, the last one, and the link's health.
+#[derive(Debug, Clone, Copy, Default)]
+struct LinkReport {
+    sent: u64,
+    last: Option<Command>,
+    health: LinkHealth,
 }
 
 /// Runs the graph until it stops; joins every thread.
@@ -194,7 +225,7 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Str
             .map_err(spawn_err)?;
     }
 
-    let link_report = std::sync::Arc::new(std::sync::Mutex::new((0u64, None::<Command>)));
+    let link_report = std::sync::Arc::new(std::sync::Mutex::new(LinkReport::default()));
     {
         let s = settings.clone();
         let report = link_report.clone();
@@ -281,13 +312,14 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Str
     }
 
     let errors = sup.join();
-    let (commands_sent, last_command) = *link_report.lock().unwrap_or_else(|e| e.into_inner());
+    let link = *link_report.lock().unwrap_or_else(|e| e.into_inner());
     Ok(RunReport {
         reason: ctx.stop.reason(),
         ticks: ticks.load(Ordering::Relaxed),
         telemetry_rows: rows.load(Ordering::Relaxed),
-        commands_sent,
-        last_command,
+        commands_sent: link.sent,
+        last_command: link.last,
+        link: link.health,
         errors,
         ended_at: clock.now(),
     })
@@ -386,7 +418,7 @@ fn link_stage(
     port: &mut dyn RobotPort,
     commands: Receiver<Command>,
     robot: Sender<RobotSample>,
-    report: &std::sync::Mutex<(u64, Option<Command>)>,
+    report: &std::sync::Mutex<LinkReport>,
 ) -> StageResult {
     let clock = &ctx.clock;
     let lost = ctx.stats.counter("link.lost");
@@ -394,12 +426,14 @@ fn link_stage(
     let stale = ctx.stats.counter("link.stale_commands");
     let mut events = Vec::with_capacity(16);
     let mut last: Option<Command> = None;
-    let mut sent = 0u64;
+    let mut health = LinkHealth::default();
+    let mut down_since: Option<Time> = None;
     let mut outcome = Ok(());
-    let note = |cmd: Command, sent: &mut u64| {
-        *sent += 1;
+    let note = |cmd: Command, health: &LinkHealth| {
         let mut r = report.lock().unwrap_or_else(|e| e.into_inner());
-        *r = (*sent, Some(cmd));
+        r.sent += 1;
+        r.last = Some(cmd);
+        r.health = *health;
     };
     let too_old = |cmd: &Command, now: Time| {
         !cmd.is_stop() && now.saturating_since(cmd.stamp) > s.command_max_age
@@ -417,7 +451,7 @@ fn link_stage(
                         outcome = Err(format!("sending a command: {e}"));
                         break;
                     }
-                    note(cmd, &mut sent);
+                    note(cmd, &health);
                 }
             }
             Ok(None) => {}
@@ -434,7 +468,7 @@ fn link_stage(
                 outcome = Err(format!("sending a stop: {e}"));
                 break;
             }
-            note(stop, &mut sent);
+            note(stop, &health);
             last = Some(stop);
         }
         // Control's last command is a stop and then it hangs up (the `Err` above); a control stage that
@@ -457,13 +491,21 @@ fn link_stage(
                     // Control may have gone (shutdown): the samples are simply not needed any more.
                     let _ = robot.send(sample);
                 }
+                LinkEvent::Connected => {
+                    health.connected_at = Some(clock.now());
+                }
                 LinkEvent::Lost(why) => {
                     lost.fetch_add(1, Ordering::Relaxed);
+                    health.losses += 1;
+                    down_since.get_or_insert(clock.now());
                     tracing::warn!(reason = %why, "robot link lost; reconnecting");
                     last = None;
                 }
                 LinkEvent::Restored => {
                     restored.fetch_add(1, Ordering::Relaxed);
+                    if let Some(t) = down_since.take() {
+                        health.down += clock.now().saturating_since(t);
+                    }
                     tracing::info!("robot link restored");
                 }
             }
@@ -476,13 +518,21 @@ fn link_stage(
         }
     }
     let now = clock.now();
+    if let Some(t) = down_since {
+        health.down += now.saturating_since(t);
+        health.down_at_end = true;
+    }
     let stop = Command::stop(now);
     let stopped = port.command(now, &stop);
     if stopped.is_ok() {
-        note(stop, &mut sent);
+        note(stop, &health);
     }
+    report.lock().unwrap_or_else(|e| e.into_inner()).health = health;
     let shut = port.shutdown(now);
-    tracing::info!(commands = sent, "robot stopped, disabled and link closed");
+    tracing::info!(
+        commands = report.lock().unwrap_or_else(|e| e.into_inner()).sent,
+        "robot stopped, disabled and link closed"
+    );
     outcome?;
     stopped.map_err(|e| format!("commanding the final stop: {e}"))?;
     shut.map_err(|e| format!("closing the link: {e}"))

@@ -5,7 +5,7 @@ pub mod graph;
 pub mod msg;
 pub mod ports;
 
-pub use graph::{ExtraStage, Parts, RunReport, Settings, run};
+pub use graph::{ExtraStage, LinkHealth, Parts, RunReport, Settings, run};
 pub use msg::{Command, FlowSample, PostureSample, RobotSample, TruthSample};
 pub use ports::{
     Camera, CameraFault, Controller, FrameEstimator, LinkEvent, RobotPort, TelemetrySink,

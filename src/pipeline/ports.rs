@@ -34,6 +34,8 @@ pub trait FrameEstimator<T>: Send {
 /// What the robot link reports.
 #[derive(Debug, Clone, PartialEq)]
 pub enum LinkEvent {
+    /// The first connection to the robot is made (it is open, enabled and stopped).
+    Connected,
     /// A decoded SIP.
     Sample(RobotSample),
     /// The link was lost (no data within the loss timeout, a closed socket, a reset robot).

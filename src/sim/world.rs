@@ -6,7 +6,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Checker;
 use crate::control::RobotDynamics;
-use crate::p2os::robot::{P2DX_SONAR_RING, SONAR_COUNT};
+use crate::p2os::model::{self, RobotModel};
+use crate::p2os::robot::SONAR_COUNT;
 use crate::sim::plant::{Plant, PlantState};
 use crate::sim::sonar::SonarModel;
 use crate::vision::RobotPose;
@@ -35,6 +36,15 @@ pub struct WorldConfig {
     pub corridor: CorridorScene,
     /// The sonar model.
     pub sonar: SonarModel,
+    /// The sub-model the simulated robot is (a name from `p2os::model`: p2dx, p2de, p3dx, ...): its
+    /// SYNC2 subclass, its conversion factors in the SIPs and its sonar ring. Default `p2dx`.
+    pub robot_model: String,
+    /// The simulated robot's own rotational dynamics, ω̈ + b ω̇ + a ω = k a ω_R from the RVEL it is
+    /// given to the rate it turns at (the form of paper eq. 2). Separate from `controllers.dynamics`,
+    /// which is the controller's model of the robot: set them apart to run a plant that is not the
+    /// model. Default: the paper's identified k = 0.45, a = 104.6, b = 9.21. `agvd robot-sim` serves
+    /// the same plant.
+    pub plant: RobotDynamics,
 }
 
 impl Default for WorldConfig {
@@ -49,6 +59,8 @@ impl Default for WorldConfig {
             robot_length_m: 0.455,
             corridor: CorridorScene::paper_experiment(40.0),
             sonar: SonarModel::default(),
+            robot_model: "p2dx".to_string(),
+            plant: RobotDynamics::default(),
         }
     }
 }
@@ -94,6 +106,19 @@ impl WorldConfig {
             c.check(false, &k("corridor"), "(section)", &e);
         }
         self.sonar.check(&k("sonar"), c);
+        self.plant.check(&k("plant"), c);
+        c.check(
+            model::find(&self.robot_model).is_some(),
+            &k("robot_model"),
+            &self.robot_model,
+            &format!("must be one of {}", model::known_names()),
+        );
+    }
+
+    /// The sub-model the simulated robot is (the P2DX when the name is unknown, which the config check
+    /// rejects).
+    pub fn model(&self) -> &'static RobotModel {
+        model::find(&self.robot_model).unwrap_or_else(model::p2dx)
     }
 }
 
@@ -121,7 +146,7 @@ pub struct World {
 
 impl World {
     /// The world at its start pose; `seed` drives odometry noise and sonar noise.
-    pub fn new(config: &WorldConfig, dynamics: &RobotDynamics, seed: u64) -> Result<World, String> {
+    pub fn new(config: &WorldConfig, seed: u64) -> Result<World, String> {
         let mut c = Checker::default();
         config.check("world", &mut c);
         if let Some(v) = c.violations.first() {
@@ -134,7 +159,7 @@ impl World {
             omega: 0.0,
             omega_dot: 0.0,
         };
-        let plant = Plant::new(dynamics.clone(), config.fine_step_ms / 1000.0, start)
+        let plant = Plant::new(config.plant.clone(), config.fine_step_ms / 1000.0, start)
             .map_err(|e| format!("the robot plant: {e:?}"))?;
         Ok(World {
             config: config.clone(),
@@ -222,7 +247,7 @@ impl World {
         self.config.sonar.fire(
             &self.config.corridor,
             &pose,
-            &P2DX_SONAR_RING[i],
+            &self.config.model().sonar[i],
             &mut self.rng,
         )
     }
@@ -238,7 +263,7 @@ mod tests {
             start_lateral_m: 0.2,
             ..WorldConfig::default()
         };
-        let mut w = World::new(&cfg, &RobotDynamics::default(), 1).unwrap();
+        let mut w = World::new(&cfg, 1).unwrap();
         for _ in 0..100 {
             w.step(0.2, 0.0, 0.1).unwrap();
         }
@@ -256,7 +281,7 @@ mod tests {
             start_heading_deg: 30.0,
             ..WorldConfig::default()
         };
-        let mut w = World::new(&cfg, &RobotDynamics::default(), 1).unwrap();
+        let mut w = World::new(&cfg, 1).unwrap();
         let mut t = 0.0;
         while !w.collided() && t < 60.0 {
             w.step(0.2, 0.0, 0.01).unwrap();
@@ -278,9 +303,7 @@ mod tests {
             start_lateral_m: 0.95,
             ..WorldConfig::default()
         };
-        let e = World::new(&cfg, &RobotDynamics::default(), 1)
-            .err()
-            .unwrap();
+        let e = World::new(&cfg, 1).err().unwrap();
         assert!(e.contains("world.start_lateral_m"), "{e}");
     }
 }
