@@ -579,3 +579,50 @@ fn hostile_robot_bytes_never_break_the_link() {
     })
     .expect("no connection after the hostile stream");
 }
+
+#[test]
+fn a_robot_of_an_unknown_sub_model_fails_the_connection_and_the_link_shuts() {
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    rig.emu = Emulator::new(
+        CorridorWorld::new(2.0, 0.0, 0.0),
+        EmulatorParams {
+            subclass: "P9ZZ".to_string(),
+            ..EmulatorParams::default()
+        },
+        Time::ZERO,
+    );
+    let failed = rig.run_until(2000, |e| matches!(e, LinkEvent::Failed(_)));
+    assert!(failed.is_some(), "{:?}", rig.events);
+    let msg = match &rig.events.last().unwrap().1 {
+        LinkEvent::Failed(f) => f.to_string(),
+        other => panic!("{other:?}"),
+    };
+    assert!(msg.contains("subclass \"P9ZZ\""), "{msg}");
+    assert!(msg.contains("set robot.model"), "{msg}");
+    assert!(msg.contains("p2dx, p2de"), "{msg}");
+    // The robot was synced but never opened, and the link does nothing more.
+    assert!(!rig.emu.status().open);
+    assert_eq!(rig.link.next_wakeup(), None);
+    assert!(rig.link.command(0.2, 0.0, rig.t).is_none());
+}
+
+#[test]
+fn the_config_can_force_a_sub_model_over_the_robots_own() {
+    let (link_end, robot_end, ctl) = mock_pair();
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    rig.robot_end = robot_end;
+    rig.ctl = ctl;
+    rig.link = Link::connect(
+        Box::new(link_end),
+        &RobotConfig {
+            model: "p2de".to_string(),
+            ..RobotConfig::default()
+        },
+        &params(),
+        Time::ZERO,
+    );
+    rig.connect();
+    assert_eq!(rig.link.robot_id().unwrap().subclass, "P2DX");
+    assert_eq!(rig.link.model().name, "p2de");
+    assert_eq!(rig.link.robot().dist_conv_factor, 0.969);
+}

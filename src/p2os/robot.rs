@@ -326,6 +326,62 @@ mod tests {
     }
 
     #[test]
+    fn the_robot_names_its_model_and_a_key_set_in_the_config_wins() {
+        // auto: the subclass picks the model (case as the robot sends it).
+        let auto = RobotConfig::default();
+        let r = auto.resolve("p2de").unwrap();
+        assert_eq!(r.model.name, "p2de");
+        assert_eq!(r.params.dist_conv_factor, 0.969);
+        assert!(r.overridden.is_empty());
+        assert_eq!(auto.resolve("P2DX").unwrap().params.dist_conv_factor, 0.84);
+        assert!(auto.resolve("p9zz").is_none());
+        // A key set in [robot] wins over the model's value; the others stay the model's.
+        let set = RobotConfig {
+            range_conv_factor: Some(1.0),
+            ..RobotConfig::default()
+        };
+        let r = set.resolve("p2de").unwrap();
+        assert_eq!(
+            (r.params.range_conv_factor, r.params.dist_conv_factor),
+            (1.0, 0.969)
+        );
+        assert_eq!(r.overridden, ["range_conv_factor"]);
+        // A forced model wins over what the robot says, and over an unknown subclass.
+        let forced = RobotConfig {
+            model: "p3dx".to_string(),
+            ..RobotConfig::default()
+        };
+        assert_eq!(
+            forced.resolve("p2de").unwrap().params.dist_conv_factor,
+            0.485
+        );
+        assert_eq!(forced.resolve("p9zz").unwrap().model.name, "p3dx");
+        // Before any robot answers: the forced model's values, else the P2DX's.
+        assert_eq!(forced.provisional().dist_conv_factor, 0.485);
+        assert_eq!(auto.provisional(), RobotParams::default());
+    }
+
+    #[test]
+    fn robot_config_check_names_the_bad_model_and_values() {
+        let mut c = crate::config::Checker::default();
+        RobotConfig::default().check("robot", &mut c);
+        assert!(c.violations.is_empty());
+        let bad = RobotConfig {
+            model: "p2dz".to_string(),
+            dist_conv_factor: Some(-1.0),
+            ..RobotConfig::default()
+        };
+        bad.check("robot", &mut c);
+        let keys: Vec<_> = c.violations.iter().map(|v| v.key.as_str()).collect();
+        assert_eq!(keys, ["robot.model", "robot.dist_conv_factor"]);
+        assert!(
+            c.violations[0].rule.contains("p2dx, p2de"),
+            "{:?}",
+            c.violations[0]
+        );
+    }
+
+    #[test]
     fn ring_pairs_have_the_226_mm_baseline() {
         let r = &P2DX_SONAR_RING;
         assert_eq!(r[0].x_mm - r[15].x_mm, 226.0);
