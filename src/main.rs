@@ -229,6 +229,35 @@ fn log_colour(stderr_is_terminal: bool, no_color_set: bool) -> bool {
     stderr_is_terminal && !no_color_set
 }
 
+/// The `[robot]` values the config leaves to the sub-model, as comments: the forced model's, or (for
+/// `auto`) the P2DX's until the robot names its own at connect.
+fn print_robot_values(robot: &agvd::p2os::RobotConfig) {
+    let (model, how) = match robot.fixed_model() {
+        Some(m) => (m, "the forced model"),
+        None => (
+            agvd::p2os::model::p2dx(),
+            "the sub-model the robot names at connect; until then, and for a P2DX",
+        ),
+    };
+    let p = robot.provisional();
+    println!(
+        "# [robot] values not set above come from {how} ({}):",
+        model.name
+    );
+    println!(
+        "#   angle_conv_factor = {}, dist_conv_factor = {}, vel_conv_factor = {}, range_conv_factor = {},",
+        p.angle_conv_factor, p.dist_conv_factor, p.vel_conv_factor, p.range_conv_factor
+    );
+    println!(
+        "#   diff_conv_factor = {}, vel2_divisor = {}, max_velocity_mm_s = {}, max_rot_velocity_deg_s = {},",
+        p.diff_conv_factor, p.vel2_divisor, p.max_velocity_mm_s, p.max_rot_velocity_deg_s
+    );
+    println!(
+        "#   robot_radius_mm = {}, robot_width_mm = {}, robot_length_mm = {}, sonar_max_range_mm = {}",
+        p.robot_radius_mm, p.robot_width_mm, p.robot_length_mm, p.sonar_max_range_mm
+    );
+}
+
 fn print_config_errors(errors: &[config::ConfigError]) {
     for e in errors {
         eprintln!("agvd: config error: {e}");
@@ -295,6 +324,7 @@ fn main() -> ExitCode {
             );
             println!("# {name}: valid. The resolved configuration:");
             print!("{}", cfg.to_toml());
+            print_robot_values(&cfg.robot);
             ExitCode::SUCCESS
         }
         Some(Cmd::Run(args)) => run(&args),
