@@ -65,6 +65,7 @@ fn agvd_connects_to_an_amrisim_like_robot_within_2_s_and_names_its_sub_model() {
         .first()
         .copied()
         .expect("no session");
+    println!("handshake done {begun:.3} s after the TCP accept");
     assert!(begun < 2.0, "handshake done {begun:.3} s after the accept");
     // Nothing but SYNC0, SYNC1, SYNC2 before the SYNC2 reply: AMRISim takes anything else as an
     // out-of-sequence SYNC.
