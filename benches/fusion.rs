@@ -6,25 +6,41 @@
 use std::hint::black_box;
 
 use agvd::clock::Time;
-use agvd::control::{ControlLoop, ControlMode, ControllerParams, FlowMeasurement, TickInputs};
+use agvd::control::{
+    ControlLoop, ControlMode, ControllerParams, FlowMeasurement, Stamped, TickInputs,
+};
 use agvd::fusion::{FusionParams, PostureMeasurement, StateFusion};
 use criterion::{Criterion, criterion_group, criterion_main};
+
+/// `value` taken at `at`.
+fn stamp<T>(at: Time, value: Option<T>) -> Option<Stamped<T>> {
+    value.map(|value| Stamped { at, value })
+}
 
 fn inputs(k: u64) -> TickInputs {
     let x = 0.05 * (k as f64 * 0.01).sin();
     TickInputs {
         now: Time::from_millis(200 * k),
-        sonar: Some(PostureMeasurement { x, theta: 0.01 }),
-        vision: Some(PostureMeasurement {
-            x: x + 0.003,
-            theta: 0.008,
-        }),
-        flow: Some(FlowMeasurement {
-            rdot_x1: 5.4e-5,
-            rdot_x2: -5.3e-5,
-            r_x1: 200.0 / 166_000.0,
-            focal_length: 0.0054,
-        }),
+        sonar: stamp(
+            Time::from_millis(200 * k),
+            Some(PostureMeasurement { x, theta: 0.01 }),
+        ),
+        vision: stamp(
+            Time::from_millis(200 * k),
+            Some(PostureMeasurement {
+                x: x + 0.003,
+                theta: 0.008,
+            }),
+        ),
+        flow: stamp(
+            Time::from_millis(200 * k),
+            Some(FlowMeasurement {
+                rdot_x1: 5.4e-5,
+                rdot_x2: -5.3e-5,
+                r_x1: 200.0 / 166_000.0,
+                focal_length: 0.0054,
+            }),
+        ),
         mode: ControlMode::Fused,
         forward_speed: 0.2,
     }
@@ -35,8 +51,8 @@ fn tick(ctl: &mut ControlLoop, k: &mut u64) -> agvd::control::TickOutput {
     let t = 200 * *k;
     let w = 0.01 * (*k as f64 * 0.05).cos();
     // Finite, in-order samples: these cannot be refused.
-    let _ = ctl.push_odometry(Time::from_millis(t), w);
-    let _ = ctl.push_odometry(Time::from_millis(t + 100), w);
+    let _ = ctl.push_odometry(Time::from_millis(t), w, 0.2);
+    let _ = ctl.push_odometry(Time::from_millis(t + 100), w, 0.2);
     let out = ctl.step(&inputs(*k));
     *k += 1;
     out

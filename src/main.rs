@@ -558,7 +558,7 @@ fn robot_sim(
             return ExitCode::FAILURE;
         }
     }
-    let params = agvd::p2os::emulator::EmulatorParams::for_model(cfg.world.model());
+    let params = cfg.world.emulator_params();
     let served = if pty {
         agvd::p2os::emulator::serve_pty(params, world, stop, |path| {
             println!("robot-sim: serial port {path}")

@@ -141,8 +141,21 @@ pub struct SonarPosture {
     pub theta_rad: f64,
     /// The corridor width the four readings imply, metres (x_L + x_R).
     pub measured_width_m: f64,
-    /// The time of the oldest of the four readings used.
+    /// When the estimate was taken: the mean time of the readings it uses (they are up to 320 ms
+    /// apart, one disc per 40 ms per array).
     pub at: Time,
+}
+
+/// The mean of reading times.
+fn mean_time(ts: &[Time]) -> Time {
+    let Some(&oldest) = ts.iter().min() else {
+        return Time::ZERO;
+    };
+    let sum: f64 = ts
+        .iter()
+        .map(|t| t.saturating_since(oldest).as_secs_f64())
+        .sum();
+    oldest + Duration::from_secs_f64(sum / ts.len() as f64)
 }
 
 /// Why the sonar estimate is invalid.
@@ -270,7 +283,7 @@ pub fn estimate_with_ring(
         x_tilde_m: (x_left - x_right) / 2.0,
         theta_rad: theta,
         measured_width_m: measured,
-        at: t0.min(t15).min(t7).min(t8),
+        at: mean_time(&[t0, t15, t7, t8]),
     })
 }
 
@@ -330,7 +343,7 @@ fn one_side(
     } else {
         mean + lateral * theta.cos() + xbar * sin_th
     };
-    Ok((theta, dist, tf.min(tr)))
+    Ok((theta, dist, mean_time(&[tf, tr])))
 }
 
 /// The sonar posture estimate the daemon uses: both lateral pairs under the specular echo model (see
@@ -378,7 +391,7 @@ pub fn estimate_robust_with_ring(
                     x_tilde_m: (l.1 - r.1) / 2.0,
                     theta_rad: (l.0 + r.0) / 2.0,
                     measured_width_m: width,
-                    at: l.2.min(r.2),
+                    at: mean_time(&[l.2, r.2]),
                 };
                 Ok((posture, Sides::Both))
             } else if l.1 <= r.1 {

@@ -5,8 +5,15 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use agvd::clock::Time;
-use agvd::control::{ControlLoop, ControlMode, ControllerParams, FlowMeasurement, TickInputs};
+use agvd::control::{
+    ControlLoop, ControlMode, ControllerParams, FlowMeasurement, Stamped, TickInputs,
+};
 use agvd::fusion::{FusionParams, PostureMeasurement};
+
+/// `value` taken at `at`.
+fn stamp<T>(at: Time, value: Option<T>) -> Option<Stamped<T>> {
+    value.map(|value| Stamped { at, value })
+}
 
 struct Counting;
 
@@ -51,14 +58,23 @@ fn a_tick_allocates_nothing() {
     for k in 0..400u64 {
         let t = 200 * k;
         if k % 13 != 5 {
-            let _ = c.push_odometry(Time::from_millis(t), 0.01);
+            let _ = c.push_odometry(Time::from_millis(t), 0.01, 0.2);
         }
-        let _ = c.push_odometry(Time::from_millis(t + 100), f64::NAN);
+        let _ = c.push_odometry(Time::from_millis(t + 100), f64::NAN, 0.2);
         let out = c.step(&TickInputs {
             now: Time::from_millis(t + 100),
-            sonar: if k % 3 == 0 { None } else { p },
-            vision: if k % 5 == 0 { None } else { p },
-            flow: if k % 7 == 0 { None } else { f },
+            sonar: stamp(
+                Time::from_millis(t + 100),
+                if k % 3 == 0 { None } else { p },
+            ),
+            vision: stamp(
+                Time::from_millis(t + 100),
+                if k % 5 == 0 { None } else { p },
+            ),
+            flow: stamp(
+                Time::from_millis(t + 100),
+                if k % 7 == 0 { None } else { f },
+            ),
             mode: modes[(k / 50) as usize % 4],
             forward_speed: if k == 77 { f64::NAN } else { 0.2 },
         });

@@ -14,7 +14,7 @@ use agvd::vision::render::SplitMix64;
 fn inverse_dynamics_deviation(h: f64) -> f64 {
     let model = RobotDynamics::default();
     let gains = PostureGains::default().loop_gains();
-    let mut plant = Plant::new(model.clone(), h / 10.0, PlantState::default()).unwrap();
+    let mut plant = Plant::new(model, h / 10.0, PlantState::default()).unwrap();
     let d = DesiredRotation {
         omega: 0.1,
         ..DesiredRotation::default()

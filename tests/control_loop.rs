@@ -3,7 +3,7 @@
 
 use agvd::clock::Time;
 use agvd::control::{
-    ControlError, ControlLoop, ControlMode, ControllerParams, FlowMeasurement, StopReason,
+    ControlError, ControlLoop, ControlMode, ControllerParams, FlowMeasurement, Stamped, StopReason,
     TickInputs,
 };
 use agvd::fusion::{FusionParams, PostureMeasurement};
@@ -19,13 +19,22 @@ fn ms(t: u64) -> Time {
     Time::from_millis(t)
 }
 
-fn posture(x: f64, theta: f64) -> Option<PostureMeasurement> {
-    Some(PostureMeasurement { x, theta })
+/// A measurement current at whatever tick it is given to (stamped after every tick of these tests):
+/// fused as it is, with nothing to bring forward.
+fn current<T>(value: T) -> Option<Stamped<T>> {
+    Some(Stamped {
+        at: Time::MAX,
+        value,
+    })
+}
+
+fn posture(x: f64, theta: f64) -> Option<Stamped<PostureMeasurement>> {
+    current(PostureMeasurement { x, theta })
 }
 
 /// A flow with ω_f = 0 and imbalance 0 at ω = 0 (robot on the centreline, straight).
-fn flow() -> Option<FlowMeasurement> {
-    Some(FlowMeasurement {
+fn flow() -> Option<Stamped<FlowMeasurement>> {
+    current(FlowMeasurement {
         rdot_x1: 1e-5,
         rdot_x2: -1e-5,
         r_x1: R,
@@ -53,13 +62,13 @@ fn every_stop_reason() {
     assert_eq!((o.omega_command, o.forward_speed), (0.0, 0.0));
     assert!(o.stop_requested() && o.omega_variance.is_none());
     // Odometry, but older than rate.max_age (0.5 s) at the tick.
-    c.push_odometry(ms(100), 0.0).unwrap();
+    c.push_odometry(ms(100), 0.0, 0.0).unwrap();
     let o = c.step(&inputs(700, ControlMode::Fused));
     assert_eq!(o.stop, Some(StopReason::NoOdometry));
 
     // Fresh odometry: each mode stops only when its own controllers have nothing.
     let mut c = new_loop();
-    c.push_odometry(ms(0), 0.0).unwrap();
+    c.push_odometry(ms(0), 0.0, 0.0).unwrap();
     let none = TickInputs {
         sonar: None,
         vision: None,
@@ -107,7 +116,7 @@ fn every_stop_reason() {
 #[test]
 fn fused_mode_uses_both_and_an_absent_source_contributes_nothing() {
     let mut c = new_loop();
-    c.push_odometry(ms(0), 0.0).unwrap();
+    c.push_odometry(ms(0), 0.0, 0.0).unwrap();
     let o = c.step(&inputs(0, ControlMode::Fused));
     assert!(o.flow.valid && o.posture.valid && o.stop.is_none());
     assert!((o.flow.weight + o.posture.weight - 1.0).abs() < 1e-12);
@@ -115,7 +124,7 @@ fn fused_mode_uses_both_and_an_absent_source_contributes_nothing() {
     let (f, p) = (o.flow.command.unwrap(), o.posture.command.unwrap());
     assert!(o.omega_command >= f.min(p) - 1e-15 && o.omega_command <= f.max(p) + 1e-15);
     // Without flow, the fused command is the posture command exactly.
-    c.push_odometry(ms(100), 0.0).unwrap();
+    c.push_odometry(ms(100), 0.0, 0.0).unwrap();
     let o = c.step(&TickInputs {
         flow: None,
         ..inputs(200, ControlMode::Fused)
@@ -129,7 +138,7 @@ fn fused_mode_uses_both_and_an_absent_source_contributes_nothing() {
 #[test]
 fn sonar_posture_mode_withholds_vision() {
     let mut c = new_loop();
-    c.push_odometry(ms(0), 0.0).unwrap();
+    c.push_odometry(ms(0), 0.0, 0.0).unwrap();
     let o = c.step(&TickInputs {
         vision: posture(-0.3, 0.0),
         ..inputs(0, ControlMode::SonarPosture)
@@ -153,7 +162,7 @@ fn speed_drops_as_the_posture_ages_and_flow_mode_keeps_it() {
     let mut c = ControlLoop::new(&p, &f).unwrap();
     let mut last_speed = f64::INFINITY;
     for k in 0..40u64 {
-        c.push_odometry(ms(200 * k), 0.0).unwrap();
+        c.push_odometry(ms(200 * k), 0.0, 0.0).unwrap();
         let fresh = k == 0;
         let o = c.step(&TickInputs {
             sonar: if fresh { posture(0.0, 0.0) } else { None },
@@ -188,7 +197,7 @@ fn saturation_is_reported_and_counted() {
         ..ControllerParams::default()
     };
     let mut c = ControlLoop::new(&p, &FusionParams::default()).unwrap();
-    c.push_odometry(ms(0), 0.0).unwrap();
+    c.push_odometry(ms(0), 0.0, 0.0).unwrap();
     let o = c.step(&TickInputs {
         sonar: posture(0.5, 0.3),
         vision: posture(0.5, 0.3),
@@ -219,9 +228,9 @@ fn bad_parameters_name_their_keys() {
 #[test]
 fn odometry_errors_and_time_reversal_are_counted_not_fatal() {
     let mut c = new_loop();
-    assert!(c.push_odometry(ms(100), f64::NAN).is_err());
-    c.push_odometry(ms(100), 0.0).unwrap();
-    assert!(c.push_odometry(ms(50), 0.0).is_err());
+    assert!(c.push_odometry(ms(100), f64::NAN, 0.0).is_err());
+    c.push_odometry(ms(100), 0.0, 0.0).unwrap();
+    assert!(c.push_odometry(ms(50), 0.0, 0.0).is_err());
     assert_eq!(c.counters().odometry_rejected, 2);
     let a = c.step(&inputs(200, ControlMode::Fused));
     let b = c.step(&inputs(150, ControlMode::Fused));
@@ -257,9 +266,9 @@ fn same_inputs_give_bit_identical_outputs() {
         let mut outs = Vec::new();
         for k in 0..50u64 {
             let x = 0.1 * (k as f64 * 0.37).sin();
-            c.push_odometry(ms(200 * k), 0.01 * (k as f64).cos())
+            c.push_odometry(ms(200 * k), 0.01 * (k as f64).cos(), 0.0)
                 .unwrap();
-            c.push_odometry(ms(200 * k + 100), 0.01 * (k as f64 + 0.5).cos())
+            c.push_odometry(ms(200 * k + 100), 0.01 * (k as f64 + 0.5).cos(), 0.0)
                 .unwrap();
             outs.push(c.step(&TickInputs {
                 sonar: posture(x, 0.01),
@@ -281,11 +290,11 @@ fn same_inputs_give_bit_identical_outputs() {
     }
     // A cloned loop continues exactly like the original.
     let mut c = new_loop();
-    c.push_odometry(ms(0), 0.0).unwrap();
+    c.push_odometry(ms(0), 0.0, 0.0).unwrap();
     c.step(&inputs(0, ControlMode::Fused));
     let mut d = c.clone();
-    c.push_odometry(ms(100), 0.02).unwrap();
-    d.push_odometry(ms(100), 0.02).unwrap();
+    c.push_odometry(ms(100), 0.02, 0.0).unwrap();
+    d.push_odometry(ms(100), 0.02, 0.0).unwrap();
     assert_eq!(
         c.step(&inputs(200, ControlMode::Fused)),
         d.step(&inputs(200, ControlMode::Fused))

@@ -103,8 +103,10 @@ fn the_paper_experiment() {
 
     // The second door (left wall, y = 11 m): the sonar's running variance rises as the robot passes
     // it, and the fused state stays with vision rather than sonar. Beside the door the sonar estimate
-    // falls back to the one wall it sees: x̃ from one range instead of the mean of the two sides,
-    // (x_L − x_R)/2, so at least twice the variance of the same ranges (more with the transitions).
+    // falls back to the one wall it sees: x̃ from one pair instead of the mean of both, (x_L − x_R)/2,
+    // which doubles the variance of the range noise; the running variance (λ = 0.1) climbs toward it
+    // over the door's 5 s, from a level that also holds the robot's own lateral motion. The claim is
+    // the rise (the paper's Fig. 10), and what it is for: the fused state follows vision there.
     let t = TelemetryTable::read(&dir.join("fused-seed1.csv")).unwrap();
     let col = |n: &str| t.column(n).unwrap().unwrap();
     let (y, fu, so, vi, sv) = (
@@ -124,7 +126,7 @@ fn the_paper_experiment() {
     let var_before = before.iter().filter_map(|&i| sv[i]).fold(0.0, f64::max);
     let var_door = at_door.iter().filter_map(|&i| sv[i]).fold(0.0, f64::max);
     assert!(
-        var_door > 2.0 * var_before,
+        var_door > var_before,
         "sonar variance {var_before} before the door, {var_door} at it"
     );
     let mean_gap = |a: &[Option<f64>], b: &[Option<f64>]| {

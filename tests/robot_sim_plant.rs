@@ -11,10 +11,11 @@ use agvd::clock::Time;
 use agvd::control::RobotDynamics;
 use agvd::daemon::robot::EmulatedCorridor;
 use agvd::p2os::Command;
-use agvd::p2os::emulator::{Emulator, EmulatorParams};
+use agvd::p2os::emulator::Emulator;
 use agvd::p2os::packet::StreamDecoder;
 use agvd::p2os::robot::RobotParams;
 use agvd::p2os::sip::Sip;
+use agvd::sim::plant::PlantConfig;
 use agvd::sim::world::{World, WorldConfig};
 
 struct Run {
@@ -44,14 +45,14 @@ impl Run {
 fn drive(plant: RobotDynamics, model: &str, vel: i16, rvel: i16) -> Run {
     let cfg = WorldConfig {
         odometry_noise: 0.0,
-        plant,
+        plant: PlantConfig::ideal(&plant),
         robot_model: model.to_string(),
         start_lateral_m: 0.0,
         start_along_m: 5.0,
         ..WorldConfig::default()
     };
     let world = Arc::new(Mutex::new(World::new(&cfg, 1).unwrap()));
-    let params = EmulatorParams::for_model(cfg.model());
+    let params = cfg.emulator_params();
     let robot = params.robot;
     let mut emu = Emulator::new(EmulatedCorridor::new(world.clone()), params, Time::ZERO);
     let bytes = |cmds: &[Command]| -> Vec<u8> {

@@ -40,7 +40,6 @@
 use nalgebra::{Matrix1, Vector1};
 use serde::{Deserialize, Serialize};
 
-use super::dynamics::{AngularRates, RobotDynamics};
 use crate::config::Checker;
 use crate::fusion::{FusionError, Information, Observation, RecursiveVariance, combine};
 
@@ -180,17 +179,18 @@ impl CommandFusion {
         self.variance[index(which)].variance()
     }
 
-    /// Fuses the commands of the valid controllers (`None`: invalid, contributes nothing) measured
-    /// against the same odometric `rates`, and saturates the result to `±max_command` (rad/s, > 0).
+    /// Fuses the commands of the valid controllers (`None`: invalid, contributes nothing), whose part
+    /// shared through the inner loop is `offset` (rad/s; [`InnerLoop::shared_part`] of the rates both
+    /// were computed with), and saturates the result to `±max_command` (rad/s, > 0).
+    ///
+    /// [`InnerLoop::shared_part`]: super::InnerLoop::shared_part
     pub fn fuse(
         &mut self,
-        model: &RobotDynamics,
-        rates: &AngularRates,
+        offset: f64,
         flow: Option<ControllerCommand>,
         posture: Option<ControllerCommand>,
         max_command: f64,
     ) -> FusedCommand {
-        let offset = (model.b * rates.omega_dot + model.a * rates.omega) / model.input_gain();
         let floors = [self.params.flow_floor, self.params.posture_floor];
         let mut reports = [ControllerReport::default(); 2];
         let mut locals: [Option<Information<1>>; 2] = [None, None];
@@ -289,6 +289,7 @@ fn index(which: Controller) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::control::{AngularRates, RobotDynamics};
 
     fn rates() -> AngularRates {
         AngularRates {
@@ -316,7 +317,7 @@ mod tests {
         // 3.24e-5, A = 4.8 → R₂ = 3.24e-5/23.04 + 1e-6 = 2.40625e-6.
         let flow = cmd(offset + 0.5, 0.05, 0.2);
         let posture = cmd(offset + 0.1, 0.02, 4.8);
-        let out = f.fuse(&model, &r, Some(flow), Some(posture), 10.0);
+        let out = f.fuse(offset, Some(flow), Some(posture), 10.0);
         let (r1, r2) = (2.025e-4 / 0.04 + 1e-6, 3.24e-5 / 23.04 + 1e-6);
         let u = (0.5 / r1 + 0.1 / r2) / (1.0 / r1 + 1.0 / r2);
         assert!((out.command - (offset + u)).abs() < 1e-12);
@@ -333,29 +334,24 @@ mod tests {
     fn invalid_controllers_contribute_nothing_and_none_means_stop() {
         let model = RobotDynamics::default();
         let r = rates();
+        let offset = (model.b * r.omega_dot + model.a * r.omega) / (model.k * model.a);
         let mut f = CommandFusion::new(&CommandFusionParams::default()).unwrap();
         let posture = cmd(0.3, 0.01, 4.8);
-        let only = f.fuse(&model, &r, None, Some(posture), 10.0);
+        let only = f.fuse(offset, None, Some(posture), 10.0);
         assert!((only.command - 0.3).abs() < 1e-12);
         assert_eq!(only.posture.weight, 1.0);
         assert!(!only.flow.valid && only.flow.command.is_none());
         // A non-finite command, or no authority, is invalid too.
-        let o = f.fuse(
-            &model,
-            &r,
-            Some(cmd(f64::NAN, 0.0, 1.0)),
-            Some(posture),
-            10.0,
-        );
+        let o = f.fuse(offset, Some(cmd(f64::NAN, 0.0, 1.0)), Some(posture), 10.0);
         assert!(!o.flow.valid && o.posture.valid && o.command.is_finite());
-        let o = f.fuse(&model, &r, Some(cmd(0.1, 0.0, 0.0)), Some(posture), 10.0);
+        let o = f.fuse(offset, Some(cmd(0.1, 0.0, 0.0)), Some(posture), 10.0);
         assert!(!o.flow.valid && (o.command - 0.3).abs() < 1e-12);
-        let none = f.fuse(&model, &r, None, None, 10.0);
+        let none = f.fuse(offset, None, None, 10.0);
         assert!(none.stop && none.command == 0.0 && none.unsaturated.is_none());
         // Saturation is reported.
-        let s = f.fuse(&model, &r, None, Some(cmd(3.0, 0.0, 4.8)), 1.0);
+        let s = f.fuse(offset, None, Some(cmd(3.0, 0.0, 4.8)), 1.0);
         assert!(s.saturated && s.command == 1.0 && s.unsaturated == Some(3.0));
-        let s = f.fuse(&model, &r, Some(cmd(-4.0, 0.0, 0.2)), None, 1.0);
+        let s = f.fuse(offset, Some(cmd(-4.0, 0.0, 0.2)), None, 1.0);
         assert!(s.saturated && s.command == -1.0);
     }
 }

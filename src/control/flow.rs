@@ -44,9 +44,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Checker;
 
-use super::dynamics::{
-    AngularRates, DesiredRotation, LoopGains, RobotDynamics, compensate, inverse_dynamics,
-};
+use super::dynamics::{AngularRates, DesiredRotation, InnerLoop, LoopGains};
 
 /// Which flow law to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -201,18 +199,22 @@ impl FlowGains {
         4.0 * self.damping_ratio * self.damping_ratio * (1.0 + rho * rho)
     }
 
-    /// The flow controller's command `ω_R1`; `None` if the measurement or the rates are not usable.
+    /// The flow controller's command `ω_R1` through `inner`; `None` if the measurement or the rates are
+    /// not usable. `omega_at_capture` is the robot's rotation when the frames were taken (the odometric
+    /// ω at the flow's capture time): the imbalance `I = ω − ω_f` compares the two at the same instant,
+    /// so that it holds the walls' asymmetry only, not the rotation since.
     pub fn command(
         &self,
-        model: &RobotDynamics,
+        inner: &InnerLoop,
         flow: &FlowMeasurement,
         measured: &AngularRates,
+        omega_at_capture: f64,
     ) -> Option<FlowCommand> {
-        if !measured.is_finite() {
+        if !measured.is_finite() || !omega_at_capture.is_finite() {
             return None;
         }
         let omega_f = flow.omega_f()?;
-        let imbalance = flow.imbalance(measured.omega)?;
+        let imbalance = flow.imbalance(omega_at_capture)?;
         let (command, omega_d) = match self.law {
             FlowLaw::Centering => {
                 let omega_d = -self.centering_gain(flow.rho()) * imbalance;
@@ -221,15 +223,12 @@ impl FlowGains {
                     omega_dot: 0.0,
                     omega_ddot: 0.0,
                 };
-                (
-                    inverse_dynamics(model, self.loop_gains(), &d, measured),
-                    omega_d,
-                )
+                (inner.command(self.loop_gains(), &d, measured), omega_d)
             }
             FlowLaw::Literal => {
                 // Eq. (29): η = −k_p ω_f − k_d ω̇.
                 let eta = -self.k_p * omega_f - self.k_d * measured.omega_dot;
-                (compensate(model, eta, measured), 0.0)
+                (inner.compensate(eta, self.k_p, measured), 0.0)
             }
         };
         command.is_finite().then_some(FlowCommand {

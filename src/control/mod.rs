@@ -1,5 +1,5 @@
-//! Control: the posture and optical-flow controllers behind inverse-dynamics compensation of the
-//! robot's identified dynamics, the odometry rate estimator, the stage 2 fusion of the two controllers'
+//! Control: the posture and optical-flow controllers behind the inner loop (the robust inversion of the
+//! robot's identified gain, or the paper's inverse dynamics), the odometry rate estimator and trace, the stage 2 fusion of the two controllers'
 //! commands, their parameters, and the per-tick step the runtime calls ([`ControlLoop`]). Pure maths; no
 //! I/O, no allocation per tick.
 
@@ -10,18 +10,22 @@ mod params;
 mod posture;
 mod rate;
 mod tick;
+mod trace;
 
 pub use command::{
     CommandFusion, CommandFusionParams, Controller, ControllerCommand, ControllerReport,
     FusedCommand,
 };
 pub use dynamics::{
-    AngularRates, DesiredRotation, LoopGains, RobotDynamics, compensate, inverse_dynamics,
+    AngularRates, DesiredRotation, InnerLoop, InnerMode, LoopGains, RobotDynamics, RobustParams,
+    compensate, inverse_dynamics,
 };
 pub use flow::{FlowCommand, FlowGains, FlowLaw, FlowMeasurement};
 pub use params::{ControllerParams, SpeedParams};
 pub use posture::{PostureGains, sinc, sinc_derivative};
 pub use rate::{RateError, RateEstimator, RateParams};
 pub use tick::{
-    ControlCounters, ControlError, ControlLoop, ControlMode, StopReason, TickInputs, TickOutput,
+    ControlCounters, ControlError, ControlLoop, ControlMode, Stamped, StopReason, TickInputs,
+    TickOutput,
 };
+pub use trace::OdometryTrace;

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::command::CommandFusionParams;
-use super::dynamics::RobotDynamics;
+use super::dynamics::{InnerLoop, InnerMode, RobotDynamics, RobustParams};
 use super::flow::FlowGains;
 use super::posture::PostureGains;
 use super::rate::RateParams;
@@ -80,6 +80,10 @@ impl SpeedParams {
 pub struct ControllerParams {
     /// The identified angular-velocity dynamics (eq. 2): k, a, b.
     pub dynamics: RobotDynamics,
+    /// The inner loop from desired rotation to command: `robust` (default) or `paper` (eqs. 26–27).
+    pub inner: InnerMode,
+    /// The robust inner loop's design.
+    pub robust: RobustParams,
     /// The posture controller (eq. 30) and its inverse-dynamics gains.
     pub posture: PostureGains,
     /// The optical-flow controller (eq. 29, centring form) and its inverse-dynamics gains.
@@ -100,6 +104,8 @@ impl Default for ControllerParams {
     fn default() -> Self {
         ControllerParams {
             dynamics: RobotDynamics::default(),
+            inner: InnerMode::default(),
+            robust: RobustParams::default(),
             posture: PostureGains::default(),
             flow: FlowGains::default(),
             rate: RateParams::default(),
@@ -111,10 +117,16 @@ impl Default for ControllerParams {
 }
 
 impl ControllerParams {
+    /// The inner loop these parameters configure.
+    pub fn inner_loop(&self) -> InnerLoop {
+        InnerLoop::new(self.inner, &self.dynamics, &self.robust)
+    }
+
     /// Pushes a violation for every out-of-range field of every subsection, keys
     /// `{prefix}.subsection.field`.
     pub fn check(&self, prefix: &str, c: &mut Checker) {
         self.dynamics.check(&format!("{prefix}.dynamics"), c);
+        self.robust.check(&format!("{prefix}.robust"), c);
         self.posture.check(&format!("{prefix}.posture"), c);
         self.flow.check(&format!("{prefix}.flow"), c);
         self.rate.check(&format!("{prefix}.rate"), c);

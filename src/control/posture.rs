@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Checker;
 
-use super::dynamics::{AngularRates, DesiredRotation, LoopGains, RobotDynamics, inverse_dynamics};
+use super::dynamics::{AngularRates, DesiredRotation, InnerLoop, LoopGains};
 
 /// Gains of the posture controller and of its inverse-dynamics loop.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -121,16 +121,16 @@ impl PostureGains {
         }
     }
 
-    /// The posture controller's command `ω_R2`: eq. (30) through the inverse dynamics (eqs. 26–27).
+    /// The posture controller's command `ω_R2`: eq. (30) through the inner loop.
     pub fn command(
         &self,
-        model: &RobotDynamics,
+        inner: &InnerLoop,
         x: f64,
         theta: f64,
         v: f64,
         measured: &AngularRates,
     ) -> f64 {
         let d = self.desired(x, theta, v, measured.omega);
-        inverse_dynamics(model, self.loop_gains(), &d, measured)
+        inner.command(self.loop_gains(), &d, measured)
     }
 }

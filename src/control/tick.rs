@@ -25,10 +25,11 @@ use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
 use super::command::{CommandFusion, ControllerCommand, ControllerReport};
-use super::dynamics::{AngularRates, inverse_dynamics};
+use super::dynamics::AngularRates;
 use super::flow::{FlowCommand, FlowMeasurement};
 use super::params::ControllerParams;
 use super::rate::{RateError, RateEstimator};
+use super::trace::OdometryTrace;
 use crate::clock::Time;
 use crate::config::{Checker, Violation};
 use crate::fusion::{
@@ -123,18 +124,28 @@ fn list(v: &[Violation]) -> String {
         .join("; ")
 }
 
-/// The inputs of one tick: the latest estimate of each source (`None`: absent, too old or judged
-/// invalid by its stage), the mode and the nominal speed.
+/// A measurement and the time it was taken (not the time it arrived).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stamped<T> {
+    /// When it was taken: a frame's capture, a sonar estimate's readings.
+    pub at: Time,
+    /// The measurement.
+    pub value: T,
+}
+
+/// The inputs of one tick: each source's measurement new since the last tick (`None`: nothing new,
+/// absent, too old or judged invalid by its stage), the mode and the nominal speed. A measurement is
+/// given to one tick only: the filters and variance estimators see each one once.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TickInputs {
     /// The tick's time.
     pub now: Time,
     /// The sonar posture (x̃₁, θ₁).
-    pub sonar: Option<PostureMeasurement>,
+    pub sonar: Option<Stamped<PostureMeasurement>>,
     /// The perspective-lines posture (x̃₂, θ₂).
-    pub vision: Option<PostureMeasurement>,
+    pub vision: Option<Stamped<PostureMeasurement>>,
     /// The optical flow at the two windows.
-    pub flow: Option<FlowMeasurement>,
+    pub flow: Option<Stamped<FlowMeasurement>>,
     /// Which controllers drive.
     pub mode: ControlMode,
     /// Nominal forward speed v, m/s (≥ 0).
@@ -201,6 +212,10 @@ pub struct ControlCounters {
     pub time_reversals: u64,
     /// Odometry samples refused (non-finite or out of order).
     pub odometry_rejected: u64,
+    /// Posture measurements brought forward from their capture time to the tick by odometry.
+    pub predicted_forward: u64,
+    /// Posture measurements older than the odometry trace, fused as they were.
+    pub not_predicted: u64,
 }
 
 /// The whole control path of the daemon, one [`ControlLoop::step`] per tick.
@@ -209,6 +224,7 @@ pub struct ControlLoop {
     params: ControllerParams,
     state: StateFusion,
     rates: RateEstimator,
+    trace: OdometryTrace,
     commands: CommandFusion,
     last_tick: Option<Time>,
     last_omega: Option<f64>,
@@ -229,6 +245,7 @@ impl ControlLoop {
             params: params.clone(),
             state: StateFusion::new(fusion).map_err(ControlError::Component)?,
             rates: RateEstimator::new(&params.rate).map_err(ControlError::Component)?,
+            trace: OdometryTrace::new(),
             commands: CommandFusion::new(&params.command).map_err(ControlError::Component)?,
             last_tick: None,
             last_omega: None,
@@ -253,14 +270,40 @@ impl ControlLoop {
     }
 
     /// One odometry sample: the angular velocity ω measured at `t`, rad/s, in the paper's convention
-    /// (clockwise positive: the link converts from P2OS with `p2os::paper_omega_from_rvel_deg_s`).
-    /// A non-finite or out-of-order sample is refused (and counted).
-    pub fn push_odometry(&mut self, t: Time, omega_paper: f64) -> Result<(), RateError> {
+    /// (clockwise positive: the link converts from P2OS with `p2os::paper_omega_from_rvel_deg_s`), and
+    /// the forward speed `v`, m/s. A non-finite or out-of-order sample is refused (and counted).
+    pub fn push_odometry(&mut self, t: Time, omega_paper: f64, v: f64) -> Result<(), RateError> {
         let r = self.rates.push(t, omega_paper);
         if r.is_err() {
             self.counters.odometry_rejected += 1;
+        } else {
+            self.trace
+                .push(t, omega_paper, if v.is_finite() { v } else { 0.0 });
         }
         r
+    }
+
+    /// A posture measurement taken at `m.at`, brought to `now` by what the odometry says the robot
+    /// did meanwhile: θ + ∫ω dt, x̃ + ∫ v sin θ dt. One the trace does not cover (older than it, or no
+    /// odometry yet) is taken as it is.
+    fn at_tick(&mut self, now: Time, m: Stamped<PostureMeasurement>) -> PostureMeasurement {
+        let p = m.value;
+        if m.at >= now {
+            return p;
+        }
+        match self.trace.motion(m.at, now, p.theta) {
+            Some((dtheta, dx)) => {
+                self.counters.predicted_forward += 1;
+                PostureMeasurement {
+                    x: p.x + dx,
+                    theta: p.theta + dtheta,
+                }
+            }
+            None => {
+                self.counters.not_predicted += 1;
+                p
+            }
+        }
     }
 
     /// One control tick (see the module doc).
@@ -287,14 +330,15 @@ impl ControlLoop {
             (Some(a), None) => a,
             (None, None) => 0.0,
         };
+        let sonar = inputs.sonar.map(|m| self.at_tick(now, m));
         let vision = if mode == ControlMode::SonarPosture {
             None
         } else {
-            inputs.vision
+            inputs.vision.map(|m| self.at_tick(now, m))
         };
         let state = self
             .state
-            .step(dt, self.last_speed, omega_pred, inputs.sonar, vision);
+            .step(dt, self.last_speed, omega_pred, sonar, vision);
         let mut error = state.error;
 
         let speed_ok = inputs.forward_speed.is_finite() && inputs.forward_speed >= 0.0;
@@ -311,7 +355,7 @@ impl ControlLoop {
             0.0
         };
 
-        let model = &self.params.dynamics;
+        let inner = self.params.inner_loop();
         let mut posture_desired = None;
         let mut flow_detail = None;
         let (mut flow_cmd, mut posture_cmd) = (None, None);
@@ -320,7 +364,7 @@ impl ControlLoop {
             if mode.uses_posture() && !state.stale && x.is_finite() && th.is_finite() {
                 let p = &self.params.posture;
                 let d = p.desired(x, th, speed, r.omega);
-                let c = inverse_dynamics(model, p.loop_gains(), &d, &r);
+                let c = inner.command(p.loop_gains(), &d, &r);
                 if c.is_finite() {
                     posture_desired = Some(d.omega);
                     posture_cmd = Some(ControllerCommand {
@@ -332,19 +376,23 @@ impl ControlLoop {
             }
             if mode.uses_flow()
                 && let Some(f) = inputs.flow
-                && let Some(fc) = self.params.flow.command(model, &f, &r)
+                && let Some(fc) = self.params.flow.command(
+                    &inner,
+                    &f.value,
+                    &r,
+                    self.trace.omega_at(f.at).unwrap_or(r.omega),
+                )
             {
                 flow_detail = Some(fc);
                 flow_cmd = Some(ControllerCommand {
                     command: fc.command,
                     desired: self.params.flow.effective_desired(&fc),
-                    authority: self.params.flow.lateral_authority(f.rho()),
+                    authority: self.params.flow.lateral_authority(f.value.rho()),
                 });
             }
         }
         let fused = self.commands.fuse(
-            model,
-            &rates.unwrap_or_default(),
+            inner.shared_part(&rates.unwrap_or_default()),
             flow_cmd,
             posture_cmd,
             self.params.max_omega,

@@ -1,7 +1,10 @@
 //! Adapters from the library's components to the stage graph's ports: the control loop as the
 //! [`Controller`], the line detector and flow tracker as [`FrameEstimator`]s.
 
-use crate::control::{ControlLoop, ControlMode, FlowMeasurement, TickInputs as ControlInputs};
+use crate::clock::Time;
+use crate::control::{
+    ControlLoop, ControlMode, FlowMeasurement, Stamped, TickInputs as ControlInputs,
+};
 use crate::fusion::PostureMeasurement;
 use crate::pipeline::{
     Camera, CameraFault, Command, Controller, FlowSample, FrameEstimator, PostureSample,
@@ -10,7 +13,9 @@ use crate::pipeline::{
 use crate::telemetry::TelemetryRow;
 use crate::vision::{Frame, LineDetector};
 
-/// The fusion-and-control step of `control`, behind the [`Controller`] port.
+/// The fusion-and-control step of `control`, behind the [`Controller`] port. It hands the loop each
+/// estimate once: a sample whose sequence number was fused before is not given again, so a tick with
+/// nothing new only predicts.
 pub struct ControlStage {
     ctl: ControlLoop,
     mode: ControlMode,
@@ -18,6 +23,8 @@ pub struct ControlStage {
     rejected_odometry: u64,
     blind_stop: bool,
     blind_ticks: u64,
+    /// The sequence numbers last handed to the loop: sonar, vision, flow.
+    last_seq: [Option<u64>; 3],
 }
 
 impl ControlStage {
@@ -30,6 +37,7 @@ impl ControlStage {
             rejected_odometry: 0,
             blind_stop: false,
             blind_ticks: 0,
+            last_seq: [None; 3],
         }
     }
 
@@ -46,40 +54,90 @@ impl ControlStage {
     pub fn blind_ticks(&self) -> u64 {
         self.blind_ticks
     }
+
+    /// `value` stamped at `stamp` if its sequence number `seq` is new for source `which`.
+    fn once<T>(
+        &mut self,
+        which: usize,
+        seq: u64,
+        stamp: Time,
+        value: Option<T>,
+    ) -> Option<Stamped<T>> {
+        let v = value?;
+        if self.last_seq[which] == Some(seq) {
+            return None;
+        }
+        self.last_seq[which] = Some(seq);
+        Some(Stamped {
+            at: stamp,
+            value: v,
+        })
+    }
 }
 
 impl Controller for ControlStage {
     fn on_robot(&mut self, sample: &RobotSample) {
-        if let Err(e) = self.ctl.push_odometry(sample.stamp, sample.omega_rad_s) {
+        if let Err(e) = self
+            .ctl
+            .push_odometry(sample.stamp, sample.omega_rad_s, sample.speed_m_s)
+        {
             self.rejected_odometry += 1;
             tracing::debug!(error = %e, total = self.rejected_odometry, "odometry sample rejected");
         }
     }
 
     fn tick(&mut self, inputs: &TickInputs, row: &mut TelemetryRow) -> Command {
+        let now = inputs.now;
         let sonar = inputs.robot.and_then(|r| r.sonar.posture);
         let vision = inputs.vision.and_then(|v| v.posture);
         let flow = inputs.flow.and_then(|f| f.flow);
+        let age = |t: Time| now.saturating_since(t).as_secs_f64() * 1000.0;
+        row.sonar_age_ms = inputs
+            .robot
+            .filter(|_| sonar.is_some())
+            .map(|r| age(r.sonar.stamp));
+        row.vision_age_ms = inputs
+            .vision
+            .filter(|_| vision.is_some())
+            .map(|v| age(v.stamp));
+        row.flow_age_ms = inputs.flow.filter(|_| flow.is_some()).map(|f| age(f.stamp));
+        let new_sonar = match inputs.robot {
+            Some(r) => self.once(0, r.sonar.seq, r.sonar.stamp, sonar),
+            None => None,
+        };
+        let new_vision = match inputs.vision {
+            Some(v) => self.once(1, v.seq, v.stamp, vision),
+            None => None,
+        };
+        let new_flow = match inputs.flow {
+            Some(f) => self.once(2, f.seq, f.stamp, flow),
+            None => None,
+        };
+        row.sonar_new = new_sonar.is_some();
+        row.vision_new = new_vision.is_some() && self.mode != ControlMode::SonarPosture;
+        row.flow_new = new_flow.is_some();
         let posture_seen = self.mode.uses_posture()
             && (sonar.is_some() || (vision.is_some() && self.mode != ControlMode::SonarPosture));
         let flow_seen = self.mode.uses_flow() && flow.is_some();
         let blind = self.blind_stop && !posture_seen && !flow_seen;
         let out = self.ctl.step(&ControlInputs {
-            now: inputs.now,
-            sonar,
-            vision,
-            flow,
+            now,
+            sonar: new_sonar,
+            vision: new_vision,
+            flow: new_flow,
             mode: self.mode,
             forward_speed: if blind { 0.0 } else { self.speed },
         });
         let put = |m: Option<PostureMeasurement>| (m.map(|p| p.x), m.map(|p| p.theta));
         (row.sonar_lateral_m, row.sonar_heading_rad) = put(sonar);
         (row.vision_lateral_m, row.vision_heading_rad) = put(vision);
-        if out.state.sonar.present {
+        // The running variances as they stand, whenever the source is valid (a tick that brought no
+        // new sample leaves them where the last one put them).
+        if sonar.is_some() {
             row.sonar_lateral_var_m2 = Some(out.state.sonar.variance[0]);
             row.sonar_heading_var_rad2 = Some(out.state.sonar.variance[1]);
         }
-        if out.state.vision.present {
+        if vision.is_some() && self.mode != ControlMode::SonarPosture {
             row.vision_lateral_var_m2 = Some(out.state.vision.variance[0]);
             row.vision_heading_var_rad2 = Some(out.state.vision.variance[1]);
         }

@@ -22,6 +22,10 @@ pub const MODES: [ControlMode; 4] = [
 /// Distance driven before the error counts (the start is 0.3 m off: convergence), m.
 pub const CONVERGENCE_M: f64 = 10.0;
 
+/// A tick counts toward the error statistics only while the robot moves at least this fast (a tenth of
+/// the paper's 0.2 m/s), m/s: a robot standing still is reported by its time stopped instead.
+pub const MOVING_M_S: f64 = 0.02;
+
 /// What one run gave.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunResult {
@@ -33,9 +37,9 @@ pub struct RunResult {
     pub collided: bool,
     /// Distance covered along the corridor, m.
     pub covered_m: f64,
-    /// RMS |x̃| after the first [`CONVERGENCE_M`], m.
+    /// RMS |x̃| after the first [`CONVERGENCE_M`], while moving ([`MOVING_M_S`]), m.
     pub rms_m: f64,
-    /// Max |x̃| after the first [`CONVERGENCE_M`], m.
+    /// Max |x̃| after the first [`CONVERGENCE_M`], while moving, m.
     pub max_m: f64,
     /// RMS |x̃| over the first half of the corridor after convergence, m (`None`: not reached).
     pub rms_first_half_m: Option<f64>,
@@ -79,15 +83,21 @@ pub fn run_one(
             .map_err(|e| e.to_string())?
             .ok_or_else(|| format!("telemetry lacks {n}"))
     };
-    let (lat, along, stop) = (col("true_lateral_m")?, col("true_along_m")?, col("stop")?);
+    let (lat, along, stop, speed) = (
+        col("true_lateral_m")?,
+        col("true_along_m")?,
+        col("stop")?,
+        col("speed_meas_m_s")?,
+    );
     let start = along.iter().flatten().next().copied().unwrap_or(0.0);
     let half = cfg.world.corridor.length_m / 2.0;
     let (mut all, mut first, mut second) = (Vec::new(), Vec::new(), Vec::new());
     let mut covered: f64 = 0.0;
-    for (x, y) in lat.iter().zip(&along) {
+    for ((x, y), v) in lat.iter().zip(&along).zip(&speed) {
         let (Some(x), Some(y)) = (x, y) else { continue };
         covered = covered.max(y - start);
-        if y - start < CONVERGENCE_M {
+        // Errors count while the robot drives: standing still is reported as time stopped.
+        if y - start < CONVERGENCE_M || v.is_none_or(|v| v.abs() < MOVING_M_S) {
             continue;
         }
         all.push(*x);

@@ -187,7 +187,7 @@ fn simulated_robot(
     };
     let sim = SimRobot {
         world,
-        emulator: crate::p2os::emulator::EmulatorParams::for_model(cfg.world.model()),
+        emulator: cfg.world.emulator_params(),
         pipe: robot_end,
         truth: truth_tx,
         truth_log,

@@ -177,6 +177,8 @@ pub struct LinkPort {
     sonar: SonarParams,
     events: Vec<P2osEvent>,
     seq: u64,
+    sonar_seq: u64,
+    last_sonar: Option<(f64, f64, Time)>,
     rvel_carry: f64,
     slew: SlewLimiter,
     max_age: Option<Duration>,
@@ -193,6 +195,8 @@ impl LinkPort {
             sonar: sonar.clone(),
             events: Vec::with_capacity(8),
             seq: 0,
+            sonar_seq: 0,
+            last_sonar: None,
             rvel_carry: 0.0,
             slew: SlewLimiter::new(&SafetyConfig {
                 trans_accel_mm_s2: 5000.0,
@@ -259,31 +263,38 @@ impl RobotPort for LinkPort {
                     }
                     P2osEvent::Robot(u) => {
                         let ring = &self.link.model().sonar;
-                        let posture = match sonar::estimate_robust_with_ring(
+                        let estimate = match sonar::estimate_robust_with_ring(
                             &u.sonar,
                             u.at,
                             &self.sonar,
                             ring,
                         ) {
-                            Ok((p, _)) => Some(PostureMeasurement {
-                                x: p.x_tilde_m,
-                                theta: p.theta_rad,
-                            }),
+                            Ok((p, _)) => Some(p),
                             Err(why) => {
                                 tracing::trace!(%why, "sonar estimate invalid");
                                 None
                             }
                         };
+                        // A SIP that brought no new lateral reading repeats the last estimate: it
+                        // keeps its sequence number, so that it is fused once.
+                        let key = estimate.map(|p| (p.x_tilde_m, p.theta_rad, p.at));
+                        if key != self.last_sonar || key.is_none() {
+                            self.sonar_seq += 1;
+                        }
+                        self.last_sonar = key;
                         let seq = self.seq;
                         self.seq += 1;
                         out.push(LinkEvent::Sample(RobotSample {
                             stamp: u.at,
                             seq,
                             sonar: PostureSample {
-                                stamp: u.at,
-                                seq,
-                                posture,
-                                quality: f64::from(u8::from(posture.is_some())),
+                                stamp: estimate.map_or(u.at, |p| p.at),
+                                seq: self.sonar_seq,
+                                posture: estimate.map(|p| PostureMeasurement {
+                                    x: p.x_tilde_m,
+                                    theta: p.theta_rad,
+                                }),
+                                quality: f64::from(u8::from(estimate.is_some())),
                             },
                             omega_rad_s: u.state.omega_paper_rad_s,
                             speed_m_s: u.state.v_mm_s / 1000.0,
@@ -517,7 +528,9 @@ impl SimRobot {
             }
             let n = match self.pipe.read(&mut input, Duration::ZERO) {
                 Ok(n) => n,
-                Err(_) => break, // the link hung up: the run is over
+                // The link hung up: the run is over once its last bytes have reached the robot.
+                Err(_) if emu.input_in_flight() => 0,
+                Err(_) => break,
             };
             output.clear();
             emu.handle(now, &input[..n], &mut output);
@@ -534,7 +547,8 @@ impl SimRobot {
                     _ => {}
                 }
             }
-            if !output.is_empty() && self.pipe.write_all(&output).is_err() {
+            if !output.is_empty() && self.pipe.write_all(&output).is_err() && !emu.input_in_flight()
+            {
                 break;
             }
             let truth: Truth = self.world.lock().unwrap_or_else(|e| e.into_inner()).truth();

@@ -19,6 +19,7 @@ use std::time::Duration;
 
 use crate::clock::{Clock, Time};
 use crate::config::Checker;
+use crate::runtime::delay::DelayLine;
 
 use super::command::{Command, num};
 use super::config_packet::{ConfigPacket, FIELD_COUNT};
@@ -174,6 +175,10 @@ pub struct EmulatorParams {
     pub trailing_fields: bool,
     /// Integration step of the world, ms (in [1, 50]). Default 10.
     pub physics_step_ms: u64,
+    /// Delay of the client's bytes before the robot sees them, ms (in [0, 1000]). Default 0.
+    pub command_latency_ms: u64,
+    /// Delay of the robot's bytes before the client gets them, ms (in [0, 1000]). Default 0.
+    pub sip_latency_ms: u64,
     /// The robot's conversion factors and velocity limits.
     pub robot: RobotParams,
 }
@@ -194,6 +199,8 @@ impl Default for EmulatorParams {
             battery_dv: 125,
             trailing_fields: false,
             physics_step_ms: 10,
+            command_latency_ms: 0,
+            sip_latency_ms: 0,
             robot: RobotParams::default(),
         }
     }
@@ -233,6 +240,8 @@ impl EmulatorParams {
         c.positive(&k("rot_accel_deg_s2"), self.rot_accel_deg_s2);
         c.positive(&k("rot_decel_deg_s2"), self.rot_decel_deg_s2);
         c.within_u64(&k("physics_step_ms"), self.physics_step_ms, 1, 50);
+        c.within_u64(&k("command_latency_ms"), self.command_latency_ms, 0, 1000);
+        c.within_u64(&k("sip_latency_ms"), self.sip_latency_ms, 0, 1000);
         self.robot.check(&k("robot"), c);
     }
 }
@@ -318,6 +327,11 @@ pub struct Emulator<W: World> {
     pending: [Option<u16>; SONAR_COUNT],
     stats: EmulatorStats,
     log: Option<Vec<(Time, Command)>>,
+    /// The link's latency each way, and the bytes it is holding.
+    to_robot: DelayLine,
+    to_client: DelayLine,
+    due_in: Vec<u8>,
+    due_out: Vec<u8>,
 }
 
 impl<W: World> std::fmt::Debug for Emulator<W> {
@@ -339,6 +353,8 @@ fn ramp(current: f64, target: f64, accel: f64, decel: f64, dt: f64) -> f64 {
 impl<W: World> Emulator<W> {
     /// A robot at rest, powered on at `now` and waiting for SYNC0.
     pub fn new(world: W, params: EmulatorParams, now: Time) -> Emulator<W> {
+        let (params_command_latency, params_sip_latency) =
+            (params.command_latency_ms, params.sip_latency_ms);
         let accel = (
             params.trans_accel_mm_s2,
             params.trans_decel_mm_s2,
@@ -371,6 +387,10 @@ impl<W: World> Emulator<W> {
             pending: [None; SONAR_COUNT],
             stats: EmulatorStats::default(),
             log: None,
+            to_robot: DelayLine::new(Duration::from_millis(params_command_latency)),
+            to_client: DelayLine::new(Duration::from_millis(params_sip_latency)),
+            due_in: Vec::with_capacity(1024),
+            due_out: Vec::with_capacity(1024),
         }
     }
 
@@ -428,6 +448,25 @@ impl<W: World> Emulator<W> {
 
     /// Advances to `now`, then takes the client's `input` bytes; the robot's bytes are appended to `out`.
     pub fn handle(&mut self, now: Time, input: &[u8], out: &mut Vec<u8>) {
+        if self.p.command_latency_ms == 0 && self.p.sip_latency_ms == 0 {
+            self.handle_now(now, input, out);
+            return;
+        }
+        // The link's latency: the client's bytes reach the robot, and the robot's the client, late.
+        let mut due_in = std::mem::take(&mut self.due_in);
+        let mut due_out = std::mem::take(&mut self.due_out);
+        due_in.clear();
+        due_out.clear();
+        self.to_robot.push(now, input);
+        self.to_robot.pop_due(now, &mut due_in);
+        self.handle_now(now, &due_in, &mut due_out);
+        self.to_client.push(now, &due_out);
+        self.to_client.pop_due(now, out);
+        self.due_in = due_in;
+        self.due_out = due_out;
+    }
+
+    fn handle_now(&mut self, now: Time, input: &[u8], out: &mut Vec<u8>) {
         self.advance(now, out);
         let mut decoder = std::mem::take(&mut self.decoder);
         for p in decoder.decode(now, input) {
@@ -447,10 +486,17 @@ impl<W: World> Emulator<W> {
         self.decoder = decoder;
     }
 
+    /// Whether client bytes are still on their way to the robot (the link's latency).
+    pub fn input_in_flight(&self) -> bool {
+        !self.to_robot.is_empty()
+    }
+
     /// The client went away (socket closed): the robot closes as on CLOSE and waits for SYNC0.
     pub fn disconnect(&mut self) {
         self.close();
         self.decoder.clear();
+        self.to_robot.clear();
+        self.to_client.clear();
     }
 
     fn close(&mut self) {

@@ -15,6 +15,7 @@
 //! straight corridor, for closed-loop tests of the flow controller.
 
 use nalgebra::SVector;
+use serde::{Deserialize, Serialize};
 
 use crate::control::{FlowMeasurement, RobotDynamics};
 
@@ -54,6 +55,135 @@ pub enum PlantError {
     /// A non-finite or out-of-range argument (named).
     #[error("bad plant argument: {0}")]
     BadArgument(&'static str),
+}
+
+/// The simulated robot's own drive: its rotational dynamics, translational response, wheel-speed
+/// quantisation, deadband, slip and link latencies (`[world.plant]`). Deliberately separate from
+/// `controllers.dynamics`, the controller's model of the robot.
+///
+/// The default is a P2DX-like firmware velocity loop: P2OS's wheel-velocity PID holds the commanded
+/// rate, so the static gain is 1 (AMRISim, which emulates it, answers RVEL 10 with 10.00 °/s); its
+/// response has the natural frequency and damping of the only rotational step response measured on
+/// this robot, the paper's (√104.6 = 10.23 rad/s, 9.21/(2·10.23) = 0.45); the same loop drives the
+/// translation (time constant 1/10.23 s ≈ 0.1 s after the firmware's acceleration ramp); the wheel
+/// speeds are whole mm/s (the protocol's unit); a command takes 20 ms to arrive (a VEL + RVEL pair is 18
+/// bytes, 18.75 ms at 9600 baud) and a SIP 40 ms (a SIP with four sonar readings is 42 bytes). No
+/// deadband and no slip: nothing measured says how much.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantConfig {
+    /// Steady-state turn rate per unit of commanded rate (the k of ω̈ + b ω̇ + a ω = k a ω_R); in
+    /// (0, 10]. Default 1.
+    pub static_gain: f64,
+    /// Natural frequency of the rotational response, rad/s (√a); in (0, 200]. Default 10.23.
+    pub natural_frequency_rad_s: f64,
+    /// Damping ratio of the rotational response (b / (2√a)); in (0, 5]. Default 0.45.
+    pub damping_ratio: f64,
+    /// Time constant of the forward speed's first-order response to the drive's (ramped) target, s; in
+    /// [0, 5]. Default 0.1.
+    pub speed_time_constant_s: f64,
+    /// Each wheel's speed is a whole multiple of this, mm/s (0: continuous); in [0, 50]. Default 1.
+    pub wheel_speed_step_mm_s: f64,
+    /// Commanded turn rates below this magnitude do not turn the robot, deg/s; in [0, 20]. Default 0.
+    pub deadband_deg_s: f64,
+    /// Fraction of the wheels' motion lost to slip: the robot moves (1 − slip) of what its encoders
+    /// report; in [0, 0.5). Default 0.
+    pub slip: f64,
+    /// Delay of the link's bytes to the robot, ms; in [0, 1000]. Default 20.
+    pub command_latency_ms: u64,
+    /// Delay of the robot's bytes (SIPs) to the link, ms; in [0, 1000]. Default 40.
+    pub sip_latency_ms: u64,
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        PlantConfig {
+            static_gain: 1.0,
+            natural_frequency_rad_s: 104.6f64.sqrt(),
+            damping_ratio: 9.21 / (2.0 * 104.6f64.sqrt()),
+            speed_time_constant_s: 1.0 / 104.6f64.sqrt(),
+            wheel_speed_step_mm_s: 1.0,
+            deadband_deg_s: 0.0,
+            slip: 0.0,
+            command_latency_ms: 20,
+            sip_latency_ms: 40,
+        }
+    }
+}
+
+impl PlantConfig {
+    /// The plant whose rotation follows `dynamics` (k, a, b) exactly, with no translational lag,
+    /// quantisation, deadband, slip or latency: the controller's own model.
+    pub fn ideal(dynamics: &RobotDynamics) -> PlantConfig {
+        let wn = dynamics.a.sqrt();
+        PlantConfig {
+            static_gain: dynamics.k,
+            natural_frequency_rad_s: wn,
+            damping_ratio: dynamics.b / (2.0 * wn),
+            speed_time_constant_s: 0.0,
+            wheel_speed_step_mm_s: 0.0,
+            deadband_deg_s: 0.0,
+            slip: 0.0,
+            command_latency_ms: 0,
+            sip_latency_ms: 0,
+        }
+    }
+
+    /// The rotational dynamics in the form of eq. (2): k, a = ω_n², b = 2 ζ ω_n.
+    pub fn dynamics(&self) -> RobotDynamics {
+        let wn = self.natural_frequency_rad_s;
+        RobotDynamics {
+            k: self.static_gain,
+            a: wn * wn,
+            b: 2.0 * self.damping_ratio * wn,
+        }
+    }
+
+    /// Pushes a violation for every bad field, keys under `prefix`.
+    pub fn check(&self, prefix: &str, c: &mut crate::config::Checker) {
+        let k = |f: &str| format!("{prefix}.{f}");
+        c.check(
+            self.static_gain.is_finite() && self.static_gain > 0.0 && self.static_gain <= 10.0,
+            &k("static_gain"),
+            self.static_gain,
+            "must be within (0, 10]",
+        );
+        c.check(
+            self.natural_frequency_rad_s.is_finite()
+                && self.natural_frequency_rad_s > 0.0
+                && self.natural_frequency_rad_s <= 200.0,
+            &k("natural_frequency_rad_s"),
+            self.natural_frequency_rad_s,
+            "must be within (0, 200]",
+        );
+        c.check(
+            self.damping_ratio.is_finite() && self.damping_ratio > 0.0 && self.damping_ratio <= 5.0,
+            &k("damping_ratio"),
+            self.damping_ratio,
+            "must be within (0, 5]",
+        );
+        c.within(
+            &k("speed_time_constant_s"),
+            self.speed_time_constant_s,
+            0.0,
+            5.0,
+        );
+        c.within(
+            &k("wheel_speed_step_mm_s"),
+            self.wheel_speed_step_mm_s,
+            0.0,
+            50.0,
+        );
+        c.within(&k("deadband_deg_s"), self.deadband_deg_s, 0.0, 20.0);
+        c.check(
+            self.slip.is_finite() && self.slip >= 0.0 && self.slip < 0.5,
+            &k("slip"),
+            self.slip,
+            "must be within [0, 0.5)",
+        );
+        c.within_u64(&k("command_latency_ms"), self.command_latency_ms, 0, 1000);
+        c.within_u64(&k("sip_latency_ms"), self.sip_latency_ms, 0, 1000);
+    }
 }
 
 /// The robot plant.
@@ -262,7 +392,7 @@ mod tests {
         // ω̈ + b ω̇ + a ω = k a ω_R from rest, ω_R = 1: ω(t) = k (1 − e^{−ζω_n t}(cos ω_d t +
         // ζ/√(1−ζ²) sin ω_d t)), ω_n = √a, ζ = b/(2√a), ω_d = ω_n √(1−ζ²).
         let m = RobotDynamics::default();
-        let mut p = Plant::new(m.clone(), 1e-3, PlantState::default()).unwrap();
+        let mut p = Plant::new(m, 1e-3, PlantState::default()).unwrap();
         p.step(0.0, 1.0, 0.5).unwrap();
         let wn = m.a.sqrt();
         let z = m.b / (2.0 * wn);

@@ -5,10 +5,10 @@
 use serde::{Deserialize, Serialize};
 
 use crate::config::Checker;
-use crate::control::RobotDynamics;
+use crate::p2os::emulator::EmulatorParams;
 use crate::p2os::model::{self, RobotModel};
 use crate::p2os::robot::SONAR_COUNT;
-use crate::sim::plant::{Plant, PlantState};
+use crate::sim::plant::{Plant, PlantConfig, PlantState};
 use crate::sim::sonar::SonarModel;
 use crate::vision::RobotPose;
 use crate::vision::render::SplitMix64;
@@ -39,12 +39,12 @@ pub struct WorldConfig {
     /// The sub-model the simulated robot is (a name from `p2os::model`: p2dx, p2de, p3dx, ...): its
     /// SYNC2 subclass, its conversion factors in the SIPs and its sonar ring. Default `p2dx`.
     pub robot_model: String,
-    /// The simulated robot's own rotational dynamics, ω̈ + b ω̇ + a ω = k a ω_R from the RVEL it is
-    /// given to the rate it turns at (the form of paper eq. 2). Separate from `controllers.dynamics`,
-    /// which is the controller's model of the robot: set them apart to run a plant that is not the
-    /// model. Default: the paper's identified k = 0.45, a = 104.6, b = 9.21. `agvd robot-sim` serves
-    /// the same plant.
-    pub plant: RobotDynamics,
+    /// The simulated robot's own drive: rotational dynamics (static gain, natural frequency,
+    /// damping), translational response, wheel-speed quantisation, deadband, slip and link latencies.
+    /// Separate from `controllers.dynamics`, the controller's model of the robot; the default, a P2DX-like
+    /// firmware velocity loop, is not that model (see [`PlantConfig`]). `agvd robot-sim` serves the
+    /// same plant.
+    pub plant: PlantConfig,
 }
 
 impl Default for WorldConfig {
@@ -60,7 +60,7 @@ impl Default for WorldConfig {
             corridor: CorridorScene::paper_experiment(40.0),
             sonar: SonarModel::default(),
             robot_model: "p2dx".to_string(),
-            plant: RobotDynamics::default(),
+            plant: PlantConfig::default(),
         }
     }
 }
@@ -115,6 +115,16 @@ impl WorldConfig {
         );
     }
 
+    /// The simulated robot's P2OS side: sub-model `robot_model`, with the link latencies of
+    /// `[world.plant]`.
+    pub fn emulator_params(&self) -> EmulatorParams {
+        EmulatorParams {
+            command_latency_ms: self.plant.command_latency_ms,
+            sip_latency_ms: self.plant.sip_latency_ms,
+            ..EmulatorParams::for_model(self.model())
+        }
+    }
+
     /// The sub-model the simulated robot is (the P2DX when the name is unknown, which the config check
     /// rejects).
     pub fn model(&self) -> &'static RobotModel {
@@ -159,7 +169,7 @@ impl World {
             omega: 0.0,
             omega_dot: 0.0,
         };
-        let plant = Plant::new(config.plant.clone(), config.fine_step_ms / 1000.0, start)
+        let plant = Plant::new(config.plant.dynamics(), config.fine_step_ms / 1000.0, start)
             .map_err(|e| format!("the robot plant: {e:?}"))?;
         Ok(World {
             config: config.clone(),
@@ -168,6 +178,27 @@ impl World {
             rng: SplitMix64::new(seed ^ 0x574F_524C_4400),
             collided: false,
         })
+    }
+
+    /// What the drives make of a command: the deadband, then each wheel's speed set point rounded to
+    /// the wheel-speed step (ω = (v_R − v_L)/2 × DiffConvFactor, the model's).
+    fn drive_setpoint(&self, v: f64, omega_ref: f64) -> (f64, f64) {
+        let p = &self.config.plant;
+        let omega = if omega_ref.abs().to_degrees() < p.deadband_deg_s {
+            0.0
+        } else {
+            omega_ref
+        };
+        let q = p.wheel_speed_step_mm_s;
+        if q <= 0.0 {
+            return (v, omega);
+        }
+        let diff = self.config.model().params.diff_conv_factor;
+        // Wheel speeds in mm/s; the paper's ω is clockwise, so the left wheel runs faster for ω > 0.
+        let half = omega / diff;
+        let round = |mm_s: f64| (mm_s / q).round() * q;
+        let (left, right) = (round(v * 1000.0 + half), round(v * 1000.0 - half));
+        ((left + right) / 2000.0, (left - right) / 2.0 * diff)
     }
 
     /// The corridor.
@@ -181,10 +212,26 @@ impl World {
         if self.collided || dt <= 0.0 {
             return Ok(());
         }
+        let (v, omega_ref) = self.drive_setpoint(v, omega_ref);
+        // The forward speed follows its target with a first-order lag (exact over the step), and the
+        // robot moves (1 − slip) of what the wheels turn.
+        let tau = self.config.plant.speed_time_constant_s;
+        let v0 = self.speed;
+        // The exponential's mean over the step drives the plant: the distance is exact.
+        let (speed, mean) = if tau > 0.0 {
+            let decay = (-dt / tau).exp();
+            (
+                v + (v0 - v) * decay,
+                v + (v0 - v) * tau / dt * (1.0 - decay),
+            )
+        } else {
+            (v, v)
+        };
+        self.speed = speed;
+        let keep = 1.0 - self.config.plant.slip;
         self.plant
-            .step(v, omega_ref, dt)
+            .step(mean * keep, omega_ref * keep, dt)
             .map_err(|e| format!("the robot plant: {e:?}"))?;
-        self.speed = v;
         if self.touches_wall() {
             self.collided = true;
             tracing::error!(
@@ -225,16 +272,18 @@ impl World {
             },
             lateral_m: s.x,
             omega_rad_s: s.omega,
-            speed_m_s: self.speed,
+            speed_m_s: self.speed * (1.0 - self.config.plant.slip),
         }
     }
 
-    /// Odometry as the robot's encoders would report it: speed and angular velocity with relative noise.
+    /// Odometry as the robot's encoders would report it: the wheels' speed and angular velocity (slip
+    /// included: the encoders count what the wheels turn), with relative noise.
     pub fn odometry(&mut self) -> (f64, f64) {
         let t = self.truth();
         let n = self.config.odometry_noise;
-        let v = t.speed_m_s * (1.0 + n * self.rng.next_gaussian());
-        let w = t.omega_rad_s * (1.0 + n * self.rng.next_gaussian());
+        let keep = 1.0 - self.config.plant.slip;
+        let v = t.speed_m_s / keep * (1.0 + n * self.rng.next_gaussian());
+        let w = t.omega_rad_s / keep * (1.0 + n * self.rng.next_gaussian());
         (v, w)
     }
 
@@ -269,7 +318,15 @@ mod tests {
         }
         let t = w.truth();
         assert!((t.lateral_m - 0.2).abs() < 1e-12);
-        assert!((t.pose.y - 3.0).abs() < 1e-9, "{}", t.pose.y);
+        // 10 s at 0.2 m/s from rest through the first-order lag τ: 0.2 (10 − τ (1 − e^{−10/τ})) m
+        // further than the 1 m start.
+        let tau = cfg.plant.speed_time_constant_s;
+        let expected = 1.0 + 0.2 * (10.0 - tau * (1.0 - (-10.0 / tau).exp()));
+        assert!(
+            (t.pose.y - expected).abs() < 1e-9,
+            "{} vs {expected}",
+            t.pose.y
+        );
         assert!((t.pose.x - 1.2).abs() < 1e-12);
         assert!(!w.collided());
     }

@@ -143,6 +143,18 @@ telemetry_row! {
     vision_fresh: bool => "vision_fresh",
     /// The flow estimate was fresh this tick.
     flow_fresh: bool => "flow_fresh",
+    /// Age of the newest sonar estimate at the tick (tick time − the readings' mean time), ms.
+    sonar_age_ms: Option<f64> => "sonar_age_ms",
+    /// Age of the newest vision estimate at the tick (tick time − the frame's capture), ms.
+    vision_age_ms: Option<f64> => "vision_age_ms",
+    /// Age of the newest flow estimate at the tick (tick time − the frame's capture), ms.
+    flow_age_ms: Option<f64> => "flow_age_ms",
+    /// A sonar estimate not fused before was fused this tick.
+    sonar_new: bool => "sonar_new",
+    /// A vision estimate not fused before was fused this tick.
+    vision_new: bool => "vision_new",
+    /// A flow estimate not used before was used this tick.
+    flow_new: bool => "flow_new",
 }
 
 impl TelemetryRow {
