@@ -75,6 +75,9 @@ pub struct SafetyConfig {
     /// With every sensing source the mode uses absent (sonar, vision, flow), the robot is stopped
     /// at once (instead of coasting on the fused state's prediction) and drives on when one returns.
     pub blind_stop: bool,
+    /// What a blind robot does after the stop: turn back toward the corridor by odometry, sweep, and
+    /// give up (exit 1) after a while.
+    pub recovery: crate::control::RecoveryParams,
 }
 
 impl Default for SafetyConfig {
@@ -86,6 +89,7 @@ impl Default for SafetyConfig {
             rot_decel_deg_s2: 100.0,
             max_step_ms: 200,
             blind_stop: true,
+            recovery: crate::control::RecoveryParams::default(),
         }
     }
 }
@@ -109,6 +113,7 @@ impl SafetyConfig {
         c.within(&k("rot_accel_deg_s2"), self.rot_accel_deg_s2, 1e-3, 2000.0);
         c.within(&k("rot_decel_deg_s2"), self.rot_decel_deg_s2, 1e-3, 2000.0);
         c.within_u64(&k("max_step_ms"), self.max_step_ms, 10, 2000);
+        self.recovery.check(&k("recovery"), c);
     }
 }
 

@@ -9,6 +9,7 @@ mod flow;
 mod params;
 mod posture;
 mod rate;
+mod recovery;
 mod tick;
 mod trace;
 
@@ -24,6 +25,7 @@ pub use flow::{FlowCommand, FlowGains, FlowLaw, FlowMeasurement};
 pub use params::{ControllerParams, SpeedParams};
 pub use posture::{PostureGains, sinc, sinc_derivative};
 pub use rate::{RateError, RateEstimator, RateParams};
+pub use recovery::{Recovery, RecoveryParams, RecoveryPhase, RecoveryStep};
 pub use tick::{
     ControlCounters, ControlError, ControlLoop, ControlMode, Stamped, StopReason, TickInputs,
     TickOutput,

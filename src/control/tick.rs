@@ -456,6 +456,21 @@ impl ControlLoop {
         }
     }
 
+    /// The command for a rotation in place at `omega_d` (rad/s, paper convention) through the inner
+    /// loop (the recovery's turns), with the odometric `rates`.
+    pub fn rotation_command(&self, omega_d: f64, rates: &AngularRates) -> f64 {
+        let d = super::dynamics::DesiredRotation {
+            omega: omega_d,
+            omega_dot: 0.0,
+            omega_ddot: 0.0,
+        };
+        let c = self
+            .params
+            .inner_loop()
+            .command(self.params.posture.loop_gains(), &d, rates);
+        c.clamp(-self.params.max_omega, self.params.max_omega)
+    }
+
     /// The fused state (x̂, θ̂) and its covariance as of the last tick.
     pub fn state_estimate(&self) -> Option<(Vector2<f64>, Matrix2<f64>)> {
         self.state.estimate().ok().map(|e| (e.state, e.covariance))

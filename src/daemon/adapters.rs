@@ -3,7 +3,8 @@
 
 use crate::clock::Time;
 use crate::control::{
-    ControlLoop, ControlMode, FlowMeasurement, Stamped, TickInputs as ControlInputs,
+    ControlLoop, ControlMode, FlowMeasurement, Recovery, RecoveryParams, RecoveryPhase, Stamped,
+    TickInputs as ControlInputs,
 };
 use crate::fusion::PostureMeasurement;
 use crate::pipeline::{
@@ -25,6 +26,12 @@ pub struct ControlStage {
     blind_ticks: u64,
     /// The sequence numbers last handed to the loop: sonar, vision, flow.
     last_seq: [Option<u64>; 3],
+    recovery: Recovery,
+    recovery_logged: Option<RecoveryPhase>,
+    /// The heading estimate (rad): fused while seen, odometric while blind.
+    heading: Option<f64>,
+    last_tick: Option<Time>,
+    was_blind: bool,
 }
 
 impl ControlStage {
@@ -38,7 +45,18 @@ impl ControlStage {
             blind_stop: false,
             blind_ticks: 0,
             last_seq: [None; 3],
+            recovery: Recovery::new(&RecoveryParams::default()),
+            recovery_logged: None,
+            heading: None,
+            last_tick: None,
+            was_blind: false,
         }
+    }
+
+    /// What a blind robot does (only with the blind stop on): see [`Recovery`].
+    pub fn with_recovery(mut self, params: &RecoveryParams) -> ControlStage {
+        self.recovery = Recovery::new(params);
+        self
     }
 
     /// With `on`, a tick at which every sensing source the mode uses is absent (sonar and vision
@@ -157,16 +175,39 @@ impl Controller for ControlStage {
         row.omega_posture_var = Some(out.posture.variance);
         row.weight_flow = out.flow.valid.then_some(out.flow.weight);
         row.weight_posture = out.posture.valid.then_some(out.posture.weight);
+        // The heading relative to the corridor, for a recovery: the fused θ̂ while a source is seen,
+        // carried forward by the odometric ω while blind.
+        let dt = self
+            .last_tick
+            .map_or(0.0, |t| now.saturating_since(t).as_secs_f64());
+        self.last_tick = Some(now);
+        let omega_meas = out.rates.map(|r| r.omega);
+        if !blind && !out.state.stale {
+            self.heading = Some(out.state.state[1]);
+        } else if let (Some(h), Some(w)) = (self.heading, omega_meas) {
+            self.heading = Some(h + w * dt);
+        }
+        // Blindness counts once the robot talks (odometry): before that it is merely not connected.
+        let recovery =
+            self.recovery
+                .step(now, blind && omega_meas.is_some(), omega_meas, self.heading);
         let (speed, omega) = if blind {
             self.blind_ticks += 1;
-            tracing::debug!(
-                total = self.blind_ticks,
-                "no sensing source: stopping the robot"
-            );
-            (0.0, 0.0)
+            match (recovery.omega_d, out.rates) {
+                (Some(wd), Some(r)) => (0.0, self.ctl.rotation_command(wd, &r)),
+                _ => (0.0, 0.0),
+            }
         } else {
             (out.forward_speed, out.omega_command)
         };
+        if blind && self.recovery_logged != Some(recovery.phase) {
+            tracing::info!(phase = ?recovery.phase, blind_for_s = recovery.blind_for_s, "no sensing source: recovery");
+            self.recovery_logged = Some(recovery.phase);
+        } else if !blind {
+            self.recovery_logged = None;
+        }
+        row.blind = blind;
+        row.recovering = blind && omega != 0.0;
         row.omega_cmd_rad_s = Some(omega);
         row.speed_cmd_m_s = Some(speed);
         row.saturated = out.saturated && !blind;
@@ -174,11 +215,20 @@ impl Controller for ControlStage {
         if let Some(why) = out.stop {
             tracing::debug!(reason = why.as_str(), "control requests a stop");
         }
+        self.was_blind = blind;
         Command {
             stamp: inputs.now,
             speed_m_s: speed,
             omega_rad_s: omega,
         }
+    }
+
+    fn gave_up(&self) -> Option<String> {
+        self.recovery.gave_up()
+    }
+
+    fn blind(&self) -> bool {
+        self.was_blind
     }
 }
 

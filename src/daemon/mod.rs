@@ -328,7 +328,8 @@ pub fn assemble(
         robot: Box::new(robot),
         controller: Box::new(
             ControlStage::new(ctl, cfg.control.mode, cfg.control.forward_speed_m_s)
-                .with_blind_stop(cfg.safety.blind_stop),
+                .with_blind_stop(cfg.safety.blind_stop)
+                .with_recovery(&cfg.safety.recovery),
         ),
         telemetry,
         truth,

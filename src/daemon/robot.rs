@@ -204,7 +204,7 @@ impl LinkPort {
                 rot_accel_deg_s2: 2000.0,
                 rot_decel_deg_s2: 2000.0,
                 max_step_ms: 2000,
-                blind_stop: false,
+                ..SafetyConfig::default()
             }),
             max_age: None,
             stale_refused: 0,

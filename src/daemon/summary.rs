@@ -37,6 +37,10 @@ pub struct Totals {
     pub stop_rows: u64,
     /// Rows where the command was saturated.
     pub saturated_rows: u64,
+    /// Rows with no sensing source (the robot stopped or recovering).
+    pub blind_rows: u64,
+    /// Rows where the blind recovery was turning the robot.
+    pub recovering_rows: u64,
 }
 
 impl Totals {
@@ -61,6 +65,8 @@ impl Totals {
         self.flow_rows += u64::from(r.omega_flow_rad_s.is_some());
         self.stop_rows += u64::from(r.stop);
         self.saturated_rows += u64::from(r.saturated);
+        self.blind_rows += u64::from(r.blind);
+        self.recovering_rows += u64::from(r.recovering);
     }
 
     /// RMS of the lateral offset, m.
@@ -128,8 +134,9 @@ pub enum Outcome {
     Completed,
     /// Completed, but the robot link was lost (and restored) during the run: exit 3.
     Degraded,
-    /// A stage failed (a connection never made included), the robot collided, or the run ended with
-    /// the link down (the final stop never reached the robot): exit 1.
+    /// A stage failed (a connection never made included), the robot collided, control gave up (blind
+    /// too long), the run ended with the robot blind, or with the link down (the final stop never
+    /// reached the robot): exit 1.
     Failed,
 }
 
@@ -145,17 +152,21 @@ impl Outcome {
 }
 
 impl Summary {
-    /// True when the run ended by a failure (a stage error, a collision, a robot never connected or
-    /// unreachable at the end), not by its duration, a signal or the end of its input.
+    /// True when the run ended by a failure (a stage error, a collision, a give-up, a robot never
+    /// connected, blind or unreachable at the end), not by its duration, a signal or the end of its
+    /// input.
     pub fn failed(&self) -> bool {
         let link = &self.report.link;
         !self.report.errors.is_empty()
             || matches!(
                 self.report.reason,
-                Some(StopReason::StageFailed { .. } | StopReason::Collision)
+                Some(
+                    StopReason::StageFailed { .. } | StopReason::Collision | StopReason::GaveUp(_)
+                )
             )
             || link.connected_at.is_none()
             || link.down_at_end
+            || self.report.ended_blind
     }
 
     /// How the run ended, for the exit status.
@@ -232,6 +243,17 @@ impl fmt::Display for Summary {
             "  stop requested:    {:.1} s; saturated: {:.1} s",
             secs(t.stop_rows),
             secs(t.saturated_rows)
+        )?;
+        writeln!(
+            f,
+            "  blind:             {:.1} s, recovering {:.1} s{}",
+            secs(t.blind_rows),
+            secs(t.recovering_rows),
+            if self.report.ended_blind {
+                "; ENDED BLIND"
+            } else {
+                ""
+            }
         )?;
         let link = &self.report.link;
         match link.connected_at {

@@ -147,6 +147,8 @@ pub struct RunReport {
     pub last_command: Option<Command>,
     /// The robot link's health over the run.
     pub link: LinkHealth,
+    /// The last control tick had no sensing source: the run ended with the robot blind.
+    pub ended_blind: bool,
     /// Stages that failed, with their errors.
     pub errors: Vec<(String, String)>,
     /// The virtual or real time at which the run ended.
@@ -172,6 +174,13 @@ impl LinkHealth {
     pub fn degraded(&self) -> bool {
         self.losses > 0
     }
+}
+
+/// What the control stage hands back: ticks run, and whether the last one was blind.
+#[derive(Debug, Default)]
+struct ControlReport {
+    ticks: std::sync::atomic::AtomicU64,
+    ended_blind: std::sync::atomic::AtomicBool,
 }
 
 /// What the link stage hands back: commands sent, the last one, and the link's health.
@@ -275,12 +284,12 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Str
         }
     }
 
-    let ticks = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let control_report = std::sync::Arc::new(ControlReport::default());
     {
         let s = settings.clone();
         let mut controller = parts.controller;
         let truth = parts.truth;
-        let ticks = ticks.clone();
+        let report = control_report.clone();
         sup.spawn("control", priority::CONTROL, move |ctx| {
             let inputs = ControlInputs {
                 flow: flow_rx,
@@ -295,7 +304,7 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Str
                 inputs,
                 cmd_tx,
                 tele_tx,
-                &ticks,
+                &report,
             )
         })
         .map_err(spawn_err)?;
@@ -315,11 +324,12 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Str
     let link = *link_report.lock().unwrap_or_else(|e| e.into_inner());
     Ok(RunReport {
         reason: ctx.stop.reason(),
-        ticks: ticks.load(Ordering::Relaxed),
+        ticks: control_report.ticks.load(Ordering::Relaxed),
         telemetry_rows: rows.load(Ordering::Relaxed),
         commands_sent: link.sent,
         last_command: link.last,
         link: link.health,
+        ended_blind: control_report.ended_blind.load(Ordering::Relaxed),
         errors,
         ended_at: clock.now(),
     })
@@ -552,7 +562,7 @@ fn control_stage(
     inputs: ControlInputs,
     commands: Sender<Command>,
     telemetry: Sender<TelemetryRow>,
-    ticks: &std::sync::atomic::AtomicU64,
+    report: &ControlReport,
 ) -> StageResult {
     let clock = &ctx.clock;
     let start = clock.now();
@@ -608,14 +618,22 @@ fn control_stage(
             row.true_along_m = Some(t.along_m);
         }
         let cmd = controller.tick(&ins, &mut row);
-        ticks.fetch_add(1, Ordering::Relaxed);
+        report.ticks.fetch_add(1, Ordering::Relaxed);
         if commands.send(cmd).is_err() {
             return Err("the robot link stage is gone".to_string());
         }
         if telemetry.send(row).is_err() {
             return Err("the telemetry stage is gone".to_string());
         }
+        if let Some(why) = controller.gave_up() {
+            tracing::error!("control gave up: {why}");
+            ctx.stop.request(StopReason::GaveUp(why));
+            break;
+        }
     }
+    report
+        .ended_blind
+        .store(controller.blind(), Ordering::Relaxed);
     // The last word to the robot is always a stop.
     let _ = commands.send(Command::stop(last_tick.max(clock.now())));
     Ok(())

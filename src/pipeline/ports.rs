@@ -82,6 +82,14 @@ pub trait Controller: Send {
     fn on_robot(&mut self, sample: &RobotSample);
     /// One control tick: fills the controller's columns of `row` and returns the command.
     fn tick(&mut self, inputs: &TickInputs, row: &mut TelemetryRow) -> Command;
+    /// `Some(reason)` once the controller has given up: the run ends with it.
+    fn gave_up(&self) -> Option<String> {
+        None
+    }
+    /// Whether the last tick had no sensing source.
+    fn blind(&self) -> bool {
+        false
+    }
 }
 
 /// Where telemetry rows go.

@@ -31,6 +31,8 @@ pub enum StopReason {
     EndOfInput,
     /// The simulated robot hit a wall.
     Collision,
+    /// Control gave up (blind for too long); the reason.
+    GaveUp(String),
 }
 
 impl std::fmt::Display for StopReason {
@@ -43,6 +45,7 @@ impl std::fmt::Display for StopReason {
             }
             StopReason::EndOfInput => write!(f, "end of input"),
             StopReason::Collision => write!(f, "collision with a wall"),
+            StopReason::GaveUp(why) => write!(f, "control gave up: {why}"),
         }
     }
 }

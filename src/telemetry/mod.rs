@@ -155,6 +155,10 @@ telemetry_row! {
     vision_new: bool => "vision_new",
     /// A flow estimate not used before was used this tick.
     flow_new: bool => "flow_new",
+    /// No sensing source the mode uses was valid: the robot stopped or recovering.
+    blind: bool => "blind",
+    /// The blind recovery was turning the robot.
+    recovering: bool => "recovering",
 }
 
 impl TelemetryRow {
