@@ -115,6 +115,35 @@ enum Cmd {
         #[command(flatten)]
         log: LogArgs,
     },
+    /// Identify the robot's rotational dynamics (k, a, b of eq. 2) by rate steps in place, as the paper
+    /// did: prints them with 95 % confidence intervals and writes a [controllers.dynamics] fragment. It
+    /// turns the robot: on a real robot or a TCP simulator it needs --yes.
+    Identify {
+        /// The config whose [link] and [robot] sections apply (default: the embedded config/sim.toml).
+        #[arg(long, short = 'c', value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Override one config value (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// Write the [controllers.dynamics] fragment here (default: only print it).
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+        /// Confirm that the robot may turn in place (up to --step-deg-s, for about 30 s).
+        #[arg(long)]
+        yes: bool,
+        /// Step size, deg/s, in [2, 45].
+        #[arg(long, value_name = "DEG_S", default_value_t = 20.0)]
+        step_deg_s: f64,
+        /// Up-and-down step cycles, in [1, 10] (10 s each).
+        #[arg(long, value_name = "N", default_value_t = 3)]
+        cycles: u32,
+        /// The robot's rotational acceleration (its firmware's RotAccel; the CONFIG packet logged at
+        /// connect gives it), deg/s².
+        #[arg(long, value_name = "DEG_S2", default_value_t = 100.0)]
+        rot_accel: f64,
+        #[command(flatten)]
+        log: LogArgs,
+    },
     /// Run the perspective-line stage on one image (and the flow stage between two): print one JSON
     /// object and write an annotated PNG. How to check a camera on the robot.
     Inspect {
@@ -361,6 +390,30 @@ fn main() -> ExitCode {
             log,
         }) => robot_sim(listen, pty, config.as_deref(), &sets, &log),
         Some(Cmd::Decode { file, hex, config }) => decode(&file, hex, config.as_deref()),
+        Some(Cmd::Identify {
+            config,
+            sets,
+            out,
+            yes,
+            step_deg_s,
+            cycles,
+            rot_accel,
+            log,
+        }) => {
+            init_logging(&log);
+            let cfg = match load(config.as_deref(), &sets) {
+                Ok(c) => c,
+                Err(code) => return code,
+            };
+            let params = agvd::daemon::identify::IdentifyParams {
+                step_deg_s,
+                cycles,
+                rot_accel_deg_s2: rot_accel,
+                slew_deg_s2: cfg.safety.rot_accel_deg_s2.min(cfg.safety.rot_decel_deg_s2),
+                ..Default::default()
+            };
+            identify(&cfg, &params, out.as_deref(), yes)
+        }
         Some(Cmd::Inspect {
             image,
             image2,
@@ -574,6 +627,46 @@ fn robot_sim(
         }
         Err(e) => {
             eprintln!("agvd: robot-sim: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn identify(
+    cfg: &Config,
+    params: &agvd::daemon::identify::IdentifyParams,
+    out: Option<&std::path::Path>,
+    yes: bool,
+) -> ExitCode {
+    if cfg.link.kind != config::LinkKind::Sim && !yes {
+        eprintln!(
+            "agvd identify: this turns the robot in place, at up to {} deg/s for {:.0} s, forward speed 0; \
+             make room around it and run again with --yes",
+            params.step_deg_s,
+            params.duration_s()
+        );
+        return ExitCode::from(EXIT_CONFIG);
+    }
+    if let Some((name, rule)) = params.problems().first() {
+        eprintln!("agvd identify: {name} {rule}");
+        return ExitCode::from(EXIT_CONFIG);
+    }
+    match agvd::daemon::identify::identify(cfg, params) {
+        Ok(id) => {
+            print!("{id}");
+            let fragment = id.fragment();
+            println!();
+            print!("{fragment}");
+            if let Some(path) = out
+                && let Err(e) = std::fs::write(path, &fragment)
+            {
+                eprintln!("agvd identify: cannot write {}: {e}", path.display());
+                return ExitCode::FAILURE;
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("agvd identify: {e}");
             ExitCode::FAILURE
         }
     }

@@ -275,3 +275,41 @@ fn a_link_still_down_at_the_end_fails_the_run_exit_1() {
         "{stdout}"
     );
 }
+
+#[test]
+fn identify_reports_the_amrisim_like_robots_unity_gain() {
+    // AMRISim tracks RVEL with a static gain of about 1 (its Stage model ramps at 1.74 rad/s² and
+    // reports whole deg/s); the peer here does the same. `agvd identify` over TCP must find k ≈ 1.
+    let peer = PeerServer::start(Peer::amrisim());
+    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
+        .args([
+            "identify",
+            "--yes",
+            "--cycles",
+            "1",
+            "--rot-accel",
+            "99.7",
+            "--set",
+            "link.kind=\"tcp\"",
+            "--set",
+            &format!("link.tcp_address=\"{}\"", peer.address()),
+            "--set",
+            "camera.source=\"none\"",
+            "--set",
+            "control.mode=\"sonar-posture\"",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stdout}\n{stderr}");
+    let k: f64 = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("k = "))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no k in {stdout}"));
+    // Whole-degree rotVel in the SIPs: the settled rate reads 20 or 19 °/s of 20 (5 %).
+    assert!((k - 1.0).abs() <= 0.05, "k = {k}\n{stdout}");
+    // It turned the robot in place only: the peer's robot covered no distance.
+    assert!(peer.log().distance_mm < 1.0, "{:?}", peer.log().distance_mm);
+}

@@ -4,6 +4,7 @@
 
 pub mod adapters;
 pub mod experiment;
+pub mod identify;
 pub mod robot;
 pub mod signals;
 pub mod soak;
@@ -76,6 +77,24 @@ pub fn run(cfg: &Config, inputs: Inputs) -> Result<Summary, String> {
 
 /// [`run`], also returning the run's counters (every channel and named counter) for inspection.
 pub fn run_with_stats(cfg: &Config, inputs: Inputs) -> Result<(Summary, Stats), String> {
+    run_parts(cfg, inputs, |_| {})
+}
+
+/// [`run`] with the graph's parts changed by `adapt` before it starts (another controller: `agvd
+/// identify`).
+pub fn run_with(
+    cfg: &Config,
+    inputs: Inputs,
+    adapt: impl FnOnce(&mut Parts),
+) -> Result<Summary, String> {
+    run_parts(cfg, inputs, adapt).map(|(s, _)| s)
+}
+
+fn run_parts(
+    cfg: &Config,
+    inputs: Inputs,
+    adapt: impl FnOnce(&mut Parts),
+) -> Result<(Summary, Stats), String> {
     let virtual_clock = cfg.uses_virtual_clock() || matches!(inputs, Inputs::Replay(_));
     let clock = if virtual_clock {
         Clock::virtual_clock()
@@ -94,7 +113,8 @@ pub fn run_with_stats(cfg: &Config, inputs: Inputs) -> Result<(Summary, Stats), 
     let tick_s = cfg.run.tick_ms as f64 / 1000.0;
     let csv = CsvWriter::create(&cfg.telemetry.csv)?;
     let (sink, totals) = SummarySink::new(Box::new(csv), tick_s);
-    let parts = assemble(cfg, &ctx, Box::new(sink), inputs)?;
+    let mut parts = assemble(cfg, &ctx, Box::new(sink), inputs)?;
+    adapt(&mut parts);
     tracing::info!(
         link = ?cfg.link.kind,
         camera = ?cfg.camera.source,

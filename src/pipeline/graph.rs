@@ -630,6 +630,10 @@ fn control_stage(
             ctx.stop.request(StopReason::GaveUp(why));
             break;
         }
+        if controller.finished() {
+            ctx.stop.request(StopReason::Finished);
+            break;
+        }
     }
     report
         .ended_blind

@@ -90,6 +90,10 @@ pub trait Controller: Send {
     fn blind(&self) -> bool {
         false
     }
+    /// Whether the controller has done its task (`agvd identify`'s sequence): the run ends.
+    fn finished(&self) -> bool {
+        false
+    }
 }
 
 /// Where telemetry rows go.

@@ -33,6 +33,8 @@ pub enum StopReason {
     Collision,
     /// Control gave up (blind for too long); the reason.
     GaveUp(String),
+    /// The controller finished its task (`agvd identify`).
+    Finished,
 }
 
 impl std::fmt::Display for StopReason {
@@ -46,6 +48,7 @@ impl std::fmt::Display for StopReason {
             StopReason::EndOfInput => write!(f, "end of input"),
             StopReason::Collision => write!(f, "collision with a wall"),
             StopReason::GaveUp(why) => write!(f, "control gave up: {why}"),
+            StopReason::Finished => write!(f, "the controller finished"),
         }
     }
 }
