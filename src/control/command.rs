@@ -32,6 +32,10 @@
 //! blend is 1.28× worse at 3 mrad/s), the weights here give flow 0.5 % to 0.1 %, and the fused error
 //! stays within 0.1 % of the posture controller's.
 //!
+//! `controllers.command.weighting = "variance"` selects the paper's own weighting instead,
+//! `R_i = σ²_i + omega_floor`: the two commands' running variances, whatever their authority. It is
+//! kept to compare against (the README's sweep shows both).
+//!
 //! The prior carries no information because every tick's commands are recomputed from fresh
 //! measurements; the appendix's global combination then reduces to inverse-variance weighting. A
 //! controller whose inputs are invalid contributes nothing and its variance estimator is left untouched
@@ -43,10 +47,38 @@ use serde::{Deserialize, Serialize};
 use crate::config::Checker;
 use crate::fusion::{FusionError, Information, Observation, RecursiveVariance, combine};
 
+/// How stage 2 weighs the two controllers (`controllers.command.weighting`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Weighting {
+    /// By the variance of the lateral correction each command stands for, `σ²_i / A_i² + floor_i`
+    /// (see the module doc): not in the paper.
+    #[default]
+    Authority,
+    /// The paper's plain inverse-variance weighting of the controllers' running variances,
+    /// `σ²_i + omega_floor`.
+    Variance,
+}
+
+impl Weighting {
+    /// The name as in the configuration.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Weighting::Authority => "authority",
+            Weighting::Variance => "variance",
+        }
+    }
+}
+
 /// Parameters of the stage 2 command fusion.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CommandFusionParams {
+    /// `authority` (default) or `variance` (the paper's).
+    pub weighting: Weighting,
+    /// Floor added to either controller's variance under `variance` weighting, (rad/s)²; > 0. Default
+    /// 1e-6 (1 mrad/s).
+    pub omega_floor: f64,
     /// Damping factor λ of each controller's recursive variance (section III.C), dimensionless; in
     /// (0, 1]. Paper: 0.1.
     pub variance_damping: f64,
@@ -60,6 +92,8 @@ pub struct CommandFusionParams {
 impl Default for CommandFusionParams {
     fn default() -> Self {
         CommandFusionParams {
+            weighting: Weighting::Authority,
+            omega_floor: 1e-6,
             variance_damping: 0.1,
             flow_floor: 1e-6,
             posture_floor: 1e-6,
@@ -78,6 +112,7 @@ impl CommandFusionParams {
             self.variance_damping,
             "must be within (0, 1]",
         );
+        c.positive(&format!("{prefix}.omega_floor"), self.omega_floor);
         c.positive(&format!("{prefix}.flow_floor"), self.flow_floor);
         c.positive(&format!("{prefix}.posture_floor"), self.posture_floor);
     }
@@ -162,6 +197,9 @@ impl CommandFusion {
         if !(params.posture_floor.is_finite() && params.posture_floor > 0.0) {
             return Err(FusionError::BadParameter("posture_floor"));
         }
+        if !(params.omega_floor.is_finite() && params.omega_floor > 0.0) {
+            return Err(FusionError::BadParameter("omega_floor"));
+        }
         let v = RecursiveVariance::new(params.variance_damping)?;
         Ok(CommandFusion {
             params: params.clone(),
@@ -207,7 +245,10 @@ impl CommandFusion {
                     && c.authority > 0.0
                     && let Ok(var) = self.variance[idx].update(c.desired)
                 {
-                    let r = var / (c.authority * c.authority) + floors[idx];
+                    let r = match self.params.weighting {
+                        Weighting::Authority => var / (c.authority * c.authority) + floors[idx],
+                        Weighting::Variance => var + self.params.omega_floor,
+                    };
                     rep.fusion_variance = Some(r);
                     let obs = Observation::<1, 1> {
                         h: Matrix1::new(1.0),
@@ -328,6 +369,39 @@ mod tests {
         assert!((out.flow.fusion_variance.unwrap() - r1).abs() < 1e-15);
         assert_eq!(out.posture.own_part, Some(0.1 + offset - offset));
         assert!(!out.stop && !out.saturated && out.error.is_none());
+    }
+
+    #[test]
+    fn variance_weighting_ignores_authority() {
+        let params = CommandFusionParams {
+            weighting: Weighting::Variance,
+            ..CommandFusionParams::default()
+        };
+        let mut f = CommandFusion::new(&params).unwrap();
+        // Same samples as above: σ²_flow = 2.025e-4, σ²_posture = 3.24e-5; the paper's weights are
+        // R₁ = 2.025e-4 + 1e-6 = 2.035e-4 and R₂ = 3.24e-5 + 1e-6 = 3.34e-5, whatever the authorities.
+        let out = f.fuse(
+            0.0,
+            Some(cmd(0.5, 0.05, 0.2)),
+            Some(cmd(0.1, 0.02, 4.8)),
+            10.0,
+        );
+        let (r1, r2): (f64, f64) = (2.035e-4, 3.34e-5);
+        let w1 = (1.0 / r1) / (1.0 / r1 + 1.0 / r2);
+        assert!(
+            (w1 - 0.14099).abs() < 1e-5,
+            "hand value of the flow weight: {w1}"
+        );
+        assert!((out.flow.weight - w1).abs() < 1e-12);
+        assert!((out.command - (w1 * 0.5 + (1.0 - w1) * 0.1)).abs() < 1e-12);
+        assert!((out.flow.fusion_variance.unwrap() - r1).abs() < 1e-15);
+        assert!((out.posture.fusion_variance.unwrap() - r2).abs() < 1e-15);
+        // A zero floor is refused rather than dividing by a zero variance later.
+        let bad = CommandFusionParams {
+            omega_floor: 0.0,
+            ..params
+        };
+        assert!(CommandFusion::new(&bad).is_err());
     }
 
     #[test]

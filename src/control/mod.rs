@@ -15,7 +15,7 @@ mod trace;
 
 pub use command::{
     CommandFusion, CommandFusionParams, Controller, ControllerCommand, ControllerReport,
-    FusedCommand,
+    FusedCommand, Weighting,
 };
 pub use dynamics::{
     AngularRates, DesiredRotation, InnerLoop, InnerMode, LoopGains, RobotDynamics, RobustParams,
