@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 
-use agvd::config::{self, Config};
+use agvd::config::{self, Config, ControlMode};
 
 /// agvd: drives a Pioneer 2-DX along a corridor centreline by fusing sonar, perspective lines and
 /// optical flow ("Stable AGV corridor navigation based on data and control signal fusion").
@@ -112,6 +112,26 @@ enum Cmd {
         /// Override one config value (repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
+        /// Sweep one config key: a row per value, each applied to the base config on its own
+        /// (repeatable: one key after the other). Values may not contain commas.
+        #[arg(long, value_name = "KEY=V1,V2,...")]
+        sweep: Vec<String>,
+        /// Run every sweep row once per value of this key too (e.g. controllers.inner=robust,paper).
+        #[arg(long, value_name = "KEY=V1,V2,...")]
+        each: Option<String>,
+        /// The controller sets to run, comma-separated (default: all four; with --sweep, fused).
+        #[arg(long, value_name = "MODES", value_delimiter = ',')]
+        modes: Vec<String>,
+        /// Runs at a time (each run is deterministic whatever the number).
+        #[arg(long, value_name = "N", default_value_t = 1)]
+        jobs: usize,
+        /// With --sweep: exit 1 unless every row meets its targets (no collision, no run ending
+        /// blind, every run's RMS |x̃| after 10 m at most --max-rms-mm).
+        #[arg(long)]
+        require_targets: bool,
+        /// The RMS target of --require-targets, mm.
+        #[arg(long, value_name = "MM", default_value_t = 20.0)]
+        max_rms_mm: f64,
         #[command(flatten)]
         log: LogArgs,
     },
@@ -305,6 +325,111 @@ fn load(path: Option<&std::path::Path>, sets: &[String]) -> Result<Config, ExitC
     })
 }
 
+/// The arguments of `agvd experiment`.
+struct ExperimentArgs<'a> {
+    config: Option<&'a std::path::Path>,
+    seeds: u64,
+    out: &'a std::path::Path,
+    sets: &'a [String],
+    sweep: &'a [String],
+    each: Option<&'a str>,
+    modes: &'a [String],
+    jobs: usize,
+    require_targets: bool,
+    max_rms_mm: f64,
+}
+
+/// `agvd experiment`: the paper's experiment, or a sweep of it.
+fn experiment(a: &ExperimentArgs) -> ExitCode {
+    use agvd::daemon::experiment as exp;
+    let usage = |e: String| {
+        eprintln!("agvd experiment: {e}");
+        ExitCode::from(EXIT_CONFIG)
+    };
+    let axes: Result<Vec<_>, String> = a.sweep.iter().map(|s| exp::parse_axis(s)).collect();
+    let axes = match axes {
+        Ok(x) => x,
+        Err(e) => return usage(format!("--sweep {e}")),
+    };
+    let each = match a.each.map(exp::parse_axis).transpose() {
+        Ok(x) => x,
+        Err(e) => return usage(format!("--each {e}")),
+    };
+    let sweeping = !axes.is_empty() || each.is_some();
+    let modes: Vec<ControlMode> = if a.modes.is_empty() {
+        if sweeping {
+            vec![ControlMode::Fused]
+        } else {
+            exp::MODES.to_vec()
+        }
+    } else {
+        let parsed: Result<Vec<_>, String> = a
+            .modes
+            .iter()
+            .map(|m| {
+                exp::MODES
+                    .into_iter()
+                    .find(|x| x.as_str() == m.trim())
+                    .ok_or_else(|| {
+                        let known: Vec<&str> = exp::MODES.iter().map(|x| x.as_str()).collect();
+                        format!("--modes: unknown `{m}` (one of {})", known.join(", "))
+                    })
+            })
+            .collect();
+        match parsed {
+            Ok(m) => m,
+            Err(e) => return usage(e),
+        }
+    };
+    if !(a.max_rms_mm.is_finite() && a.max_rms_mm > 0.0) {
+        return usage(format!("--max-rms-mm {}: must be > 0", a.max_rms_mm));
+    }
+    let mut points = Vec::new();
+    for overrides in exp::sweep_overrides(&axes, each.as_ref()) {
+        let mut sets = a.sets.to_vec();
+        sets.extend(overrides.iter().cloned());
+        let config = match load(a.config, &sets) {
+            Ok(c) => c,
+            Err(code) => {
+                if !overrides.is_empty() {
+                    eprintln!(
+                        "agvd experiment: in the sweep point {}",
+                        overrides.join(", ")
+                    );
+                }
+                return code;
+            }
+        };
+        points.push(exp::Point {
+            label: overrides.join(", "),
+            config,
+        });
+    }
+    let seeds: Vec<u64> = (1..=a.seeds.max(1)).collect();
+    let results = match exp::run_points(&points, &modes, &seeds, a.out, a.jobs) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("agvd: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    if !sweeping {
+        let runs: Vec<_> = results.into_iter().map(|(_, r)| r).collect();
+        print!("{}", exp::table(&runs));
+        return ExitCode::SUCCESS;
+    }
+    let targets = exp::Targets {
+        max_rms_m: a.max_rms_mm / 1000.0,
+    };
+    let (table, met) = exp::sweep_table(&points, &results, &modes, &targets);
+    print!("{table}");
+    if a.require_targets && !met {
+        eprintln!("agvd experiment: a row missed its targets (see the last column)");
+        return ExitCode::FAILURE;
+    }
+    ExitCode::SUCCESS
+}
+
 /// Folds the run options into `--set` overrides, so they are validated with the file.
 fn run_sets(args: &RunArgs) -> Vec<String> {
     let mut sets = args.sets.clone();
@@ -456,26 +581,29 @@ fn main() -> ExitCode {
             seeds,
             out,
             sets,
+            sweep,
+            each,
+            modes,
+            jobs,
+            require_targets,
+            max_rms_mm,
             log,
         }) => {
             init_logging(&LogArgs {
                 log_level: log.log_level.or_else(|| Some("warn".to_string())),
             });
-            let cfg = match load(config.as_deref(), &sets) {
-                Ok(c) => c,
-                Err(code) => return code,
-            };
-            let seeds: Vec<u64> = (1..=seeds.max(1)).collect();
-            match agvd::daemon::experiment::run_all(&cfg, &seeds, &out) {
-                Ok(results) => {
-                    print!("{}", agvd::daemon::experiment::table(&results));
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("agvd: {e}");
-                    ExitCode::FAILURE
-                }
-            }
+            experiment(&ExperimentArgs {
+                config: config.as_deref(),
+                seeds,
+                out: &out,
+                sets: &sets,
+                sweep: &sweep,
+                each: each.as_deref(),
+                modes: &modes,
+                jobs,
+                require_targets,
+                max_rms_mm,
+            })
         }
         Some(Cmd::Plot {
             telemetry,

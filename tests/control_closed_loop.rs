@@ -13,7 +13,7 @@
 use agvd::clock::Time;
 use agvd::control::{
     ControlLoop, ControlMode, ControllerParams, FlowLaw, InnerMode, PostureGains, RobotDynamics,
-    Stamped, TickInputs, TickOutput,
+    Stamped, TickInputs, TickOutput, Weighting,
 };
 use agvd::fusion::{FusionParams, PostureMeasurement};
 use agvd::sim::plant::{Plant, PlantState, corridor_flow};
@@ -536,7 +536,16 @@ struct Comparison {
 const MODES: [ControlMode; 3] = [ControlMode::Fused, ControlMode::Posture, ControlMode::Flow];
 
 fn compare(noise: Noise, seeds: u64, modes: &[ControlMode]) -> Comparison {
-    let p = paper();
+    compare_with(&paper(), noise, seeds, modes)
+}
+
+fn compare_with(
+    p: &ControllerParams,
+    noise: Noise,
+    seeds: u64,
+    modes: &[ControlMode],
+) -> Comparison {
+    let p = p.clone();
     let mut sum_sq = [0.0f64; 3];
     let mut count = 0usize;
     let mut fused_over_posture = Vec::new();
@@ -702,6 +711,51 @@ fn fused_control_survives_what_stops_each_single_controller() {
         // blind tick (49.8 s): 91 ticks. Flow: every tick of the 30 s textureless stretch, 150.
         assert_eq!(posture_stops, 91);
         assert_eq!(flow_stops, 150);
+    }
+}
+
+#[test]
+fn the_papers_variance_weighting_against_the_authority_weighting() {
+    // Stage 2 weighted as the paper does (the controllers' own running variances) and as agvd does by
+    // default (the variance of the lateral correction each command stands for), fused vs posture
+    // alone, 20 seeds, sensor noise, exact and noisy odometry (1.14 mrad/s: the P2DX's 1 mm/s wheel-speed
+    // quantisation alone). Measured: exact, fused 0.912 mm (variance) vs 1.198 mm (authority), posture
+    // 1.241 mm; at 3 mrad/s, 5.130 mm vs 4.641 mm, posture 4.639 mm.
+    for omega in [0.0, 0.00114, 0.003] {
+        let noise = Noise {
+            omega,
+            ..sensor_noise()
+        };
+        let mut row = Vec::new();
+        for w in [Weighting::Authority, Weighting::Variance] {
+            let mut p = paper();
+            p.command.weighting = w;
+            let c = compare_with(&p, noise, 20, &[ControlMode::Fused, ControlMode::Posture]);
+            eprintln!(
+                "odometric noise {:.1} mrad/s, {} weighting: fused {:.3} mm, posture {:.3} mm, \
+                 fused / posture {:.4}, flow weight {:.4}",
+                omega * 1e3,
+                w.as_str(),
+                c.rms[0] * 1e3,
+                c.rms[1] * 1e3,
+                c.rms[0] / c.rms[1],
+                c.flow_weight
+            );
+            row.push(c);
+        }
+        // The paper's weighting hands flow more of the command: its variance is smaller than its
+        // weak authority makes it count for.
+        assert!(row[1].flow_weight > 5.0 * row[0].flow_weight);
+        let (authority, variance) = (row[0].rms[0], row[1].rms[0]);
+        if omega == 0.0 {
+            // Errors from the controllers' own sensors only: flow's independent error averages out,
+            // and more of it helps.
+            assert!(variance < authority && authority < row[0].rms[1]);
+        } else if omega >= 0.003 {
+            // Odometric noise enters both commands through the shared compensation, which neither
+            // variance sees: the weak flow law turns its share into lateral error.
+            assert!(variance > authority && authority <= 1.005 * row[0].rms[1]);
+        }
     }
 }
 

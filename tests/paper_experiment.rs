@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use agvd::config::{self, ControlMode};
-use agvd::daemon::experiment::{RunResult, run_one};
+use agvd::daemon::experiment::{Point, RunResult, run_points};
 use agvd::telemetry::plot::TelemetryTable;
 
 fn work() -> PathBuf {
@@ -18,31 +18,23 @@ fn scenario() -> config::Config {
         .expect("the scenario is valid")
 }
 
-/// Runs every `(mode, seed)` job on `threads` threads (job `i` on thread `i mod threads`); the
-/// results in no particular order.
-fn run_jobs(
+/// Runs every mode over `seeds` on `threads` threads (the experiment's own scheduler).
+fn run_modes(
     base: &config::Config,
     dir: &Path,
-    jobs: &[(ControlMode, u64)],
+    modes: &[ControlMode],
+    seeds: &[u64],
     threads: usize,
 ) -> Vec<RunResult> {
-    std::thread::scope(|s| {
-        let handles: Vec<_> = (0..threads)
-            .map(|k| {
-                s.spawn(move || {
-                    jobs.iter()
-                        .skip(k)
-                        .step_by(threads)
-                        .map(|&(m, seed)| run_one(base, m, seed, dir).unwrap())
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap())
-            .collect()
-    })
+    let points = [Point {
+        label: String::new(),
+        config: base.clone(),
+    }];
+    run_points(&points, modes, seeds, dir, threads)
+        .unwrap()
+        .into_iter()
+        .map(|(_, r)| r)
+        .collect()
 }
 
 #[test]
@@ -56,8 +48,7 @@ fn the_paper_experiment() {
         ControlMode::SonarPosture,
         ControlMode::Flow,
     ];
-    let jobs = modes.map(|m| (m, 1));
-    let results = run_jobs(&base, &dir, &jobs, jobs.len());
+    let results = run_modes(&base, &dir, &modes, &[1], 2);
     let get = |m: ControlMode| results.iter().find(|r| r.mode == m).unwrap();
     let fused = get(ControlMode::Fused);
     for r in &results {
@@ -95,6 +86,9 @@ fn the_paper_experiment() {
     let flow = get(ControlMode::Flow);
     assert!(flow.covered_m < 15.0, "{flow:?}");
     assert!(flow.stopped_s > 30.0, "{flow:?}");
+    // Turning in place shows no flow: its recovery gives up, and the run says it ended blind.
+    assert!(flow.gave_up || flow.ended_blind, "{flow:?}");
+    assert!(!fused.gave_up && !fused.ended_blind, "{fused:?}");
     assert!(
         fused.rms_second_half_m.is_some_and(|x| x < 0.05),
         "{fused:?}"
@@ -153,11 +147,8 @@ fn fused_is_no_worse_than_either_single_controller_over_twenty_seeds() {
     let dir = work().join("twenty");
     std::fs::create_dir_all(&dir).unwrap();
     let modes = [ControlMode::Fused, ControlMode::Posture, ControlMode::Flow];
-    let jobs: Vec<(ControlMode, u64)> = modes
-        .iter()
-        .flat_map(|&m| (1..=20u64).map(move |s| (m, s)))
-        .collect();
-    let results = run_jobs(&base, &dir, &jobs, 2);
+    let seeds: Vec<u64> = (1..=20).collect();
+    let results = run_modes(&base, &dir, &modes, &seeds, 2);
     let mean = |m: ControlMode| {
         let v: Vec<f64> = results
             .iter()
@@ -191,7 +182,8 @@ fn fused_is_no_worse_than_either_single_controller_over_twenty_seeds() {
         posture * 1e3,
         flow * 1e3
     );
-    // Measured: fused 2.63 mm, posture 2.76 mm, flow 11.6 mm; fused below posture on 11 of 20.
+    // Measured (`agvd experiment --seeds 20`, the README's table): fused 1.9 mm, posture 2.0 mm, flow
+    // 7.0 mm, while moving; fused below posture on 8 of 20 seeds and equal to 0.1 mm on 8.
     assert!(
         results
             .iter()

@@ -53,6 +53,12 @@ impl Time {
         Duration::from_nanos(self.0.saturating_sub(earlier.0))
     }
 
+    /// `self − d`, saturating at the epoch.
+    pub fn saturating_sub(self, d: Duration) -> Time {
+        let ns = u64::try_from(d.as_nanos()).unwrap_or(u64::MAX);
+        Time(self.0.saturating_sub(ns))
+    }
+
     /// `self + d`, saturating at `MAX`.
     pub fn saturating_add(self, d: Duration) -> Time {
         let ns = u64::try_from(d.as_nanos()).unwrap_or(u64::MAX);

@@ -1,9 +1,17 @@
 //! The paper's experiment as a scenario suite: one corridor, the four controller sets (fused, flow
-//! only, posture only, sonar-only posture), several seeds; per run the lateral error over the run and
-//! per half of the corridor (textured, then plain), the distance covered and any collision.
+//! only, posture only, sonar-only posture), several seeds; per run the lateral error while moving, over
+//! the run and per half of the corridor (textured, then plain), the time stopped, the distance covered,
+//! any collision and whether the run ended blind or gave up.
+//!
+//! A sweep ([`Point`]) runs the same suite on variants of one config, each `KEY=VALUE` override
+//! applied to the base on its own (`agvd experiment --sweep world.plant.static_gain=0.45,1,1.5`), and
+//! checks each row against [`Targets`].
 
+use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use crate::config::{Config, ControlMode};
 use crate::runtime::stage::StopReason;
@@ -49,6 +57,13 @@ pub struct RunResult {
     pub max_second_half_m: Option<f64>,
     /// Time control requested a stop, s.
     pub stopped_s: f64,
+    /// The flow controller's mean weight in the stage 2 fusion, over the ticks the errors count on
+    /// (`None`: the flow controller was never fused).
+    pub flow_weight: Option<f64>,
+    /// The run ended with no sensing source valid.
+    pub ended_blind: bool,
+    /// Control gave up (blind for longer than `safety.recovery.give_up_s`).
+    pub gave_up: bool,
 }
 
 fn rms(v: &[f64]) -> Option<f64> {
@@ -83,17 +98,19 @@ pub fn run_one(
             .map_err(|e| e.to_string())?
             .ok_or_else(|| format!("telemetry lacks {n}"))
     };
-    let (lat, along, stop, speed) = (
+    let (lat, along, stop, speed, weight) = (
         col("true_lateral_m")?,
         col("true_along_m")?,
         col("stop")?,
         col("speed_meas_m_s")?,
+        col("weight_flow")?,
     );
     let start = along.iter().flatten().next().copied().unwrap_or(0.0);
     let half = cfg.world.corridor.length_m / 2.0;
     let (mut all, mut first, mut second) = (Vec::new(), Vec::new(), Vec::new());
     let mut covered: f64 = 0.0;
-    for ((x, y), v) in lat.iter().zip(&along).zip(&speed) {
+    let mut weights = Vec::new();
+    for (((x, y), v), w) in lat.iter().zip(&along).zip(&speed).zip(&weight) {
         let (Some(x), Some(y)) = (x, y) else { continue };
         covered = covered.max(y - start);
         // Errors count while the robot drives: standing still is reported as time stopped.
@@ -101,6 +118,9 @@ pub fn run_one(
             continue;
         }
         all.push(*x);
+        if let Some(w) = w.filter(|w| w.is_finite()) {
+            weights.push(w);
+        }
         if *y < half {
             first.push(*x)
         } else {
@@ -119,84 +139,395 @@ pub fn run_one(
         rms_second_half_m: rms(&second),
         max_second_half_m: max_abs(&second),
         stopped_s: stop.iter().flatten().filter(|s| **s > 0.5).count() as f64 * tick_s,
+        flow_weight: (!weights.is_empty())
+            .then(|| weights.iter().sum::<f64>() / weights.len() as f64),
+        ended_blind: summary.report.ended_blind,
+        gave_up: matches!(summary.report.reason, Some(StopReason::GaveUp(_))),
     })
 }
 
 /// Runs every mode over `seeds`.
 pub fn run_all(base: &Config, seeds: &[u64], work: &Path) -> Result<Vec<RunResult>, String> {
-    std::fs::create_dir_all(work).map_err(|e| format!("{}: {e}", work.display()))?;
-    let mut out = Vec::new();
-    for mode in MODES {
-        for &seed in seeds {
-            out.push(run_one(base, mode, seed, work)?);
+    let points = [Point {
+        label: String::new(),
+        config: base.clone(),
+    }];
+    Ok(run_points(&points, &MODES, seeds, work, 1)?
+        .into_iter()
+        .map(|(_, r)| r)
+        .collect())
+}
+
+/// One variant of the config in a sweep.
+#[derive(Debug, Clone)]
+pub struct Point {
+    /// The overrides that make it, as given (`KEY=VALUE, KEY=VALUE`); empty for the base.
+    pub label: String,
+    /// The config with them applied.
+    pub config: Config,
+}
+
+/// Parses a `--sweep`/`--each` argument, `KEY=V1,V2,...`, into its key and values (a value cannot hold a
+/// comma).
+pub fn parse_axis(arg: &str) -> Result<(String, Vec<String>), String> {
+    let (key, values) = arg
+        .split_once('=')
+        .ok_or_else(|| format!("`{arg}`: expected KEY=V1,V2,..."))?;
+    let key = key.trim();
+    let values: Vec<String> = values.split(',').map(|v| v.trim().to_string()).collect();
+    if key.is_empty() || values.iter().any(String::is_empty) {
+        return Err(format!(
+            "`{arg}`: expected KEY=V1,V2,... with no empty key or value"
+        ));
+    }
+    Ok((key.to_string(), values))
+}
+
+/// The `--set` overrides of every point of a sweep, each with its label: the base first, then each
+/// value of each `sweep` axis on its own; every one of them crossed with every value of `each` (when
+/// given).
+pub fn sweep_overrides(
+    sweep: &[(String, Vec<String>)],
+    each: Option<&(String, Vec<String>)>,
+) -> Vec<Vec<String>> {
+    let mut rows: Vec<Vec<String>> = vec![Vec::new()];
+    for (key, values) in sweep {
+        rows.extend(values.iter().map(|v| vec![format!("{key}={v}")]));
+    }
+    match each {
+        None => rows,
+        Some((key, values)) => rows
+            .into_iter()
+            .flat_map(|r| {
+                values.iter().map(move |v| {
+                    let mut r = r.clone();
+                    r.push(format!("{key}={v}"));
+                    r
+                })
+            })
+            .collect(),
+    }
+}
+
+/// Runs every point in every mode over `seeds`, on up to `jobs` threads; returns each run with the index
+/// of its point, in point, mode, seed order. Runs whose config is identical to an earlier one (a sweep
+/// value equal to the base's) are not run again: their result is shared. The telemetry of point `i`
+/// goes to `work/point-i/`.
+pub fn run_points(
+    points: &[Point],
+    modes: &[ControlMode],
+    seeds: &[u64],
+    work: &Path,
+    jobs: usize,
+) -> Result<Vec<(usize, RunResult)>, String> {
+    // Every (point, mode, seed); the first of each identical config is run, the rest point at it.
+    let mut tasks: Vec<(usize, ControlMode, u64)> = Vec::new();
+    let mut same_as: Vec<usize> = Vec::new();
+    let mut seen: HashMap<String, usize> = HashMap::new();
+    for (i, p) in points.iter().enumerate() {
+        let key = p.config.to_toml();
+        for &mode in modes {
+            for &seed in seeds {
+                let id = format!("{key}\n{}\n{seed}", mode.as_str());
+                let t = *seen.entry(id).or_insert(tasks.len());
+                same_as.push(t);
+                tasks.push((i, mode, seed));
+            }
+        }
+    }
+    let unique: Vec<usize> = (0..tasks.len()).filter(|&t| same_as[t] == t).collect();
+    for i in 0..points.len() {
+        let dir = point_dir(work, points.len(), i);
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    let results: Mutex<Vec<Option<Result<RunResult, String>>>> =
+        Mutex::new(vec![None; tasks.len()]);
+    let next = AtomicUsize::new(0);
+    let worker = || {
+        loop {
+            let n = next.fetch_add(1, Ordering::Relaxed);
+            let Some(&t) = unique.get(n) else { break };
+            let (i, mode, seed) = tasks[t];
+            let r = run_one(
+                &points[i].config,
+                mode,
+                seed,
+                &point_dir(work, points.len(), i),
+            )
+            .map_err(|e| match points[i].label.as_str() {
+                "" => e,
+                l => format!("{l}: {e}"),
+            });
+            let failed = r.is_err();
+            if let Ok(mut slots) = results.lock() {
+                slots[t] = Some(r);
+            }
+            if failed {
+                // Let the other workers finish their run, and start no new one.
+                next.store(unique.len(), Ordering::Relaxed);
+            }
+        }
+    };
+    std::thread::scope(|s| {
+        for _ in 1..jobs.clamp(1, unique.len().max(1)) {
+            s.spawn(worker);
+        }
+        worker();
+    });
+    let slots = results
+        .into_inner()
+        .map_err(|_| "a run panicked".to_string())?;
+    let mut out = Vec::with_capacity(tasks.len());
+    for (t, &(i, _, _)) in tasks.iter().enumerate() {
+        match &slots[same_as[t]] {
+            Some(Ok(r)) => out.push((i, r.clone())),
+            Some(Err(e)) => return Err(e.clone()),
+            None => return Err("a run did not complete".to_string()),
         }
     }
     Ok(out)
 }
 
-/// The results as a Markdown table: per mode, the mean over seeds (and the worst maximum).
+fn point_dir(work: &Path, points: usize, i: usize) -> PathBuf {
+    if points == 1 {
+        work.to_path_buf()
+    } else {
+        work.join(format!("point-{i}"))
+    }
+}
+
+/// What every row of a sweep must meet.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Targets {
+    /// Largest RMS |x̃| after 10 m, while moving, of any run of the row, m.
+    pub max_rms_m: f64,
+}
+
+impl Targets {
+    /// Why the runs `rs` miss the targets (empty: they meet them): any collision, any run that ended
+    /// blind or gave up, any run's RMS above the bound (or not measured: the robot never drove 10 m).
+    pub fn misses(&self, rs: &[&RunResult]) -> Vec<String> {
+        let mut why = Vec::new();
+        let count = |f: &dyn Fn(&RunResult) -> bool| rs.iter().filter(|r| f(r)).count();
+        let collided = count(&|r| r.collided);
+        if collided > 0 {
+            why.push(format!("{collided} collided"));
+        }
+        let blind = count(&|r| r.ended_blind || r.gave_up);
+        if blind > 0 {
+            why.push(format!("{blind} ended blind"));
+        }
+        let over = count(&|r| r.rms_m.is_nan() || r.rms_m > self.max_rms_m);
+        if over > 0 {
+            let bound = format!("{:.2}", 1000.0 * self.max_rms_m);
+            let bound = bound.trim_end_matches('0').trim_end_matches('.');
+            why.push(format!("{over} with RMS over {bound} mm"));
+        }
+        why
+    }
+}
+
+fn mm(v: Option<f64>) -> String {
+    v.filter(|x| x.is_finite())
+        .map_or("–".to_string(), |x| format!("{:.1}", 1000.0 * x))
+}
+
+fn mean_of(rs: &[&RunResult], f: &dyn Fn(&RunResult) -> Option<f64>) -> Option<f64> {
+    let v: Vec<f64> = rs
+        .iter()
+        .filter_map(|r| f(r))
+        .filter(|x| x.is_finite())
+        .collect();
+    (!rs.is_empty() && v.len() == rs.len()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+fn worst_of(rs: &[&RunResult], f: &dyn Fn(&RunResult) -> Option<f64>) -> Option<f64> {
+    if rs.iter().any(|r| f(r).is_none_or(f64::is_nan)) {
+        return None;
+    }
+    rs.iter().filter_map(|r| f(r)).reduce(f64::max)
+}
+
+/// The sweep as a Markdown table: a row per point and mode, the runs' mean RMS and the worst, and
+/// whether the row meets `targets`. The second value is false when any row misses them.
+pub fn sweep_table(
+    points: &[Point],
+    results: &[(usize, RunResult)],
+    modes: &[ControlMode],
+    targets: &Targets,
+) -> (String, bool) {
+    let mut s = String::new();
+    let mut all_met = true;
+    let _ = writeln!(
+        s,
+        "| overrides | controllers | runs | collisions | ended blind | covered (m) | RMS \\|x̃\\| moving, after 10 m (mm) | worst run's RMS (mm) | max \\|x̃\\| (mm) | stopped (s) | flow weight | targets |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for (i, p) in points.iter().enumerate() {
+        for &mode in modes {
+            let rs: Vec<&RunResult> = results
+                .iter()
+                .filter(|(j, r)| *j == i && r.mode == mode)
+                .map(|(_, r)| r)
+                .collect();
+            if rs.is_empty() {
+                continue;
+            }
+            let n = rs.len() as f64;
+            let misses = targets.misses(&rs);
+            all_met &= misses.is_empty();
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {:.1} | {} | {} | {} | {:.1} | {} | {} |",
+                if p.label.is_empty() {
+                    "(base)"
+                } else {
+                    &p.label
+                },
+                mode.as_str(),
+                rs.len(),
+                rs.iter().filter(|r| r.collided).count(),
+                rs.iter().filter(|r| r.ended_blind || r.gave_up).count(),
+                rs.iter().map(|r| r.covered_m).sum::<f64>() / n,
+                mm(mean_of(&rs, &|r| Some(r.rms_m))),
+                mm(worst_of(&rs, &|r| Some(r.rms_m))),
+                mm(worst_of(&rs, &|r| Some(r.max_m))),
+                rs.iter().map(|r| r.stopped_s).sum::<f64>() / n,
+                mean_of(&rs, &|r| r.flow_weight).map_or("–".to_string(), |w| format!("{w:.3}")),
+                if misses.is_empty() {
+                    "met".to_string()
+                } else {
+                    format!("MISSED: {}", misses.join(", "))
+                },
+            );
+        }
+    }
+    (s, all_met)
+}
+
+/// The results as a Markdown table: per mode, the mean over seeds (and the worst maximum), then each
+/// run. Errors count only while the robot moves; the time it stood still is its own column.
 pub fn table(results: &[RunResult]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "| controllers | runs | collisions | covered (m) | RMS \\|x̃\\| after 10 m (mm) | max \\|x̃\\| after 10 m (mm) | RMS textured half (mm) | RMS plain half (mm) | max plain half (mm) | stopped (s) |"
+        "| controllers | runs | collisions | ended blind | covered (m) | RMS \\|x̃\\| moving, after 10 m (mm) | max \\|x̃\\| moving, after 10 m (mm) | RMS textured half (mm) | RMS plain half (mm) | max plain half (mm) | stopped (s) |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
-    let mm = |v: Option<f64>| {
-        v.filter(|x| x.is_finite())
-            .map_or("–".to_string(), |x| format!("{:.1}", 1000.0 * x))
-    };
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
     for mode in MODES {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.mode == mode).collect();
         if rs.is_empty() {
             continue;
         }
         let n = rs.len() as f64;
-        let mean = |f: &dyn Fn(&RunResult) -> Option<f64>| {
-            let v: Vec<f64> = rs
-                .iter()
-                .filter_map(|r| f(r))
-                .filter(|x| x.is_finite())
-                .collect();
-            (v.len() == rs.len()).then(|| v.iter().sum::<f64>() / v.len() as f64)
-        };
-        let worst =
-            |f: &dyn Fn(&RunResult) -> Option<f64>| rs.iter().filter_map(|r| f(r)).reduce(f64::max);
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.1} | {} | {} | {} | {} | {} | {:.1} |",
+            "| {} | {} | {} | {} | {:.1} | {} | {} | {} | {} | {} | {:.1} |",
             mode.as_str(),
             rs.len(),
             rs.iter().filter(|r| r.collided).count(),
+            rs.iter().filter(|r| r.ended_blind || r.gave_up).count(),
             rs.iter().map(|r| r.covered_m).sum::<f64>() / n,
-            mm(mean(&|r| Some(r.rms_m))),
-            mm(worst(&|r| Some(r.max_m))),
-            mm(mean(&|r| r.rms_first_half_m)),
-            mm(mean(&|r| r.rms_second_half_m)),
-            mm(worst(&|r| r.max_second_half_m)),
+            mm(mean_of(&rs, &|r| Some(r.rms_m))),
+            mm(worst_of(&rs, &|r| Some(r.max_m))),
+            mm(mean_of(&rs, &|r| r.rms_first_half_m)),
+            mm(mean_of(&rs, &|r| r.rms_second_half_m)),
+            mm(worst_of(&rs, &|r| r.max_second_half_m)),
             rs.iter().map(|r| r.stopped_s).sum::<f64>() / n,
         );
     }
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "| controllers | seed | collided | covered (m) | RMS after 10 m (mm) | max after 10 m (mm) | RMS textured (mm) | RMS plain (mm) | max plain (mm) |"
+        "| controllers | seed | collided | ended blind | covered (m) | RMS moving, after 10 m (mm) | max moving, after 10 m (mm) | RMS textured (mm) | RMS plain (mm) | max plain (mm) | stopped (s) |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
     for r in results {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.1} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {:.1} | {} | {} | {} | {} | {} | {:.1} |",
             r.mode.as_str(),
             r.seed,
             if r.collided { "yes" } else { "no" },
+            if r.ended_blind || r.gave_up {
+                "yes"
+            } else {
+                "no"
+            },
             r.covered_m,
             mm(Some(r.rms_m)),
             mm(Some(r.max_m)),
             mm(r.rms_first_half_m),
             mm(r.rms_second_half_m),
             mm(r.max_second_half_m),
+            r.stopped_s,
         );
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn axes_parse_and_cross() {
+        let (k, v) = parse_axis("world.plant.static_gain=0.45, 1.0,1.5").unwrap();
+        assert_eq!(k, "world.plant.static_gain");
+        assert_eq!(v, ["0.45", "1.0", "1.5"]);
+        assert!(parse_axis("no-equals").is_err());
+        assert!(parse_axis("k=1,,2").is_err());
+        assert!(parse_axis("=1").is_err());
+        let sweep = [
+            ("a".to_string(), vec!["1".to_string(), "2".to_string()]),
+            ("b".to_string(), vec!["x".to_string()]),
+        ];
+        let each = ("m".to_string(), vec!["p".to_string(), "q".to_string()]);
+        assert_eq!(
+            sweep_overrides(&sweep, None),
+            vec![
+                vec![],
+                vec!["a=1".to_string()],
+                vec!["a=2".to_string()],
+                vec!["b=x".to_string()]
+            ]
+        );
+        let crossed = sweep_overrides(&sweep, Some(&each));
+        assert_eq!(crossed.len(), 8);
+        assert_eq!(crossed[0], ["m=p"]);
+        assert_eq!(crossed[3], ["a=1", "m=q"]);
+    }
+
+    fn result(rms_m: f64, collided: bool, ended_blind: bool) -> RunResult {
+        RunResult {
+            mode: ControlMode::Fused,
+            seed: 1,
+            collided,
+            covered_m: 28.0,
+            rms_m,
+            max_m: rms_m * 3.0,
+            rms_first_half_m: Some(rms_m),
+            rms_second_half_m: Some(rms_m),
+            max_second_half_m: Some(rms_m * 3.0),
+            stopped_s: 0.0,
+            flow_weight: None,
+            ended_blind,
+            gave_up: false,
+        }
+    }
+
+    #[test]
+    fn targets_name_every_miss() {
+        let t = Targets { max_rms_m: 0.02 };
+        let good = result(0.019, false, false);
+        assert!(t.misses(&[&good]).is_empty());
+        let far = result(0.021, false, false);
+        let crash = result(0.005, true, false);
+        let blind = result(0.005, false, true);
+        let never = result(f64::NAN, false, false);
+        assert_eq!(
+            t.misses(&[&good, &far, &crash, &blind, &never]),
+            ["1 collided", "1 ended blind", "2 with RMS over 20 mm"]
+        );
+    }
 }

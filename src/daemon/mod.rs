@@ -371,8 +371,9 @@ fn open_camera(
         CameraSourceKind::None => return Ok(None),
         CameraSourceKind::Sim => {
             let pose = pose.ok_or("camera.source = \"sim\" needs link.kind = \"sim\"")?;
-            let renderer = Renderer::new(&cfg.world.corridor, &cfg.vision.camera)
-                .map_err(|e| format!("world.corridor: {e}"))?;
+            let renderer =
+                Renderer::new(&cfg.world.corridor, &cfg.world.camera(&cfg.vision.camera))
+                    .map_err(|e| format!("world.corridor: {e}"))?;
             Ok(Box::new(RenderSource::new(
                 renderer,
                 Box::new(move |_| pose.get()),

@@ -28,6 +28,9 @@ pub struct SonarModel {
     pub noise_mm: f64,
     /// Range noise growth, standard deviation per mm of range. In [0, 0.2].
     pub noise_per_mm: f64,
+    /// Multiplies both noise terms (a noisier environment for sweeps), dimensionless. Default 1. In
+    /// [0, 10].
+    pub noise_scale: f64,
     /// Probability that a firing returns nothing. In [0, 1].
     pub dropout: f64,
     /// Depth of the room behind an open door, m. > 0.
@@ -41,6 +44,7 @@ impl Default for SonarModel {
             max_range_mm: 5000.0,
             noise_mm: 3.0,
             noise_per_mm: 0.005,
+            noise_scale: 1.0,
             dropout: 0.0,
             room_depth_m: 3.0,
         }
@@ -68,6 +72,12 @@ impl SonarModel {
             self.noise_per_mm,
             0.0,
             0.2,
+        );
+        c.within(
+            &format!("{prefix}.noise_scale"),
+            self.noise_scale,
+            0.0,
+            10.0,
         );
         c.within(&format!("{prefix}.dropout"), self.dropout, 0.0, 1.0);
         c.positive(&format!("{prefix}.room_depth_m"), self.room_depth_m);
@@ -139,7 +149,7 @@ impl SonarModel {
         if dropped {
             return None;
         }
-        let r = r + noise * (self.noise_mm + self.noise_per_mm * r);
+        let r = r + noise * self.noise_scale * (self.noise_mm + self.noise_per_mm * r);
         Some(r.clamp(0.0, self.max_range_mm))
     }
 }
@@ -289,5 +299,33 @@ mod tests {
             "{mean}"
         );
         assert!((sd - want_sd).abs() < 0.25 * want_sd, "{sd}");
+    }
+
+    #[test]
+    fn noise_scale_multiplies_each_draw() {
+        let pose = RobotPose {
+            x: 1.0,
+            y: 10.0,
+            theta: 0.0,
+        };
+        let base = SonarModel::default();
+        let noisy = SonarModel {
+            noise_scale: 3.0,
+            ..base.clone()
+        };
+        let (mut a, mut b) = (SplitMix64::new(11), SplitMix64::new(11));
+        for _ in 0..100 {
+            let r1 = base
+                .fire(&scene(), &pose, &P2DX_SONAR_RING[0], &mut a)
+                .unwrap();
+            let r3 = noisy
+                .fire(&scene(), &pose, &P2DX_SONAR_RING[0], &mut b)
+                .unwrap();
+            // The same Gaussian draw, three times the deviation from the ideal 864 mm.
+            assert!(
+                ((r3 - 864.0) - 3.0 * (r1 - 864.0)).abs() < 1e-9,
+                "{r1} {r3}"
+            );
+        }
     }
 }

@@ -10,9 +10,9 @@ use crate::p2os::model::{self, RobotModel};
 use crate::p2os::robot::SONAR_COUNT;
 use crate::sim::plant::{Plant, PlantConfig, PlantState};
 use crate::sim::sonar::SonarModel;
-use crate::vision::RobotPose;
 use crate::vision::render::SplitMix64;
 use crate::vision::scene::CorridorScene;
+use crate::vision::{CameraParams, RobotPose};
 
 /// The `[world]` config section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -45,6 +45,9 @@ pub struct WorldConfig {
     /// firmware velocity loop, is not that model (see [`PlantConfig`]). `agvd robot-sim` serves the
     /// same plant.
     pub plant: PlantConfig,
+    /// How much further up the simulated camera is tilted than `vision.camera.gamma_deg` says, degrees:
+    /// a mounting error the vision stage does not know about. Default 0. In [−10, 10].
+    pub camera_pitch_offset_deg: f64,
 }
 
 impl Default for WorldConfig {
@@ -61,6 +64,7 @@ impl Default for WorldConfig {
             sonar: SonarModel::default(),
             robot_model: "p2dx".to_string(),
             plant: PlantConfig::default(),
+            camera_pitch_offset_deg: 0.0,
         }
     }
 }
@@ -107,12 +111,27 @@ impl WorldConfig {
         }
         self.sonar.check(&k("sonar"), c);
         self.plant.check(&k("plant"), c);
+        c.within(
+            &k("camera_pitch_offset_deg"),
+            self.camera_pitch_offset_deg,
+            -10.0,
+            10.0,
+        );
         c.check(
             model::find(&self.robot_model).is_some(),
             &k("robot_model"),
             &self.robot_model,
             &format!("must be one of {}", model::known_names()),
         );
+    }
+
+    /// The simulated camera: the configured one (`vision.camera`), tilted by
+    /// `camera_pitch_offset_deg`.
+    pub fn camera(&self, configured: &CameraParams) -> CameraParams {
+        CameraParams {
+            gamma_deg: configured.gamma_deg + self.camera_pitch_offset_deg,
+            ..configured.clone()
+        }
     }
 
     /// The simulated robot's P2OS side: sub-model `robot_model`, with the link latencies of

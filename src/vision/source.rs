@@ -1,7 +1,7 @@
 //! Frame sources: one trait, [`FrameSource`], for a V4L2 camera ([`V4l2Camera`]), a video file
 //! ([`VideoFile`]), a directory of images in name order ([`ImageDir`], recorded fixtures) and the corridor
-//! renderer ([`RenderSource`], a pose per grab). Every frame is stamped with the clock time passed to `grab`
-//! and numbered from 0.
+//! renderer ([`RenderSource`], a pose per grab). Every frame is stamped with its capture time (the
+//! clock time passed to `grab`, or for a V4L2 camera its buffer's timestamp) and numbered from 0.
 //!
 //! Faults are reported as errors the runtime can act on, never as panics: a camera that cannot be opened
 //! ([`VisionError::CameraMissing`]), one that stops delivering ([`VisionError::CameraDisappeared`]), frozen
@@ -38,7 +38,9 @@ fn numbered(seq: &mut u64, now: Time, img: GrayImage) -> Frame {
 
 /// A source of grey frames.
 pub trait FrameSource: Send {
-    /// The next frame, stamped `now`; an error says why there is none (the source may be reopened).
+    /// The next frame, stamped with its capture time: `now`, or earlier when the source knows when the
+    /// frame was captured (a V4L2 buffer timestamp); an error says why there is none (the source may be
+    /// reopened).
     fn grab(&mut self, now: Time) -> Result<Frame, VisionError>;
     /// Closes and opens the source again (after a fault).
     fn reopen(&mut self) -> Result<(), VisionError>;
@@ -224,7 +226,31 @@ fn read_capture(
     Ok(Some(img))
 }
 
-/// A V4L2 camera through OpenCV's `VideoCapture` (device path such as `/dev/video0`).
+/// The oldest a V4L2 buffer timestamp may be and still be believed, ms: older, the buffer clock is
+/// not the monotonic one (a driver stamping with the wall clock) and the grab time is used instead.
+pub const MAX_BUFFER_AGE_MS: f64 = 1000.0;
+
+/// The capture time of a frame whose V4L2 buffer timestamp is `buffer_ms` (OpenCV's
+/// `CAP_PROP_POS_MSEC`: the kernel's `CLOCK_MONOTONIC` stamp of the buffer, ms), read when the
+/// monotonic clock showed `monotonic_now_ms` and the run's clock `now`. `None` when the timestamp is
+/// missing (0), in the future, or older than [`MAX_BUFFER_AGE_MS`]: the caller keeps `now`.
+pub fn buffer_capture_stamp(now: Time, monotonic_now_ms: f64, buffer_ms: f64) -> Option<Time> {
+    let age_ms = monotonic_now_ms - buffer_ms;
+    (buffer_ms.is_finite() && buffer_ms > 0.0 && (0.0..=MAX_BUFFER_AGE_MS).contains(&age_ms))
+        .then(|| now.saturating_sub(Duration::from_secs_f64(age_ms / 1000.0)))
+}
+
+/// The monotonic clock the kernel stamps V4L2 buffers with, ms. Read only at the camera boundary, to
+/// turn a buffer's stamp into an age on the run's clock.
+fn monotonic_ms() -> f64 {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
+    t.tv_sec as f64 * 1000.0 + t.tv_nsec as f64 / 1e6
+}
+
+/// A V4L2 camera through OpenCV's `VideoCapture` (device path such as `/dev/video0`). Each frame is
+/// stamped with its capture time from the buffer's timestamp ([`buffer_capture_stamp`]), or the grab
+/// time when the driver gives none; at open the size and rate the driver negotiated are logged, with
+/// a warning when they differ from the config.
 pub struct V4l2Camera {
     device: PathBuf,
     size: (usize, usize),
@@ -233,6 +259,9 @@ pub struct V4l2Camera {
     buf: Mat,
     seq: u64,
     faults: FaultMonitor,
+    negotiated: Option<(f64, f64, f64)>,
+    stamps_from_buffer: u64,
+    stamps_from_grab: u64,
 }
 
 impl V4l2Camera {
@@ -254,9 +283,17 @@ impl V4l2Camera {
             buf: Mat::default(),
             seq: 0,
             faults: FaultMonitor::new(faults),
+            negotiated: None,
+            stamps_from_buffer: 0,
+            stamps_from_grab: 0,
         };
         cam.reopen()?;
         Ok(cam)
+    }
+
+    /// Frames stamped from their V4L2 buffer timestamp, and from the grab time (no usable timestamp).
+    pub fn stamp_sources(&self) -> (u64, u64) {
+        (self.stamps_from_buffer, self.stamps_from_grab)
     }
 
     fn missing(&self) -> VisionError {
@@ -284,7 +321,26 @@ impl FrameSource for V4l2Camera {
             Err(e) => return Err(e),
         };
         self.faults.check(&img)?;
-        Ok(numbered(&mut self.seq, now, img))
+        let buffer_ms = cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(0.0);
+        let stamp = match buffer_capture_stamp(now, monotonic_ms(), buffer_ms) {
+            Some(t) => {
+                self.stamps_from_buffer += 1;
+                t
+            }
+            None => {
+                if self.stamps_from_grab == 0 {
+                    tracing::warn!(
+                        device,
+                        buffer_ms,
+                        "camera: no usable V4L2 buffer timestamp; frames are stamped when grabbed \
+                         (later than captured)"
+                    );
+                }
+                self.stamps_from_grab += 1;
+                now
+            }
+        };
+        Ok(numbered(&mut self.seq, stamp, img))
     }
 
     fn reopen(&mut self) -> Result<(), VisionError> {
@@ -305,13 +361,51 @@ impl FrameSource for V4l2Camera {
         let _ = cap.set(videoio::CAP_PROP_FRAME_WIDTH, self.size.0 as f64);
         let _ = cap.set(videoio::CAP_PROP_FRAME_HEIGHT, self.size.1 as f64);
         let _ = cap.set(videoio::CAP_PROP_FPS, self.fps);
+        let got = |p| cap.get(p).unwrap_or(0.0);
+        let (w, h, fps) = (
+            got(videoio::CAP_PROP_FRAME_WIDTH),
+            got(videoio::CAP_PROP_FRAME_HEIGHT),
+            got(videoio::CAP_PROP_FPS),
+        );
+        if self.negotiated != Some((w, h, fps)) {
+            let device = self.device.display().to_string();
+            if (w, h) != (self.size.0 as f64, self.size.1 as f64) {
+                tracing::warn!(
+                    device,
+                    "camera negotiated {w}x{h}, not the configured {}x{} \
+                     (vision.camera.image_width_px/height_px): its frames will be refused",
+                    self.size.0,
+                    self.size.1
+                );
+            }
+            if fps > 0.0 && fps < self.fps {
+                tracing::warn!(
+                    device,
+                    "camera negotiated {fps} fps, slower than camera.fps = {}: vision will be older \
+                     and rarer than configured",
+                    self.fps
+                );
+            } else if fps > 0.0 && fps != self.fps {
+                tracing::info!(
+                    device,
+                    "camera negotiated {fps} fps (camera.fps = {}): every grab takes the oldest \
+                     queued buffer; its timestamp says how old",
+                    self.fps
+                );
+            }
+            self.negotiated = Some((w, h, fps));
+        }
         self.cap = Some(cap);
         Ok(())
     }
 
     fn describe(&self) -> String {
+        let negotiated = match self.negotiated {
+            Some((w, h, fps)) => format!(", negotiated {w}x{h} at {fps} fps"),
+            None => String::new(),
+        };
         format!(
-            "V4L2 camera {} ({}x{} at {} fps)",
+            "V4L2 camera {} ({}x{} at {} fps requested{negotiated})",
             self.device.display(),
             self.size.0,
             self.size.1,
@@ -638,6 +732,43 @@ impl SupervisedSource {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn buffer_timestamps_give_the_capture_time_or_nothing() {
+        let now = Time::from_millis(10_000);
+        // Captured 37.5 ms before the grab: stamped 9.9625 s on the run's clock.
+        assert_eq!(
+            buffer_capture_stamp(now, 500_037.5, 500_000.0),
+            Some(Time::from_nanos(9_962_500_000))
+        );
+        // Exactly now, and the oldest believed.
+        assert_eq!(buffer_capture_stamp(now, 500_000.0, 500_000.0), Some(now));
+        assert_eq!(
+            buffer_capture_stamp(now, 501_000.0, 500_000.0),
+            Some(Time::from_millis(9_000))
+        );
+        // No timestamp (OpenCV gives 0 before the first buffer), a wall-clock stamp (decades "old"), a
+        // stamp from the future, garbage.
+        assert_eq!(buffer_capture_stamp(now, 500_000.0, 0.0), None);
+        assert_eq!(buffer_capture_stamp(now, 500_000.0, 1.7e12), None);
+        assert_eq!(buffer_capture_stamp(now, 500_000.0, 500_001.0), None);
+        assert_eq!(buffer_capture_stamp(now, 501_000.1, 500_000.0), None);
+        assert_eq!(buffer_capture_stamp(now, 500_000.0, f64::NAN), None);
+        // Early in a run the capture may precede the clock's epoch: saturates there.
+        assert_eq!(
+            buffer_capture_stamp(Time::from_millis(10), 500_050.0, 500_000.0),
+            Some(Time::ZERO)
+        );
+    }
+
+    #[test]
+    fn the_monotonic_clock_counts_milliseconds() {
+        // Units: a 20 ms sleep advances it by at least 20 (not 0.02 or 20 000 000).
+        let a = monotonic_ms();
+        std::thread::sleep(Duration::from_millis(20));
+        let b = monotonic_ms();
+        assert!(a > 0.0 && b - a >= 20.0 && b - a < 10_000.0, "{a} {b}");
+    }
 
     #[test]
     fn backoff_doubles_up_to_the_maximum_and_resets() {
