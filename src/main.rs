@@ -187,6 +187,28 @@ enum Cmd {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
     },
+    /// The line stage's vanishing point against photographs with ground truth (DIR/ground-truth.toml,
+    /// the York Urban development set's format): per photo, and recall, median and p90 error, and the
+    /// valid estimates more than 20 px off. Exit 0 whatever the numbers (they are the output).
+    EvalVp {
+        /// The directory of photographs and its ground-truth.toml.
+        dir: PathBuf,
+        /// The config whose [vision] section applies (default: the embedded config/sim.toml).
+        #[arg(long, short = 'c', value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Focal length in pixels (default: the truth file's [camera]).
+        #[arg(long, value_name = "PX")]
+        focal: Option<f64>,
+        /// Principal point in pixels (default: the truth file's [camera]).
+        #[arg(long, value_name = "CX,CY", value_parser = parse_center)]
+        center: Option<[f64; 2]>,
+        /// Write each photo annotated (segments, inliers, estimate, truth) into this directory.
+        #[arg(long, value_name = "DIR")]
+        annotate: Option<PathBuf>,
+        /// Override one config value (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
     /// Serve the simulated Pioneer 2-DX (the P2OS robot emulator in the configured corridor) to any P2OS
     /// client: over TCP, as MobileSim and AMRISim do, or on a pseudo-terminal for serial clients.
     RobotSim {
@@ -538,6 +560,35 @@ fn main() -> ExitCode {
                 ..Default::default()
             };
             identify(&cfg, &params, out.as_deref(), yes)
+        }
+        Some(Cmd::EvalVp {
+            dir,
+            config,
+            focal,
+            center,
+            annotate,
+            sets,
+        }) => {
+            let cfg = match load(config.as_deref(), &sets) {
+                Ok(c) => c,
+                Err(code) => return code,
+            };
+            match agvd::vision::eval::evaluate(
+                &dir,
+                &cfg.vision,
+                focal,
+                center,
+                annotate.as_deref(),
+            ) {
+                Ok(results) => {
+                    print!("{}", agvd::vision::eval::report(&results));
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("agvd eval-vp: {e}");
+                    ExitCode::FAILURE
+                }
+            }
         }
         Some(Cmd::Inspect {
             image,

@@ -292,11 +292,18 @@ fn york_urban_vanishing_points() {
         ..LineParams::default()
     };
     let mut det = LineDetector::new(&params, &model).unwrap();
-    let images = gt["image"].as_array().unwrap();
+    let images: Vec<&toml::Value> = gt["image"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|im| {
+            ["P1040811.jpg", "P1040826.jpg", "P1020839.jpg"].contains(&im["file"].as_str().unwrap())
+        })
+        .collect();
     assert_eq!(images.len(), 3);
     for im in images {
         let file = im["file"].as_str().unwrap();
-        let vp = im["vanishing_point"].as_array().unwrap();
+        let vp = im["forward_vanishing_point"].as_array().unwrap();
         let (gx, gy) = (vp[0].as_float().unwrap(), vp[1].as_float().unwrap());
         let img = GrayImage::load(&dir.join(file)).unwrap();
         let m = det

@@ -125,7 +125,7 @@ pub struct InspectReport {
 }
 
 /// The camera for an image of `w`×`h`: the config's, scaled to the image, with the overrides applied.
-fn camera_for(
+pub(crate) fn camera_for(
     params: &CameraParams,
     w: usize,
     h: usize,

@@ -6,13 +6,16 @@
 //! - [`scene`] and [`render`]: a corridor description and a deterministic ray-cast renderer with ground truth.
 //! - [`source`]: the [`FrameSource`] trait (V4L2 camera, video file, image directory, renderer) and fault checks.
 //! - [`flow`]: lateral optical flow in two symmetric windows and the flow-based rotation estimate ω_f.
+//! - [`vanishing`]: the corridor's vanishing point by consensus of every segment in the frame.
 //! - [`lines`]: the floor–wall perspective lines, vanishing point and the posture estimate (θ₂, x̃₂).
 //! - [`pipeline`]: [`VisionPipeline`], both stages per frame; [`params`]: [`VisionParams`], every parameter.
-//! - [`mod@inspect`]: one-shot analysis of image files for `agvd inspect`.
+//! - [`mod@inspect`]: one-shot analysis of image files for `agvd inspect`; [`eval`]: the vanishing point
+//!   against photographs with ground truth (`agvd eval-vp`).
 //! - [`fixtures`]: recording rendered frame sequences with per-frame ground truth.
 
 pub mod camera;
 pub mod error;
+pub mod eval;
 pub mod fixtures;
 pub mod flow;
 pub mod image;
@@ -23,6 +26,7 @@ pub mod pipeline;
 pub mod render;
 pub mod scene;
 pub mod source;
+pub mod vanishing;
 
 pub use camera::{CameraModel, CameraParams, RobotPose};
 pub use error::VisionError;

@@ -8,6 +8,7 @@ use crate::vision::camera::CameraParams;
 use crate::vision::flow::FlowParams;
 use crate::vision::lines::LineParams;
 use crate::vision::source::FaultParams;
+use crate::vision::vanishing::VanishingParams;
 
 /// The vision pipeline's parameters: the camera model, the perspective-line stage and the flow stage.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -15,6 +16,8 @@ use crate::vision::source::FaultParams;
 pub struct VisionParams {
     /// The pinhole camera on the robot (the paper's camera by default).
     pub camera: CameraParams,
+    /// The consensus vanishing point.
+    pub vanishing: VanishingParams,
     /// The perspective-line stage.
     pub lines: LineParams,
     /// The optical-flow stage.
@@ -27,6 +30,7 @@ impl VisionParams {
     /// Pushes a violation for every field out of its range (keys `{prefix}.camera.…`, `{prefix}.lines.…`, `{prefix}.flow.…`, `{prefix}.faults.…`).
     pub fn check(&self, prefix: &str, c: &mut Checker) {
         self.camera.check(&format!("{prefix}.camera"), c);
+        self.vanishing.check(&format!("{prefix}.vanishing"), c);
         self.lines.check(&format!("{prefix}.lines"), c);
         self.flow.check(&format!("{prefix}.flow"), c);
         // The flow windows (sized for 640 px, scaled with the image) must lie inside the image.
