@@ -571,7 +571,11 @@ fn main() -> ExitCode {
                     }
                 },
                 Err(e) => {
-                    eprintln!("agvd: inspect {}: {e}", image.display());
+                    // An error about a file names it already.
+                    match e.path() {
+                        Some(_) => eprintln!("agvd: inspect: {e}"),
+                        None => eprintln!("agvd: inspect {}: {e}", image.display()),
+                    }
                     ExitCode::from(EXIT_CONFIG)
                 }
             }

@@ -321,7 +321,10 @@ pub fn assemble(
 
     let camera: Option<Box<dyn Camera>> = match replay_frames {
         Some(frames) if frames.is_empty() || cfg.camera.source == CameraSourceKind::None => None,
-        Some(frames) => Some(Box::new(ReplayCamera::new(frames))),
+        Some(frames) => Some(Box::new(ReplayCamera::new(
+            frames,
+            cfg.vision.max_image_pixels,
+        ))),
         None => open_camera(cfg, &camera_model, pose)?,
     };
     let camera: Option<Box<dyn Camera>> =
@@ -383,7 +386,8 @@ fn open_camera(
             V4l2Camera::open(&c.device, w, h, c.fps, faults).map(|s| Box::new(s) as _)
         }
         CameraSourceKind::Video => VideoFile::open(&c.path, w, h).map(|s| Box::new(s) as _),
-        CameraSourceKind::Images => ImageDir::open(&c.path, w, h).map(|s| Box::new(s) as _),
+        CameraSourceKind::Images => ImageDir::open(&c.path, w, h)
+            .map(|s| Box::new(s.with_max_image_pixels(cfg.vision.max_image_pixels)) as _),
     };
     match opened {
         Ok(src) => {

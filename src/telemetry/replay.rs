@@ -205,13 +205,16 @@ impl Transport for ReplayTransport {
 /// The recorded frames as a camera.
 pub struct ReplayCamera {
     frames: std::vec::IntoIter<(u64, Time, PathBuf)>,
+    max_image_pixels: u64,
 }
 
 impl ReplayCamera {
-    /// Replays `frames` in order.
-    pub fn new(frames: Vec<(u64, Time, PathBuf)>) -> ReplayCamera {
+    /// Replays `frames` in order, refusing a frame file of more than `max_image_pixels` pixels
+    /// (`vision.max_image_pixels`).
+    pub fn new(frames: Vec<(u64, Time, PathBuf)>, max_image_pixels: u64) -> ReplayCamera {
         ReplayCamera {
             frames: frames.into_iter(),
+            max_image_pixels,
         }
     }
 }
@@ -224,8 +227,12 @@ impl Camera for ReplayCamera {
         if stamp != now {
             tracing::debug!(%stamp, %now, "replayed frame off its original capture time");
         }
-        let image = GrayImage::load(&path)
-            .map_err(|e| CameraFault::Failed(format!("{}: {e}", path.display())))?;
+        let image = GrayImage::load_limited(&path, self.max_image_pixels).map_err(|e| {
+            CameraFault::Failed(match e.path() {
+                Some(_) => e.to_string(),
+                None => format!("{}: {e}", path.display()),
+            })
+        })?;
         Ok(Frame {
             seq,
             stamp,

@@ -82,14 +82,76 @@ pub enum VisionError {
         /// What failed.
         what: String,
     },
+    /// An image file larger than the pixel limit, refused before decoding when its header gives the
+    /// size (PNG, JPEG, BMP, PNM), after decoding otherwise.
+    #[error(
+        "{path}: {width}x{height} = {} exceeds the {} limit (vision.max_image_pixels = {limit})",
+        megapixels(.width.saturating_mul(*.height)),
+        megapixels(*.limit)
+    )]
+    TooLarge {
+        /// The file concerned.
+        path: PathBuf,
+        /// Width, pixels.
+        width: u64,
+        /// Height, pixels.
+        height: u64,
+        /// The limit, pixels (`vision.max_image_pixels`).
+        limit: u64,
+    },
     /// A parameter outside its valid range, or an input the function cannot use.
     #[error("invalid input: {0}")]
     Invalid(String),
 }
 
+/// `n` pixels for a message: in megapixels to one decimal without a trailing ".0" ("900 MP", "40.5 MP"),
+/// below 0.1 MP in pixels ("3072 px").
+fn megapixels(n: u64) -> String {
+    if n < 100_000 {
+        return format!("{n} px");
+    }
+    let s = format!("{:.1}", n as f64 / 1e6);
+    format!("{} MP", s.strip_suffix(".0").unwrap_or(&s))
+}
+
 impl VisionError {
+    /// The file the error is about, for the errors that name one ([`VisionError::Io`],
+    /// [`VisionError::Codec`], [`VisionError::TooLarge`]); their message starts with it.
+    pub fn path(&self) -> Option<&std::path::Path> {
+        match self {
+            VisionError::Io { path, .. }
+            | VisionError::Codec { path, .. }
+            | VisionError::TooLarge { path, .. } => Some(path),
+            _ => None,
+        }
+    }
+
     /// Wraps an OpenCV error with what the pipeline was doing.
     pub fn cv(context: &'static str) -> impl FnOnce(opencv::Error) -> VisionError {
         move |source| VisionError::OpenCv { context, source }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn too_large_names_the_file_the_size_and_the_limit() {
+        let e = VisionError::TooLarge {
+            path: PathBuf::from("big.png"),
+            width: 30000,
+            height: 30000,
+            limit: 40_000_000,
+        };
+        assert_eq!(
+            e.to_string(),
+            "big.png: 30000x30000 = 900 MP exceeds the 40 MP limit (vision.max_image_pixels = 40000000)"
+        );
+        assert_eq!(megapixels(40_960_000), "41 MP");
+        assert_eq!(megapixels(40_460_000), "40.5 MP");
+        assert_eq!(megapixels(3072), "3072 px");
+        assert_eq!(e.path(), Some(std::path::Path::new("big.png")));
+        assert_eq!(VisionError::EndOfStream.path(), None);
     }
 }

@@ -160,7 +160,8 @@ fn camera_for(
 }
 
 /// Runs the line stage on `image` (and the flow stage from `image` to `image2`), writes the annotated PNG
-/// to `out` when given, and returns the report. Errors: unreadable images, images of different sizes,
+/// to `out` when given, and returns the report. Errors: unreadable, truncated, corrupt or oversized
+/// images (over `params.max_image_pixels`; see [`GrayImage::decode`]), images of different sizes,
 /// parameters out of range, an unwritable output.
 pub fn inspect(
     image: &Path,
@@ -170,7 +171,7 @@ pub fn inspect(
     center_px: Option<[f64; 2]>,
     out: Option<&Path>,
 ) -> Result<InspectReport, VisionError> {
-    let img = Arc::new(GrayImage::load(image)?);
+    let img = Arc::new(GrayImage::load_limited(image, params.max_image_pixels)?);
     let (w, h) = (img.width(), img.height());
     let cam = camera_for(&params.camera, w, h, focal_px, center_px)?;
     let mut det = LineDetector::new(&params.lines, &cam)?;
@@ -203,7 +204,7 @@ pub fn inspect(
     let flow = match image2 {
         None => None,
         Some(p2) => {
-            let img2 = GrayImage::load(p2)?;
+            let img2 = GrayImage::load_limited(p2, params.max_image_pixels)?;
             if (img2.width(), img2.height()) != (w, h) {
                 return Err(VisionError::SizeMismatch {
                     got_w: img2.width(),

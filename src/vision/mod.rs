@@ -1,7 +1,8 @@
 //! Vision: camera model, frame sources, Lucas–Kanade lateral flow, Hough perspective lines and the corridor renderer.
 //!
 //! The pieces, in pipeline order:
-//! - [`image`]: [`GrayImage`], the frame buffer passed between threads, and [`Frame`] (a stamped image).
+//! - [`image`]: [`GrayImage`], the frame buffer passed between threads, and [`Frame`] (a stamped image);
+//!   `imagefile` checks image files (truncation, corruption, size) before OpenCV decodes them.
 //! - [`camera`]: the pinhole camera on the robot ([`CameraParams`], [`CameraModel`], [`RobotPose`]).
 //! - [`scene`] and [`render`]: a corridor description and a deterministic ray-cast renderer with ground truth.
 //! - [`source`]: the [`FrameSource`] trait (V4L2 camera, video file, image directory, renderer) and fault checks.
@@ -16,6 +17,7 @@ pub mod error;
 pub mod fixtures;
 pub mod flow;
 pub mod image;
+mod imagefile;
 pub mod inspect;
 pub mod lines;
 pub mod params;
@@ -28,7 +30,7 @@ pub use camera::{CameraModel, CameraParams, RobotPose};
 pub use error::VisionError;
 pub use fixtures::record_fixtures;
 pub use flow::{FlowEstimate, FlowParams, FlowStatus, FlowTracker, WindowFlow};
-pub use image::{Frame, GrayImage};
+pub use image::{DEFAULT_MAX_IMAGE_PIXELS, Frame, GrayImage};
 pub use inspect::{InspectReport, inspect};
 pub use lines::{LineDetector, LineEstimate, LineMeasurement, LineParams, LineStatus};
 pub use params::VisionParams;

@@ -6,13 +6,20 @@ use serde::{Deserialize, Serialize};
 use crate::config::Checker;
 use crate::vision::camera::CameraParams;
 use crate::vision::flow::FlowParams;
+use crate::vision::image::DEFAULT_MAX_IMAGE_PIXELS;
 use crate::vision::lines::LineParams;
 use crate::vision::source::FaultParams;
 
-/// The vision pipeline's parameters: the camera model, the perspective-line stage and the flow stage.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+/// The vision pipeline's parameters: the image-file limit, the camera model, the perspective-line
+/// stage and the flow stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VisionParams {
+    /// The largest image file agvd decodes (an image directory, a replayed recording, `agvd inspect`),
+    /// pixels (width × height). A PNG, JPEG, BMP or PNM file over it is refused from its header,
+    /// before any pixel is allocated; other formats after decoding. In [1, 1 000 000 000] and at
+    /// least the camera's image (`image_width_px × image_height_px`). Default 40 000 000 (40 MP).
+    pub max_image_pixels: u64,
     /// The pinhole camera on the robot (the paper's camera by default).
     pub camera: CameraParams,
     /// The perspective-line stage.
@@ -23,14 +30,42 @@ pub struct VisionParams {
     pub faults: FaultParams,
 }
 
+impl Default for VisionParams {
+    fn default() -> Self {
+        VisionParams {
+            max_image_pixels: DEFAULT_MAX_IMAGE_PIXELS,
+            camera: CameraParams::default(),
+            lines: LineParams::default(),
+            flow: FlowParams::default(),
+            faults: FaultParams::default(),
+        }
+    }
+}
+
 impl VisionParams {
-    /// Pushes a violation for every field out of its range (keys `{prefix}.camera.…`, `{prefix}.lines.…`, `{prefix}.flow.…`, `{prefix}.faults.…`).
+    /// Pushes a violation for every field out of its range (keys `{prefix}.max_image_pixels`, `{prefix}.camera.…`, `{prefix}.lines.…`, `{prefix}.flow.…`, `{prefix}.faults.…`).
     pub fn check(&self, prefix: &str, c: &mut Checker) {
+        // The image-file limit: a range, then (when in it) not below one camera frame.
+        let key = format!("{prefix}.max_image_pixels");
+        let (lo, hi) = (1, 1_000_000_000);
+        c.within_u64(&key, self.max_image_pixels, lo, hi);
+        let cam = &self.camera;
+        let frame = u64::from(cam.image_width_px) * u64::from(cam.image_height_px);
+        if (lo..=hi).contains(&self.max_image_pixels) {
+            c.check(
+                self.max_image_pixels >= frame,
+                &key,
+                self.max_image_pixels,
+                &format!(
+                    "must be at least the camera's image ({} x {} = {frame} pixels)",
+                    cam.image_width_px, cam.image_height_px
+                ),
+            );
+        }
         self.camera.check(&format!("{prefix}.camera"), c);
         self.lines.check(&format!("{prefix}.lines"), c);
         self.flow.check(&format!("{prefix}.flow"), c);
         // The flow windows (sized for 640 px, scaled with the image) must lie inside the image.
-        let cam = &self.camera;
         let s = f64::from(cam.image_width_px) / 640.0;
         let f = &self.flow;
         let half_w = f.window_width_px * s / 2.0;
@@ -90,5 +125,27 @@ mod tests {
             keys,
             ["vision.camera.mount_height_m", "vision.faults.reopen_max_s"]
         );
+        // The image-file limit: 40 MP by default, within [1, 1e9] and not below the camera's image.
+        assert_eq!(p.max_image_pixels, 40_000_000);
+        let limited: VisionParams = toml::from_str("max_image_pixels = 500000\n").unwrap();
+        assert_eq!(limited.max_image_pixels, 500_000);
+        for (v, rule) in [
+            (0, "within"),
+            (2_000_000_000, "within"),
+            (300_000, "camera's image"),
+        ] {
+            let mut c = Checker::default();
+            VisionParams {
+                max_image_pixels: v,
+                ..VisionParams::default()
+            }
+            .check("vision", &mut c);
+            assert_eq!(c.violations[0].key, "vision.max_image_pixels", "{v}");
+            assert!(
+                c.violations.iter().any(|x| x.rule.contains(rule)),
+                "{v}: {:?}",
+                c.violations
+            );
+        }
     }
 }

@@ -476,10 +476,12 @@ impl FrameSource for VideoFile {
 
 /// A directory of images (PNG, JPEG, …) delivered in file-name order; its end is
 /// [`VisionError::EndOfStream`]. `reopen` lists the directory again and restarts from the first image.
+/// A truncated, corrupt or oversized file is a fault naming the file (see [`GrayImage::decode`]).
 #[derive(Debug)]
 pub struct ImageDir {
     dir: PathBuf,
     size: (usize, usize),
+    max_image_pixels: u64,
     files: Vec<PathBuf>,
     next: usize,
     seq: u64,
@@ -491,12 +493,20 @@ impl ImageDir {
         let mut d = ImageDir {
             dir: dir.to_path_buf(),
             size: (width, height),
+            max_image_pixels: crate::vision::DEFAULT_MAX_IMAGE_PIXELS,
             files: Vec::new(),
             next: 0,
             seq: 0,
         };
         d.reopen()?;
         Ok(d)
+    }
+
+    /// Refuses image files of more than `max_image_pixels` pixels (`vision.max_image_pixels`; the
+    /// default is [`crate::vision::DEFAULT_MAX_IMAGE_PIXELS`]).
+    pub fn with_max_image_pixels(mut self, max_image_pixels: u64) -> ImageDir {
+        self.max_image_pixels = max_image_pixels;
+        self
     }
 
     /// The image files, in delivery order.
@@ -509,7 +519,7 @@ impl FrameSource for ImageDir {
     fn grab(&mut self, now: Time) -> Result<Frame, VisionError> {
         let path = self.files.get(self.next).ok_or(VisionError::EndOfStream)?;
         self.next += 1;
-        let img = GrayImage::load(path)?;
+        let img = GrayImage::load_limited(path, self.max_image_pixels)?;
         if (img.width(), img.height()) != self.size {
             return Err(VisionError::SizeMismatch {
                 got_w: img.width(),
@@ -627,7 +637,9 @@ pub fn open_source(
             &params.faults,
         )?)),
         CameraSourceKind::Video => Some(Box::new(VideoFile::open(&cfg.path, w, h)?)),
-        CameraSourceKind::Images => Some(Box::new(ImageDir::open(&cfg.path, w, h)?)),
+        CameraSourceKind::Images => Some(Box::new(
+            ImageDir::open(&cfg.path, w, h)?.with_max_image_pixels(params.max_image_pixels),
+        )),
         CameraSourceKind::Sim | CameraSourceKind::None => None,
     })
 }
