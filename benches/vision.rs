@@ -20,6 +20,8 @@ use std::sync::Arc;
 
 use agvd::clock::Time;
 use agvd::vision::fixtures::read_truth;
+use agvd::vision::segments::{SegmentDetector, SegmentParams};
+use agvd::vision::vanishing::{VanishingParams, VanishingPointFinder};
 use agvd::vision::{
     CameraModel, CameraParams, CorridorScene, FlowParams, FlowTracker, Frame, GrayImage,
     LineDetector, LineParams, Renderer, RobotPose,
@@ -191,16 +193,88 @@ fn bench_resolution<M: Measurement>(c: &mut Criterion<M>, prefix: &str, cam: Cam
     g.finish();
 }
 
+/// The development photographs (fixtures/york-urban, 640×480 JPEG) with the camera they were taken
+/// with (focal 674.92 px, principal point 307.55, 251.45).
+fn photos() -> (Vec<GrayImage>, CameraModel) {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/york-urban");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .expect("fixtures/york-urban")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "jpg"))
+        .collect();
+    files.sort();
+    let imgs = files
+        .iter()
+        .map(|f| GrayImage::load(f).expect("photo"))
+        .collect();
+    let f = 674.92;
+    let base = CameraParams::default();
+    let cam = CameraParams {
+        alpha_x_px_per_m: f / base.lambda_m,
+        alpha_y_px_per_m: f / base.lambda_m,
+        principal_x_px: 307.55,
+        principal_y_px: 251.45,
+        ..base
+    };
+    (imgs, CameraModel::new(&cam).expect("camera"))
+}
+
+/// Real frames: the consensus vanishing point on each development photo in turn.
+fn bench_photos<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
+    let (imgs, model) = photos();
+    let mut g = c.benchmark_group(format!("{prefix}_photos_640x480"));
+    let mut finder =
+        VanishingPointFinder::new(&VanishingParams::default(), &model).expect("finder");
+    let mut k = 0usize;
+    g.bench_function("vanishing", |b| {
+        b.iter(|| {
+            k += 1;
+            finder.reset();
+            finder.find(&imgs[k % imgs.len()]).status
+        })
+    });
+    // The segment detector alone, on the photos at the finder's working size (320×240).
+    let smalls: Vec<opencv::core::Mat> = imgs
+        .iter()
+        .map(|i| {
+            let mut m = opencv::core::Mat::default();
+            opencv::imgproc::resize(
+                &i.as_mat().expect("mat"),
+                &mut m,
+                opencv::core::Size::new(640, 480),
+                0.0,
+                0.0,
+                opencv::imgproc::INTER_AREA,
+            )
+            .expect("resize");
+            m
+        })
+        .collect();
+    let mut det = SegmentDetector::new(SegmentParams::default());
+    let mut out = Vec::new();
+    g.bench_function("segments_640x480", |b| {
+        b.iter(|| {
+            k += 1;
+            det.detect(&smalls[k % smalls.len()], &mut out)
+                .expect("segments");
+            out.len()
+        })
+    });
+    g.finish();
+}
+
 fn vision(c: &mut Criterion) {
     opencv::core::set_num_threads(1).expect("OpenCV threads");
     bench_resolution(c, "vision", CameraParams::default().scaled(0.5));
     bench_resolution(c, "vision", CameraParams::default());
+    bench_photos(c, "vision");
 }
 
 fn vision_cpu(c: &mut Criterion<ThreadCpu>) {
     opencv::core::set_num_threads(1).expect("OpenCV threads");
     bench_resolution(c, "vision_cpu", CameraParams::default().scaled(0.5));
     bench_resolution(c, "vision_cpu", CameraParams::default());
+    bench_photos(c, "vision_cpu");
 }
 
 criterion_group!(benches, vision);

@@ -60,8 +60,9 @@ pub struct PhotoResult {
     pub error_px: Option<f64>,
     /// The best candidate's distance from the truth, valid or not, pixels (diagnostics).
     pub candidate_error_px: Option<f64>,
-    /// The best candidate's distinct lines, support fraction and runner-up ratio (diagnostics).
-    pub candidate_evidence: Option<(u32, f64, f64)>,
+    /// The best candidate's σ (pixels), distinct lines through it, support fraction of the frame and
+    /// runner-up ratio (diagnostics).
+    pub candidate_evidence: Option<(f64, u32, f64, f64)>,
 }
 
 /// Totals over a directory.
@@ -134,9 +135,14 @@ pub fn evaluate(
         };
         out.push(PhotoResult {
             candidate_error_px: r.candidate.map(|c| dist(c.pixel.x, c.pixel.y)),
-            candidate_evidence: r
-                .candidate
-                .map(|c| (c.distinct_lines, c.support_fraction, c.runner_up_ratio)),
+            candidate_evidence: r.candidate.map(|c| {
+                (
+                    c.sigma_px(),
+                    c.forward_lines,
+                    c.support_fraction,
+                    c.runner_up_ratio,
+                )
+            }),
             file: t.file.clone(),
             truth_px: t.forward_vanishing_point,
             in_frame: t.forward_in_frame,
@@ -186,7 +192,7 @@ fn draw(
         .map_err(cv)?;
     }
     if let Some(c) = r.candidate {
-        for s in finder.inliers(&c.pixel) {
+        for s in finder.forward_inliers() {
             imgproc::line(
                 &mut bgr,
                 pt(s.a.x, s.a.y),
@@ -294,7 +300,7 @@ pub fn report(results: &[PhotoResult]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "| photo | forward VP in frame | truth (px) | status | estimate (px) | σ (px) | error (px) | best candidate: error (px), distinct lines, support, runner-up |"
+        "| photo | forward VP in frame | truth (px) | status | estimate (px) | σ (px) | error (px) | best candidate: error (px), σ (px), lines through it, frame support, runner-up |"
     );
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
     let px = |p: [f64; 2]| format!("{:.1}, {:.1}", p[0], p[1]);
@@ -310,7 +316,9 @@ pub fn report(results: &[PhotoResult]) -> String {
             r.sigma_px.map_or("–".to_string(), |v| format!("{v:.2}")),
             r.error_px.map_or("–".to_string(), |v| format!("{v:.1}")),
             match (r.candidate_error_px, r.candidate_evidence) {
-                (Some(e), Some((n, sup, ru))) => format!("{e:.1}, {n}, {sup:.2}, {ru:.2}"),
+                (Some(e), Some((sd, n, sup, ru))) => {
+                    format!("{e:.1}, {sd:.1}, {n}, {sup:.2}, {ru:.2}")
+                }
                 _ => "–".to_string(),
             },
         );

@@ -27,6 +27,7 @@ pub mod params;
 pub mod pipeline;
 pub mod render;
 pub mod scene;
+pub mod segments;
 pub mod source;
 pub mod vanishing;
 

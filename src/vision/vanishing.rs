@@ -3,43 +3,52 @@
 //!
 //! Per frame, [`VanishingPointFinder::find`]:
 //! 1. **Segments.** The image is resampled to a fixed working width (`working_width_px`, area
-//!    averaging), so that what counts as a segment does not depend on the resolution, and the Line
-//!    Segment Detector (LSD, a-contrario: no gradient threshold to tune per exposure) finds the
-//!    segments, kept in full-image pixels, longest first. Each segment with the camera's intrinsics
-//!    defines its interpretation plane (through the optical centre), of unit normal n: a vanishing
-//!    direction d of that segment's line satisfies n·d = 0.
-//! 2. **Vertical.** Pairs of the longest near-vertical segments give candidate vertical directions
-//!    (n₁ × n₂) within `max_tilt_deg` of the configured camera's up; the one with the most support is
-//!    refined by least squares (the smallest eigenvector of Σ w n nᵀ over its inliers). With too few
-//!    vertical segments the configured up is used.
-//! 3. **Horizontal directions.** Every direction at right angles to the vertical is d(φ) = cos φ e₁ +
+//!    averaging), so that what counts as a segment does not depend on the resolution, and
+//!    [`SegmentDetector`] finds the segments (Canny edges grown into straight chains by gradient
+//!    orientation), kept in full-image pixels, longest first. Each segment with the camera's
+//!    intrinsics defines its interpretation plane (through the optical centre), of unit normal n: a
+//!    vanishing direction d of that segment's line satisfies n·d = 0.
+//! 2. **Verticals.** Pairs of the longest near-vertical segments give candidate vertical directions
+//!    (n₁ × n₂) within `max_tilt_deg` of the configured camera's up; the `frame_candidates` best
+//!    supported are refined by least squares (the smallest eigenvector of Σ w n nᵀ over their
+//!    inliers). With too few vertical segments the configured up starts the search.
+//! 3. **The Manhattan frame.** Every direction at right angles to a vertical is d(φ) = cos φ e₁ +
 //!    sin φ e₂. Each non-vertical segment meets that circle at one φ (n·d(φ) = 0), and votes for it
 //!    modulo 90° (a corridor's forward and lateral directions are at right angles), weighted by its
-//!    length and by how well its plane cuts the circle. The strongest peak of the smoothed vote gives
-//!    both horizontal directions at once; the forward one is the one nearer the optical axis (larger
-//!    |d_z|), which must project inside the image. Its point is then refined on its own inliers by
-//!    weighted least squares on their angular residuals, which also gives its covariance.
-//! 4. **Precision before recall.** The answer is refused, with a reason, when the forward direction is
-//!    not in view, the consensus is weak (too few distinct lines, too little of the frame's support),
-//!    ambiguous (a second peak at least `max_runner_up_ratio` as strong, more than `distinct_deg` away)
-//!    or badly conditioned (standard deviation above `max_sigma_px`).
+//!    length and by how well its plane cuts the circle. The strongest peak gives both horizontal
+//!    directions at once; of the candidate frames, the one whose three directions explain the most
+//!    segment length wins, and Gauss–Newton on the rotation refines it on all its segments.
+//! 4. **The forward point.** The horizontal direction nearer the optical axis (larger |d_z|) is the
+//!    forward one. Its point is fitted to its own segments only (weighted least squares on their
+//!    image angles; segments that fit the lateral point or the vertical as well do not count), since
+//!    real buildings and calibrations are not exactly orthogonal. Its covariance counts each distinct
+//!    line once and is never below the a-priori line model (`line_angle_sigma_deg` plus the
+//!    segment's own localisation error).
+//! 5. **Precision before recall.** The answer is refused, with a reason, when the forward point is
+//!    not in view, the consensus is weak (too few distinct lines in the frame or through the point,
+//!    lines on fewer than two of the three directions, too little of the segment length explained),
+//!    ambiguous (a distinct horizontal pair among the unexplained segments at least
+//!    `max_runner_up_ratio` as strong) or badly conditioned (standard deviation above
+//!    `max_sigma_px`).
 //!
 //! Why this design: the camera's intrinsics are known, so the Manhattan constraint (three orthogonal
-//! directions) is free information, and it turns the search into one dimension once the vertical is
-//! known. Vertical structure is abundant in buildings, and the robot's camera has a known pitch and no
-//! roll, so the vertical is found first and cheaply. A one-dimensional vote is deterministic (no random
-//! sampling: replay stays byte-identical), costs O(N) per frame, and its second peak measures the
-//! ambiguity directly (two buildings at different angles, a room that is not a corridor). The previous
-//! frame's direction is a prior that only adds to the vote, so a wrong lock cannot persist.
+//! directions) is free information for *deciding* which segments go where, and it turns the search
+//! into one dimension once the vertical is known. Vertical structure is abundant in buildings, and
+//! the robot's camera has a known pitch and no roll, so verticals are found first and cheaply. A
+//! one-dimensional vote is deterministic (no random sampling: replay stays byte-identical), costs
+//! O(N) per frame, and its runner-up measures the ambiguity directly (two buildings at different
+//! angles, a room that is not a corridor). The previous frame's direction is a prior that only adds
+//! to the vote, so a wrong lock cannot persist.
 
 use nalgebra::{Matrix2, Matrix3, SymmetricEigen, Vector2, Vector3};
-use opencv::core::{Mat, Ptr, Size, Vec4f, Vector};
+use opencv::core::{Mat, Size};
 use opencv::imgproc;
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::config::Checker;
 use crate::vision::camera::CameraModel;
+use crate::vision::segments::{SegmentDetector, SegmentParams};
 use crate::vision::{GrayImage, VisionError};
 
 /// Parameters of the consensus vanishing point (config section `[vision.vanishing]`).
@@ -61,8 +70,9 @@ pub struct VanishingParams {
     pub vertical_hypotheses: u32,
     /// Largest angle between the vertical and the configured camera's up, degrees, in (0, 60].
     pub max_tilt_deg: f64,
-    /// Longest non-vertical segments paired into hypotheses for the forward point, in [4, 200].
-    pub hypothesis_segments: u32,
+    /// Candidate verticals (the best supported, distinct) each tried with its best horizontal pair,
+    /// in [1, 10].
+    pub frame_candidates: u32,
     /// Largest angle between a segment and the line from its midpoint to a vanishing point, degrees,
     /// in (0, 10].
     pub inlier_angle_deg: f64,
@@ -77,14 +87,20 @@ pub struct VanishingParams {
     /// Largest deviation of the pitch that the vanishing point's row implies from the configured
     /// pitch, degrees, in (0, 45].
     pub max_pitch_deviation_deg: f64,
-    /// Fewest distinct lines through the forward point (segments on one line count once), in [2, 100].
+    /// Fewest distinct lines supporting the frame's three directions (segments on one line count
+    /// once), in [2, 100].
     pub min_distinct_lines: u32,
-    /// Smallest fraction of the non-vertical segment length that supports the forward point, in [0, 1].
+    /// Fewest distinct lines through the forward point itself, in [2, 100].
+    pub min_forward_lines: u32,
+    /// Smallest fraction of the frame's segment length that the three directions explain, in [0, 1].
     pub min_support_fraction: f64,
     /// Largest vote of a distinct second peak relative to the winner, in (0, 1].
     pub max_runner_up_ratio: f64,
     /// Angle beyond which two horizontal directions are distinct, degrees, in (0, 45).
     pub distinct_deg: f64,
+    /// Standard deviation of a structure line's direction about its vanishing point (buildings are
+    /// not exactly straight nor parallel), degrees, in (0, 5].
+    pub line_angle_sigma_deg: f64,
     /// Largest standard deviation of the forward point (larger axis), pixels at 640 px width, in
     /// (0, 100].
     pub max_sigma_px: f64,
@@ -95,24 +111,26 @@ pub struct VanishingParams {
 impl Default for VanishingParams {
     fn default() -> Self {
         VanishingParams {
-            working_width_px: 320,
+            working_width_px: 640,
             min_segment_frac: 0.05,
             max_segments: 200,
             vertical_segment_deg: 25.0,
             forward_exclusion_deg: 10.0,
             vertical_hypotheses: 30,
             max_tilt_deg: 25.0,
-            hypothesis_segments: 40,
+            frame_candidates: 3,
             inlier_angle_deg: 1.5,
             min_vote_distance_frac: 0.03,
             vote_kernel_deg: 0.75,
             frame_margin_frac: 0.05,
             max_pitch_deviation_deg: 25.0,
-            min_distinct_lines: 4,
-            min_support_fraction: 0.1,
+            min_distinct_lines: 8,
+            min_forward_lines: 3,
+            min_support_fraction: 0.3,
             max_runner_up_ratio: 0.6,
             distinct_deg: 5.0,
-            max_sigma_px: 3.0,
+            line_angle_sigma_deg: 0.25,
+            max_sigma_px: 5.0,
             prior_weight: 0.25,
         }
     }
@@ -158,10 +176,10 @@ impl VanishingParams {
         );
         open(c, "max_tilt_deg", self.max_tilt_deg, 60.0);
         c.within_u64(
-            &k("hypothesis_segments"),
-            u64::from(self.hypothesis_segments),
-            4,
-            200,
+            &k("frame_candidates"),
+            u64::from(self.frame_candidates),
+            1,
+            10,
         );
         open(c, "inlier_angle_deg", self.inlier_angle_deg, 10.0);
         c.within(
@@ -184,6 +202,12 @@ impl VanishingParams {
             2,
             100,
         );
+        c.within_u64(
+            &k("min_forward_lines"),
+            u64::from(self.min_forward_lines),
+            2,
+            100,
+        );
         c.within(
             &k("min_support_fraction"),
             self.min_support_fraction,
@@ -197,6 +221,7 @@ impl VanishingParams {
             self.distinct_deg,
             "must be within (0, 45)",
         );
+        open(c, "line_angle_sigma_deg", self.line_angle_sigma_deg, 5.0);
         open(c, "max_sigma_px", self.max_sigma_px, 100.0);
         c.within(&k("prior_weight"), self.prior_weight, 0.0, 1.0);
     }
@@ -277,17 +302,22 @@ pub struct VanishingPoint {
     pub covariance: Matrix2<f64>,
     /// The frame's vertical direction (camera frame: x right, y down, z forward; pointing up).
     pub vertical: Vector3<f64>,
-    /// Whether the vertical was measured (false: the configured camera's up was used).
+    /// The lateral horizontal direction, at right angles to the forward one and the vertical.
+    pub lateral: Vector3<f64>,
+    /// Whether a vertical was measured (false: the configured camera's up started the search).
     pub vertical_measured: bool,
     /// Inlier segments of the forward point.
     pub inliers: u32,
-    /// Distinct lines among them (segments on one line through the point count once).
+    /// Distinct lines through the forward point (segments on one line count once).
+    pub forward_lines: u32,
+    /// Distinct lines supporting the frame's three directions.
     pub distinct_lines: u32,
-    /// Fraction of the non-vertical segment length that supports it.
+    /// Fraction of the frame's segment length that the three directions explain.
     pub support_fraction: f64,
-    /// The strongest distinct second peak of the vote relative to the winner (0: none).
+    /// Support of the strongest distinct horizontal pair among the unexplained segments, relative
+    /// to the winner's horizontal support (0: none).
     pub runner_up_ratio: f64,
-    /// RMS angular residual of the inliers, radians.
+    /// RMS image angle between the inliers and the lines to their directions' points, radians.
     pub rms_angle_rad: f64,
 }
 
@@ -335,13 +365,11 @@ pub struct VanishingPointFinder {
     params: VanishingParams,
     camera: CameraModel,
     small: Mat,
-    raw: Vector<Vec4f>,
-    widths: Mat,
-    precisions: Mat,
-    nfa: Mat,
-    lsd: Ptr<imgproc::LineSegmentDetector>,
+    raw: Vec<[f32; 4]>,
+    detector: SegmentDetector,
     segments: Vec<Segment>,
     voters: Vec<Voter>,
+    forward_inliers: Vec<Segment>,
     vote: Vec<f64>,
     smooth: Vec<f64>,
     prior: Option<Vector3<f64>>,
@@ -369,29 +397,15 @@ impl VanishingPointFinder {
                 v.key, v.value, v.rule
             )));
         }
-        // LSD with its published defaults, at scale 1 (the image is already at the working width).
-        let lsd = imgproc::create_line_segment_detector(
-            imgproc::LSD_REFINE_STD,
-            1.0,
-            0.6,
-            2.0,
-            22.5,
-            0.0,
-            0.7,
-            1024,
-        )
-        .map_err(VisionError::cv("vanishing point: creating the LSD"))?;
         Ok(VanishingPointFinder {
             params: params.clone(),
             camera: camera.clone(),
             small: Mat::default(),
-            raw: Vector::new(),
-            widths: Mat::default(),
-            precisions: Mat::default(),
-            nfa: Mat::default(),
-            lsd,
+            raw: Vec::with_capacity(2000),
+            detector: SegmentDetector::new(SegmentParams::default()),
             segments: Vec::with_capacity(2000),
             voters: Vec::with_capacity(params.max_segments as usize),
+            forward_inliers: Vec::new(),
             vote: vec![0.0; BINS],
             smooth: vec![0.0; BINS],
             prior: None,
@@ -406,6 +420,11 @@ impl VanishingPointFinder {
     /// The segments of the last frame, longest first (full-image pixels).
     pub fn segments(&self) -> &[Segment] {
         &self.segments
+    }
+
+    /// The segments the last frame's forward point was fitted to (its candidate's, valid or not).
+    pub fn forward_inliers(&self) -> &[Segment] {
+        &self.forward_inliers
     }
 
     /// The last frame's voting segments that support the image point `v` (for drawing).
@@ -479,6 +498,7 @@ impl VanishingPointFinder {
             candidate: None,
             rival: None,
         };
+        self.forward_inliers.clear();
         if let Err(e) = self.detect_segments(img) {
             tracing::warn!("vanishing point: {e}");
             return refused(VanishingStatus::Failed);
@@ -488,185 +508,155 @@ impl VanishingPointFinder {
             return refused(VanishingStatus::FewSegments);
         }
         let (limit, min_dist) = self.limits();
-        let (up, vertical_measured) = match self.vertical(limit, min_dist) {
-            Some(v) => (v, true),
-            None => (self.configured_up(), false),
-        };
-        // Segments of vertical lines do not vote for horizontal directions.
-        // Segments of vertical lines, and every segment within `forward_exclusion_deg` of the image's
-        // vertical (a post or a door frame passes near any point of the horizon, and would pin the
-        // forward point's column by coincidence), do not vote for horizontal directions.
-        let vp_up = self.project(&up);
+        // Segments within `forward_exclusion_deg` of the image's vertical never support a horizontal
+        // direction: a post or a door frame passes near any point of the horizon, and would pin the
+        // forward point's column by coincidence.
         let sin_excl = p.forward_exclusion_deg.to_radians().sin();
-        let is_vertical: Vec<bool> = self
+        let excluded: Vec<bool> = self
             .voters
             .iter()
             .map(|vt| {
                 let d = vt.seg.b - vt.seg.a;
                 d.x.abs() <= sin_excl * d.norm()
-                    || (vt.near_vertical
-                        && angle_to(vt, &vp_up, min_dist).is_some_and(|a| a < limit))
             })
             .collect();
-        // The horizon circle: e₁ toward the camera's right, e₂ = up × e₁ (forward for a level camera).
-        let x = Vector3::new(1.0, 0.0, 0.0);
-        let e1 = (x - x.dot(&up) * up).normalize();
-        let e2 = up.cross(&e1);
-        self.vote.iter_mut().for_each(|v| *v = 0.0);
-        let quarter = std::f64::consts::FRAC_PI_2;
-        let mut total = 0.0;
-        for (vt, &vert) in self.voters.iter().zip(&is_vertical) {
-            if vert {
+        // Hypotheses: each candidate vertical, with the strongest horizontal pair on its horizon.
+        let verticals = self.vertical_candidates(limit, min_dist);
+        let vertical_measured = !verticals.is_empty();
+        let ups = if verticals.is_empty() {
+            vec![self.configured_up()]
+        } else {
+            verticals
+        };
+        let none = vec![false; self.voters.len()];
+        let mut best: Option<(f64, Matrix3<f64>)> = None;
+        for up in &ups {
+            let vp_up = self.project(up);
+            let skip: Vec<bool> = self
+                .voters
+                .iter()
+                .zip(&excluded)
+                .map(|(vt, &ex)| ex || angle_to(vt, &vp_up, min_dist).is_some_and(|a| a < limit))
+                .collect();
+            let Some((phi, _)) = self.horizontal_peak(up, &skip, None) else {
                 continue;
-            }
-            let (c, s) = (vt.normal.dot(&e1), vt.normal.dot(&e2));
-            let cut = c.hypot(s);
-            if cut < 1e-6 {
-                continue;
-            }
-            total += vt.len;
-            let phi = (-c).atan2(s).rem_euclid(quarter);
-            let w = vt.len * cut;
-            let bin = ((phi / quarter * BINS as f64) as usize).min(BINS - 1);
-            self.vote[bin] += w;
-        }
-        smooth_circular(
-            &self.vote,
-            &mut self.smooth,
-            p.vote_kernel_deg / 90.0 * BINS as f64,
-        );
-        if let Some(pr) = self.prior {
-            let peak = self.smooth.iter().copied().fold(0.0, f64::max);
-            let (c, s) = (pr.dot(&e1), pr.dot(&e2));
-            let phi = s.atan2(c).rem_euclid(quarter);
-            let width = (2.0 * p.vote_kernel_deg / 90.0 * BINS as f64).max(1.0);
-            for (i, v) in self.smooth.iter_mut().enumerate() {
-                let d = circular_bins(i as f64 + 0.5, phi / quarter * BINS as f64);
-                *v += p.prior_weight * peak * (-0.5 * (d / width).powi(2)).exp();
+            };
+            let axes = frame_axes(up, phi);
+            let (score, _) = self.frame_support(&axes, &excluded, &none, limit, min_dist);
+            if best.is_none_or(|(b, _)| score > b) {
+                best = Some((score, axes));
             }
         }
-        let (best_bin, best) = self
-            .smooth
-            .iter()
-            .copied()
-            .enumerate()
-            .fold((0, 0.0), |a, (i, v)| if v > a.1 { (i, v) } else { a });
-        if best <= 0.0 {
+        let Some((_, axes0)) = best else {
             return refused(VanishingStatus::FewSegments);
+        };
+        let Some(fit) = self.refine_frame(axes0, &excluded, limit, min_dist) else {
+            return refused(VanishingStatus::IllConditioned);
+        };
+        let axes = fit.axes;
+        // The forward direction: the horizontal axis nearer the optical axis, pointing ahead.
+        let (kf, kl) = if axes[(2, 1)].abs() >= axes[(2, 2)].abs() {
+            (1, 2)
+        } else {
+            (2, 1)
+        };
+        let mut forward: Vector3<f64> = axes.column(kf).into_owned();
+        if forward.z < 0.0 {
+            forward = -forward;
         }
-        // Sub-bin peak by a parabola through the neighbours.
-        let at = |i: isize| self.smooth[i.rem_euclid(BINS as isize) as usize];
-        let (l, c0, r) = (at(best_bin as isize - 1), best, at(best_bin as isize + 1));
-        let den = l - 2.0 * c0 + r;
-        let frac = if den.abs() > 1e-12 {
-            (0.5 * (l - r) / den).clamp(-0.5, 0.5)
-        } else {
-            0.0
-        };
-        let phi = (best_bin as f64 + 0.5 + frac) / BINS as f64 * quarter;
-        let da = phi.cos() * e1 + phi.sin() * e2;
-        let db = (phi + quarter).cos() * e1 + (phi + quarter).sin() * e2;
-        let (forward, lateral) = if da.z.abs() >= db.z.abs() {
-            (da, db)
-        } else {
-            (db, da)
-        };
-        let forward = if forward.z < 0.0 { -forward } else { forward };
+        let lateral: Vector3<f64> = axes.column(kl).into_owned();
         if forward.z <= 1e-9 {
             return refused(VanishingStatus::NotInView);
         }
-        // Where exactly: the image-space consensus among the pair hypotheses near that direction (the
-        // vote chose which direction; small errors of the vertical tilt the horizon circle).
-        let cos_snap = p.distinct_deg.to_radians().cos();
-        let k = self
+        let h = self.project(&forward);
+        let v0 = Vector2::new(h.x / h.z, h.y / h.z);
+        // The point itself from its own lines: the frame chose the direction and which segments
+        // belong to the other two; real corridors are not exactly at right angles, nor is a
+        // calibration exact, so orthogonality only seeds the fit.
+        // Segments that fit the lateral direction or the vertical as well do not vote: near the
+        // horizon a segment passes near both horizontal points and says nothing about either.
+        let near = [kl, 0].map(|k| self.project(&axes.column(k).into_owned()));
+        let others: Vec<bool> = self
             .voters
             .iter()
-            .zip(&is_vertical)
-            .filter(|(_, v)| !**v)
-            .count()
-            .min(p.hypothesis_segments as usize);
-        let free: Vec<usize> = (0..self.voters.len())
-            .filter(|&i| !is_vertical[i])
-            .take(k)
-            .collect();
-        let mut hyps: Vec<(Vector2<f64>, Vector3<f64>)> = Vec::with_capacity(k * k / 2 + 2);
-        let h0 = self.project(&forward);
-        hyps.push((Vector2::new(h0.x / h0.z, h0.y / h0.z), forward));
-        if let Some(pr) = self.prior {
-            let hp = self.project(&pr);
-            hyps.push((Vector2::new(hp.x / hp.z, hp.y / hp.z), pr));
-        }
-        let sin_parallel = 2f64.to_radians().sin();
-        for (x, &i) in free.iter().enumerate() {
-            for &j in &free[x + 1..] {
-                let c = self.voters[i].line.cross(&self.voters[j].line);
-                if c.z.abs() < sin_parallel {
-                    continue;
-                }
-                let v = Vector2::new(c.x / c.z, c.y / c.z);
-                if self.in_view(&v) {
-                    hyps.push((v, self.ray(&v)));
-                }
-            }
-        }
-        let score = |v: &Vector2<f64>, skip: &[bool]| {
-            inlier_length_masked(&self.voters, v, limit, min_dist, skip)
-        };
-        let mut best: Option<(f64, Vector2<f64>)> = None;
-        for (v, d) in &hyps {
-            if d.dot(&forward).abs() < cos_snap {
-                continue;
-            }
-            let sc = score(v, &is_vertical);
-            if best.is_none_or(|(b, _)| sc > b) {
-                best = Some((sc, *v));
-            }
-        }
-        let Some((_, v0)) = best else {
-            return refused(VanishingStatus::WeakConsensus);
-        };
-        let Some(vp) = self.refine(v0, limit, min_dist, &is_vertical, total) else {
-            return refused(VanishingStatus::WeakConsensus);
-        };
-        // A rival: a distinct in-view hypothesis (not the winner, not the lateral direction) counting
-        // only segments that support neither the winner nor the vertical. Every point on a long line
-        // is supported by that line's own segments, and that is no evidence against the winner.
-        let hv = Vector3::new(vp.pixel.x, vp.pixel.y, 1.0);
-        let hl = self.project(&lateral);
-        let own: Vec<bool> = self
-            .voters
-            .iter()
-            .zip(&is_vertical)
-            .map(|(vt, &vert)| {
-                vert || [&hv, &hl, &vp_up]
+            .zip(&excluded)
+            .map(|(vt, &ex)| {
+                ex || near
                     .iter()
                     .any(|h| angle_to(vt, h, min_dist).is_some_and(|a| a < limit))
             })
             .collect();
-        let top = score(&vp.pixel, &is_vertical);
-        let d_win = self.ray(&vp.pixel);
-        let mut rival = 0.0f64;
-        let mut rival_at = None;
-        for (v, d) in &hyps {
-            if d.dot(&d_win).abs() >= cos_snap || d.dot(&lateral).abs() >= cos_snap {
-                continue;
-            }
-            let sc = score(v, &own);
-            // One line supports every point along it: a rival needs lines of its own.
-            if sc > rival && self.distinct_lines(v, limit, min_dist, &own) >= p.min_distinct_lines {
-                rival = sc;
-                rival_at = Some(*v);
+        let total: f64 = self.voters.iter().map(|v| v.len).sum();
+        let own = self.refine(v0, limit, min_dist, &others, total);
+        self.forward_inliers.clear();
+        if let Some(o) = &own {
+            let h = Vector3::new(o.pixel.x, o.pixel.y, 1.0);
+            for (vt, &sk) in self.voters.iter().zip(&others) {
+                if !sk && angle_to(vt, &h, min_dist).is_some_and(|a| a < limit) {
+                    self.forward_inliers.push(vt.seg);
+                }
             }
         }
+        // A rival: the strongest horizontal pair among the segments the frame does not explain,
+        // distinct from the winner, scored on those segments only.
+        let up: Vector3<f64> = axes.column(0).into_owned();
+        let explained: Vec<bool> = fit.assigned.iter().map(Option::is_some).collect();
+        let skip: Vec<bool> = explained
+            .iter()
+            .zip(&excluded)
+            .map(|(a, b)| *a || *b)
+            .collect();
+        let phi_win = horizon_angle(&up, &axes.column(1).into_owned());
+        let mut rival_score = 0.0;
+        let mut rival = None;
+        if let Some((phi_r, _)) = self.horizontal_peak(&up, &skip, Some(phi_win)) {
+            let r_axes = frame_axes(&up, phi_r);
+            let (_, per_axis) = self.frame_support(&r_axes, &excluded, &explained, limit, min_dist);
+            rival_score = per_axis[1] + per_axis[2];
+            let (kr, _) = if r_axes[(2, 1)].abs() >= r_axes[(2, 2)].abs() {
+                (1, 2)
+            } else {
+                (2, 1)
+            };
+            let hr = self.project(&r_axes.column(kr).into_owned());
+            if hr.z.abs() > 1e-9 {
+                rival = Some(Vector2::new(hr.x / hr.z, hr.y / hr.z));
+            }
+        }
+        let horizontal = fit.support[1] + fit.support[2];
+        let distinct = fit.distinct.iter().sum::<u32>();
+        let Some(own) = own else {
+            return VanishingResult {
+                status: VanishingStatus::WeakConsensus,
+                point: None,
+                candidate: None,
+                rival,
+            };
+        };
         let vp = VanishingPoint {
             vertical: up,
+            lateral,
             vertical_measured,
-            runner_up_ratio: if top > 0.0 { rival / top } else { 1.0 },
-            ..vp
+            distinct_lines: distinct,
+            support_fraction: if total > 0.0 {
+                fit.support.iter().sum::<f64>() / total
+            } else {
+                0.0
+            },
+            runner_up_ratio: if horizontal > 0.0 {
+                rival_score / horizontal
+            } else {
+                1.0
+            },
+            ..own
         };
+        // Observability: the rotation needs lines on at least two axes.
+        let axes_seen = fit.distinct.iter().filter(|&&n| n >= 2).count();
         let status = if !self.in_view(&vp.pixel) {
             VanishingStatus::NotInView
-        } else if vp.distinct_lines < p.min_distinct_lines
+        } else if distinct < p.min_distinct_lines
+            || axes_seen < 2
+            || vp.forward_lines < p.min_forward_lines
             || vp.support_fraction < p.min_support_fraction
         {
             VanishingStatus::WeakConsensus
@@ -683,8 +673,234 @@ impl VanishingPointFinder {
             status,
             point: (status == VanishingStatus::Valid).then_some(vp),
             candidate: Some(vp),
-            rival: rival_at,
+            rival,
         }
+    }
+
+    /// The strongest peak of the horizontal-direction vote around `up` (angle φ of the horizon
+    /// circle, modulo 90°, and its smoothed vote) over the voters not in `skip`; with `avoid`, only
+    /// peaks more than `distinct_deg` from that angle count. The previous frame's direction adds to
+    /// the vote.
+    fn horizontal_peak(
+        &mut self,
+        up: &Vector3<f64>,
+        skip: &[bool],
+        avoid: Option<f64>,
+    ) -> Option<(f64, f64)> {
+        let (e1, e2) = horizon_basis(up);
+        let quarter = std::f64::consts::FRAC_PI_2;
+        self.vote.iter_mut().for_each(|v| *v = 0.0);
+        for (vt, &sk) in self.voters.iter().zip(skip) {
+            if sk {
+                continue;
+            }
+            let (c, s) = (vt.normal.dot(&e1), vt.normal.dot(&e2));
+            let cut = c.hypot(s);
+            if cut < 1e-6 {
+                continue;
+            }
+            let phi = (-c).atan2(s).rem_euclid(quarter);
+            let bin = ((phi / quarter * BINS as f64) as usize).min(BINS - 1);
+            self.vote[bin] += vt.len * cut;
+        }
+        let p = &self.params;
+        smooth_circular(
+            &self.vote,
+            &mut self.smooth,
+            p.vote_kernel_deg / 90.0 * BINS as f64,
+        );
+        if let (Some(pr), None) = (self.prior, avoid) {
+            let peak = self.smooth.iter().copied().fold(0.0, f64::max);
+            let phi = horizon_angle(up, &pr);
+            let width = (2.0 * p.vote_kernel_deg / 90.0 * BINS as f64).max(1.0);
+            for (i, v) in self.smooth.iter_mut().enumerate() {
+                let d = circular_bins(i as f64 + 0.5, phi / quarter * BINS as f64);
+                *v += p.prior_weight * peak * (-0.5 * (d / width).powi(2)).exp();
+            }
+        }
+        let away = p.distinct_deg / 90.0 * BINS as f64;
+        let (best_bin, best) = self
+            .smooth
+            .iter()
+            .copied()
+            .enumerate()
+            .filter(|(i, _)| {
+                avoid.is_none_or(|a| {
+                    circular_bins(*i as f64 + 0.5, a / quarter * BINS as f64) > away
+                })
+            })
+            .fold((0, 0.0), |a, (i, v)| if v > a.1 { (i, v) } else { a });
+        if best <= 0.0 {
+            return None;
+        }
+        // Sub-bin peak by a parabola through the neighbours.
+        let at = |i: isize| self.smooth[i.rem_euclid(BINS as isize) as usize];
+        let (l, c0, r) = (at(best_bin as isize - 1), best, at(best_bin as isize + 1));
+        let den = l - 2.0 * c0 + r;
+        let frac = if den.abs() > 1e-12 {
+            (0.5 * (l - r) / den).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        };
+        Some(((best_bin as f64 + 0.5 + frac) / BINS as f64 * quarter, best))
+    }
+
+    /// Each voter's axis of `axes` (0 vertical, 1 and 2 horizontal), the one it is nearest within
+    /// the inlier angle, with that angle; `excluded` voters may only support the vertical.
+    fn assign(
+        &self,
+        axes: &Matrix3<f64>,
+        excluded: &[bool],
+        limit: f64,
+        min_dist: f64,
+    ) -> Vec<Option<(usize, f64)>> {
+        let hs = [0, 1, 2].map(|k| self.project(&axes.column(k).into_owned()));
+        self.voters
+            .iter()
+            .zip(excluded)
+            .map(|(vt, &ex)| {
+                let mut best: Option<(usize, f64)> = None;
+                for (k, h) in hs.iter().enumerate() {
+                    if k > 0 && ex {
+                        continue;
+                    }
+                    if let Some(a) = angle_to(vt, h, min_dist)
+                        && a < limit
+                        && best.is_none_or(|(_, b)| a < b)
+                    {
+                        best = Some((k, a));
+                    }
+                }
+                best
+            })
+            .collect()
+    }
+
+    /// The frame's support: Σ length × (1 − (angle/limit)²) over the voters not in `skip`, in total
+    /// and per axis.
+    fn frame_support(
+        &self,
+        axes: &Matrix3<f64>,
+        excluded: &[bool],
+        skip: &[bool],
+        limit: f64,
+        min_dist: f64,
+    ) -> (f64, [f64; 3]) {
+        let mut per = [0.0; 3];
+        for ((vt, a), &sk) in self
+            .voters
+            .iter()
+            .zip(self.assign(axes, excluded, limit, min_dist))
+            .zip(skip)
+        {
+            if let (Some((k, ang)), false) = (a, sk) {
+                per[k] += vt.len * (1.0 - (ang / limit).powi(2));
+            }
+        }
+        (per.iter().sum(), per)
+    }
+
+    /// Gauss–Newton on the rotation: the orthonormal axes minimising Σ w r² over every voter
+    /// assigned to an axis, r = n·d_k / |m̂ × d_k| (≈ the image angle between the segment and the
+    /// line from its midpoint to the axis' point), w = length² (a segment's angular precision grows
+    /// with its length) with a bisquare taper. The frame decides which segments belong to which
+    /// direction; the forward point is then fitted to its own segments ([`Self::refine`]).
+    fn refine_frame(
+        &self,
+        mut axes: Matrix3<f64>,
+        excluded: &[bool],
+        limit: f64,
+        min_dist: f64,
+    ) -> Option<FrameFit> {
+        let mut fit = None;
+        for _ in 0..8 {
+            let assigned = self.assign(&axes, excluded, limit, min_dist);
+            let mut hess = Matrix3::zeros();
+            let mut grad = Vector3::zeros();
+            let mut n = 0u32;
+            let mut support = [0.0; 3];
+            for (vt, a) in self.voters.iter().zip(&assigned) {
+                let Some((k, ang)) = *a else { continue };
+                let d: Vector3<f64> = axes.column(k).into_owned();
+                let m = self.ray(&vt.mid);
+                let s = m.cross(&d).norm().max(1e-6);
+                let r = vt.normal.dot(&d) / s;
+                let mut e = Vector3::zeros();
+                e[k] = 1.0;
+                let jac = e.cross(&(axes.transpose() * vt.normal)) / s;
+                let taper = (1.0 - (ang / limit).powi(2)).powi(2);
+                let w = vt.len * vt.len * taper;
+                hess += w * jac * jac.transpose();
+                grad += w * jac * r;
+                n += 1;
+                support[k] += vt.len * (1.0 - (ang / limit).powi(2));
+            }
+            if n < 4 {
+                return fit;
+            }
+            let inv = hess.try_inverse()?;
+            let delta = -(inv * grad);
+            if !delta.iter().all(|x| x.is_finite()) {
+                return fit;
+            }
+            let distinct = [0, 1, 2].map(|k| self.axis_lines(&axes, k, &assigned, limit));
+            fit = Some(FrameFit {
+                axes,
+                assigned,
+                distinct,
+                support,
+            });
+            let step = nalgebra::Rotation3::new(delta);
+            axes *= step.matrix();
+            if delta.norm() < 1e-8 {
+                break;
+            }
+        }
+        fit
+    }
+
+    /// Distinct lines among the voters assigned to axis `k`: their interpretation planes all contain
+    /// the axis, and segments of one line share a plane, so planes are grouped by their angle about
+    /// the axis (within `limit`).
+    fn axis_lines(
+        &self,
+        axes: &Matrix3<f64>,
+        k: usize,
+        assigned: &[Option<(usize, f64)>],
+        limit: f64,
+    ) -> u32 {
+        let d: Vector3<f64> = axes.column(k).into_owned();
+        let b1: Vector3<f64> = axes.column((k + 1) % 3).into_owned();
+        let b2 = d.cross(&b1);
+        let mut angles: Vec<f64> = self
+            .voters
+            .iter()
+            .zip(assigned)
+            .filter(|(_, a)| a.is_some_and(|(kk, _)| kk == k))
+            .map(|(vt, _)| {
+                vt.normal
+                    .dot(&b2)
+                    .atan2(vt.normal.dot(&b1))
+                    .rem_euclid(std::f64::consts::PI)
+            })
+            .collect();
+        angles.sort_by(f64::total_cmp);
+        let mut groups = 0u32;
+        let mut last = f64::NEG_INFINITY;
+        let first = angles.first().copied();
+        for a in &angles {
+            if a - last > limit {
+                groups += 1;
+            }
+            last = *a;
+        }
+        // The circle of plane angles wraps at π.
+        if let (Some(f), true) = (first, groups > 1)
+            && f + std::f64::consts::PI - last <= limit
+        {
+            groups -= 1;
+        }
+        groups
     }
 
     /// Inside the image (with the margin) and within the pitch limit of the configured horizon.
@@ -702,18 +918,20 @@ impl VanishingPointFinder {
             <= self.params.max_pitch_deviation_deg.to_radians()
     }
 
-    /// The vertical direction from the near-vertical segments, within `max_tilt_deg` of the
-    /// configured up (`None`: too few of them agree).
-    fn vertical(&self, limit: f64, min_dist: f64) -> Option<Vector3<f64>> {
+    /// Candidate vertical directions from pairs of the longest near-vertical segments, within
+    /// `max_tilt_deg` of the configured up, each refined by least squares on its inliers: the
+    /// `frame_candidates` best supported, at least `distinct_deg` apart (empty: too few agree).
+    fn vertical_candidates(&self, limit: f64, min_dist: f64) -> Vec<Vector3<f64>> {
         let up0 = self.configured_up();
         let cos_tilt = self.params.max_tilt_deg.to_radians().cos();
+        let cos_distinct = self.params.distinct_deg.to_radians().cos();
         let cands: Vec<&Voter> = self
             .voters
             .iter()
             .filter(|v| v.near_vertical)
             .take(self.params.vertical_hypotheses as usize)
             .collect();
-        let mut best: Option<(f64, Vector3<f64>)> = None;
+        let mut scored: Vec<(f64, Vector3<f64>)> = Vec::new();
         for i in 0..cands.len() {
             for j in (i + 1)..cands.len() {
                 let d = cands[i].normal.cross(&cands[j].normal);
@@ -729,13 +947,36 @@ impl VanishingPointFinder {
                     continue;
                 }
                 let s = inlier_length(&self.voters, &self.project(&d), limit, min_dist, true);
-                if best.is_none_or(|(b, _)| s > b) {
-                    best = Some((s, d));
-                }
+                scored.push((s, d));
             }
         }
-        let (_, mut d) = best?;
-        // Least squares: the unit d minimising Σ w (n·d)² over the inliers.
+        scored.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let mut out: Vec<Vector3<f64>> = Vec::new();
+        for (_, d0) in scored {
+            if out.len() >= self.params.frame_candidates as usize {
+                break;
+            }
+            if out.iter().any(|o| o.dot(&d0) >= cos_distinct) {
+                continue;
+            }
+            if let Some(d) = self.refine_vertical(d0, limit, min_dist)
+                && !out.iter().any(|o| o.dot(&d) >= cos_distinct)
+            {
+                out.push(d);
+            }
+        }
+        out
+    }
+
+    /// Least squares on the near-vertical inliers of `d`: the unit d minimising Σ w (n·d)².
+    fn refine_vertical(
+        &self,
+        mut d: Vector3<f64>,
+        limit: f64,
+        min_dist: f64,
+    ) -> Option<Vector3<f64>> {
+        let up0 = self.configured_up();
+        let cos_tilt = self.params.max_tilt_deg.to_radians().cos();
         for _ in 0..3 {
             let h = self.project(&d);
             let mut m = Matrix3::zeros();
@@ -770,31 +1011,14 @@ impl VanishingPointFinder {
         Some(d)
     }
 
-    /// The inliers of image point `v` grouped by the direction from `v` to their midpoints (segments
-    /// of one line through `v` share it): the number of groups.
-    fn distinct_lines(&self, v: &Vector2<f64>, limit: f64, min_dist: f64, skip: &[bool]) -> u32 {
-        let h = Vector3::new(v.x, v.y, 1.0);
-        let mut dirs: Vec<f64> = self
-            .voters
-            .iter()
-            .zip(skip)
-            .filter(|(vt, sk)| !**sk && angle_to(vt, &h, min_dist).is_some_and(|a| a < limit))
-            .map(|(vt, _)| (vt.mid.y - v.y).atan2(vt.mid.x - v.x))
-            .collect();
-        dirs.sort_by(f64::total_cmp);
-        let gap = 2.0 * limit;
-        let mut groups = 0u32;
-        let mut start = f64::NEG_INFINITY;
-        for d in dirs {
-            if d - start > gap {
-                groups += 1;
-                start = d;
-            }
-        }
-        groups
-    }
-
-    /// Weighted least squares on the non-vertical inliers' angular residuals, from `v0`.
+    /// Weighted least squares on the angular residuals of the inliers of the point (the voters not in
+    /// `skip` within the inlier angle), from `v0`.
+    ///
+    /// Each segment's angle has the variance σ_m² + (σ_px / L)²: a line-direction error of the
+    /// structure itself (`line_angle_sigma_deg`), and the localisation error of a segment of length L
+    /// (σ_px, one working pixel). Segments of one line through the point share its error, so the
+    /// covariance counts each distinct line once (its best segment), and is scaled by the residuals'
+    /// variance factor when they are larger than that model, never below it.
     fn refine(
         &self,
         v0: Vector2<f64>,
@@ -803,14 +1027,21 @@ impl VanishingPointFinder {
         skip: &[bool],
         total: f64,
     ) -> Option<VanishingPoint> {
+        let (w_img, _) = self.camera.image_size();
+        let sigma_px = w_img as f64 / f64::from(self.params.working_width_px).min(w_img as f64);
+        let sigma_m = self.params.line_angle_sigma_deg.to_radians();
+        let weight = |len: f64| 1.0 / (sigma_m * sigma_m + (sigma_px / len).powi(2));
         let mut v = v0;
         let mut result = None;
-        for _ in 0..5 {
+        // (direction from the point, weight, residual angle, gradient of the angle) per inlier.
+        let mut inl: Vec<(f64, f64, f64, Vector2<f64>)> = Vec::new();
+        for _ in 0..8 {
             // Normal equations of Σ w (l·ṽ / d)², linear in v with d fixed at this iteration.
             let h = Vector3::new(v.x, v.y, 1.0);
             let mut a = Matrix2::zeros();
             let mut b = Vector2::zeros();
-            let (mut n, mut wsum, mut ss, mut support) = (0u32, 0.0, 0.0, 0.0);
+            let mut support = 0.0;
+            inl.clear();
             for (vt, &sk) in self.voters.iter().zip(skip) {
                 if sk {
                     continue;
@@ -822,40 +1053,61 @@ impl VanishingPointFinder {
                     continue;
                 }
                 let d = (vt.mid - v).norm();
-                let w = vt.len;
+                let w = weight(vt.len);
                 let g = Vector2::new(vt.line.x, vt.line.y) / d;
                 a += w * g * g.transpose();
                 b -= w * g * (vt.line.z / d);
-                n += 1;
-                wsum += w;
-                ss += w * ang * ang;
                 support += vt.len;
+                let dir = (vt.mid.y - v.y).atan2(vt.mid.x - v.x);
+                inl.push((dir, w, ang, g));
             }
-            if n < 2 {
+            if inl.len() < 2 {
                 return result;
             }
-            let inv = a.try_inverse()?;
-            let next = inv * b;
+            let next = a.try_inverse()? * b;
             if !(next.x.is_finite() && next.y.is_finite()) {
                 return result;
             }
-            // Residual variance per unit weight, with 2 parameters fitted; segments on one line share
-            // its error, so the information counts the distinct lines, not the segments.
-            let distinct = self.distinct_lines(&next, limit, min_dist, skip);
-            let dof = (f64::from(n) - 2.0).max(1.0);
-            let s2 = (ss / wsum) * f64::from(n) / dof;
-            let mean_w = wsum / f64::from(n);
-            let effective = f64::from(n) / f64::from(distinct.max(1));
+            // Distinct lines: inliers grouped by their direction from the point; each group's best
+            // segment stands for it.
+            inl.sort_by(|x, y| x.0.total_cmp(&y.0));
+            let mut hg = Matrix2::zeros();
+            let (mut groups, mut chi2) = (0u32, 0.0);
+            let mut best: Option<(f64, f64, Vector2<f64>)> = None;
+            let mut start = f64::NEG_INFINITY;
+            for &(dir, w, ang, g) in &inl {
+                if dir - start > 2.0 * limit {
+                    if let Some((bw, ba, bg)) = best.take() {
+                        hg += bw * bg * bg.transpose();
+                        chi2 += bw * ba * ba;
+                    }
+                    groups += 1;
+                    start = dir;
+                }
+                if best.is_none_or(|(bw, _, _)| w > bw) {
+                    best = Some((w, ang, g));
+                }
+            }
+            if let Some((bw, ba, bg)) = best {
+                hg += bw * bg * bg.transpose();
+                chi2 += bw * ba * ba;
+            }
+            let factor = (chi2 / (f64::from(groups) - 2.0).max(1.0)).max(1.0);
+            let covariance = hg.try_inverse().map(|c| c * factor);
+            let n = inl.len() as u32;
+            let rms = (inl.iter().map(|x| x.2 * x.2).sum::<f64>() / f64::from(n)).sqrt();
             result = Some(VanishingPoint {
                 pixel: next,
-                covariance: inv * (s2 * mean_w * effective),
+                covariance: covariance.unwrap_or(Matrix2::from_diagonal_element(f64::INFINITY)),
                 vertical: Vector3::zeros(),
+                lateral: Vector3::zeros(),
                 vertical_measured: false,
                 inliers: n,
-                distinct_lines: distinct,
+                forward_lines: groups,
+                distinct_lines: 0,
                 support_fraction: if total > 0.0 { support / total } else { 0.0 },
                 runner_up_ratio: 0.0,
-                rms_angle_rad: (ss / wsum).sqrt(),
+                rms_angle_rad: rms,
             });
             let moved = (next - v).norm();
             v = next;
@@ -866,7 +1118,7 @@ impl VanishingPointFinder {
         result
     }
 
-    /// LSD at the working width; the voters are the longest `max_segments`, with their planes.
+    /// Segments at the working width; the voters are the longest `max_segments`, with their planes.
     fn detect_segments(&mut self, img: &GrayImage) -> Result<(), VisionError> {
         let p = &self.params;
         let (w, h) = (img.width(), img.height());
@@ -888,20 +1140,12 @@ impl VanishingPointFinder {
             mat.copy_to(&mut self.small)
                 .map_err(VisionError::cv("vanishing point: copy"))?;
         }
-        self.lsd
-            .detect(
-                &self.small,
-                &mut self.raw,
-                &mut self.widths,
-                &mut self.precisions,
-                &mut self.nfa,
-            )
-            .map_err(VisionError::cv("vanishing point: LSD"))?;
+        self.detector.detect(&self.small, &mut self.raw)?;
         let min_len = p.min_segment_frac * w as f64;
         // Pixel centres: a working pixel i covers full pixels [i f, (i + 1) f).
         let to_full = |x: f32| (f64::from(x) + 0.5) * f - 0.5;
         self.segments.clear();
-        for s in self.raw.iter() {
+        for s in &self.raw {
             let seg = Segment {
                 a: Vector2::new(to_full(s[0]), to_full(s[1])),
                 b: Vector2::new(to_full(s[2]), to_full(s[3])),
@@ -936,25 +1180,40 @@ impl VanishingPointFinder {
     }
 }
 
-/// Σ length over the voters not marked in `skip` whose angle to image point `v` is within `limit`,
-/// weighted 1 − (angle/limit)².
-fn inlier_length_masked(
-    voters: &[Voter],
-    v: &Vector2<f64>,
-    limit: f64,
-    min_dist: f64,
-    skip: &[bool],
-) -> f64 {
-    let h = Vector3::new(v.x, v.y, 1.0);
-    voters
-        .iter()
-        .zip(skip)
-        .filter(|(_, sk)| !**sk)
-        .filter_map(|(vt, _)| {
-            let a = angle_to(vt, &h, min_dist)?;
-            (a < limit).then(|| vt.len * (1.0 - (a / limit).powi(2)))
-        })
-        .sum()
+/// A refined Manhattan frame.
+struct FrameFit {
+    /// Columns: the vertical, then the two horizontal directions.
+    axes: Matrix3<f64>,
+    /// Each voter's axis and angle.
+    assigned: Vec<Option<(usize, f64)>>,
+    /// Distinct lines per axis.
+    distinct: [u32; 3],
+    /// Support per axis (Σ length × taper).
+    support: [f64; 3],
+}
+
+/// The horizon circle's basis for `up`: e₁ toward the camera's right, e₂ = up × e₁ (forward for a
+/// level camera).
+fn horizon_basis(up: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let x = Vector3::new(1.0, 0.0, 0.0);
+    let e1 = (x - x.dot(up) * up).normalize();
+    (e1, up.cross(&e1))
+}
+
+/// The angle φ (modulo 90°) of horizontal direction `d` on the horizon circle of `up`.
+fn horizon_angle(up: &Vector3<f64>, d: &Vector3<f64>) -> f64 {
+    let (e1, e2) = horizon_basis(up);
+    d.dot(&e2)
+        .atan2(d.dot(&e1))
+        .rem_euclid(std::f64::consts::FRAC_PI_2)
+}
+
+/// The frame [up, d(φ), d(φ + 90°)] as matrix columns.
+fn frame_axes(up: &Vector3<f64>, phi: f64) -> Matrix3<f64> {
+    let (e1, e2) = horizon_basis(up);
+    let a = phi.cos() * e1 + phi.sin() * e2;
+    let b = up.cross(&a);
+    Matrix3::from_columns(&[*up, a, b])
 }
 
 /// Σ length over the voters (near-vertical ones only with `vertical`) whose angle to `h` is within

@@ -1,0 +1,434 @@
+//! Line segments by gradient-orientation region growing: the core of the Line Segment Detector
+//! (von Gioi et al., PAMI 2010) without its a-contrario validation, in one pass over the image.
+//!
+//! The candidate pixels are Canny's edges (OpenCV, SIMD: Sobel derivatives, non-maximum
+//! suppression across the edge, hysteresis between `min_gradient` and `seed_gradient`), so regions
+//! are one-pixel chains and the pass over the image is OpenCV's. They are visited from the
+//! strongest gradient down; each unvisited one seeds a region that grows over 8-connected edge
+//! pixels whose level-line orientation is within `angle_tolerance` of the region's mean
+//! orientation. A region
+//! becomes a segment when it is long enough and fills enough of its bounding rectangle (a curved
+//! edge or a texture blob does not); its line is the principal axis of its pixels weighted by
+//! gradient magnitude.
+//!
+//! Why not OpenCV's LSD: it costs 8 ms per 320×240 photograph on this machine (its NFA validation
+//! and rectangle refinement), more than the whole per-frame vision budget (3 ms at 640×480). The
+//! vanishing point is a consensus of many segments, so one spurious segment costs little; a missing
+//! budget costs the control loop. The density test does the job of LSD's validation for the
+//! segments that matter here (long, straight edges).
+
+/// What counts as a segment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SegmentParams {
+    /// Smallest gradient magnitude of an edge pixel (Canny's low threshold), grey levels per pixel.
+    pub min_gradient: f32,
+    /// Smallest gradient magnitude of an edge that starts a chain (Canny's high threshold: chains
+    /// continue into weaker pixels down to `min_gradient`), grey levels per pixel.
+    pub seed_gradient: f32,
+    /// Largest difference between a pixel's orientation and its region's, radians.
+    pub angle_tolerance: f32,
+    /// Shortest segment, pixels.
+    pub min_length: f32,
+    /// Smallest fraction of the region's rectangle (length × width) its pixels fill.
+    pub min_density: f32,
+}
+
+impl Default for SegmentParams {
+    fn default() -> Self {
+        SegmentParams {
+            // LSD's quantisation threshold: 2 grey levels of error over sin(22.5°).
+            min_gradient: 5.2,
+            // A seed twice as strong: faint texture grows onto edges but does not start regions.
+            seed_gradient: 10.4,
+            angle_tolerance: 22.5f32.to_radians(),
+            min_length: 8.0,
+            min_density: 0.7,
+        }
+    }
+}
+
+use opencv::core::{BORDER_REPLICATE, CV_16S, Mat};
+use opencv::imgproc;
+use opencv::prelude::*;
+
+use crate::vision::VisionError;
+
+/// A segment detector that keeps its buffers between frames.
+#[derive(Debug, Default)]
+pub struct SegmentDetector {
+    params: SegmentParams,
+    dx: Mat,
+    dy: Mat,
+    edges: Mat,
+    /// Unit level-line direction per pixel (valid on edge pixels only).
+    dir: Vec<[f32; 2]>,
+    /// Gradient magnitude per pixel (valid on edge pixels only), grey levels per pixel.
+    mag: Vec<f32>,
+    /// An edge pixel not yet in a region.
+    free: Vec<bool>,
+    /// Edge pixels, then the seed order.
+    order: Vec<u32>,
+    bins: Vec<u32>,
+    /// The region: pixel index and coordinates (kept to avoid a division per pixel).
+    region: Vec<(u32, u16, u16)>,
+    first: Vec<(u32, u16, u16)>,
+}
+
+/// Bins of the magnitude ordering (pseudo-sort, as LSD).
+const BINS: usize = 1024;
+
+impl SegmentDetector {
+    /// A detector with `params`.
+    pub fn new(params: SegmentParams) -> SegmentDetector {
+        SegmentDetector {
+            params,
+            ..SegmentDetector::default()
+        }
+    }
+
+    /// The segments of the 8-bit grey image `img`, as (x₁, y₁, x₂, y₂) in pixel coordinates (pixel
+    /// centres at integers), into `out` (cleared first). Images under 3 pixels or over 65535 pixels
+    /// a side give none.
+    pub fn detect(&mut self, img: &Mat, out: &mut Vec<[f32; 4]>) -> Result<(), VisionError> {
+        out.clear();
+        let (w, h) = (img.cols().max(0) as usize, img.rows().max(0) as usize);
+        if w < 3 || h < 3 || w > usize::from(u16::MAX) || h > usize::from(u16::MAX) {
+            return Ok(());
+        }
+        let cv = VisionError::cv;
+        imgproc::sobel(
+            img,
+            &mut self.dx,
+            CV_16S,
+            1,
+            0,
+            3,
+            1.0,
+            0.0,
+            BORDER_REPLICATE,
+        )
+        .map_err(cv("segments: Sobel x"))?;
+        imgproc::sobel(
+            img,
+            &mut self.dy,
+            CV_16S,
+            0,
+            1,
+            3,
+            1.0,
+            0.0,
+            BORDER_REPLICATE,
+        )
+        .map_err(cv("segments: Sobel y"))?;
+        // The 3×3 Sobel kernel is 8 times the derivative.
+        let (lo, hi) = (
+            8.0 * f64::from(self.params.min_gradient),
+            8.0 * f64::from(self.params.seed_gradient.max(self.params.min_gradient)),
+        );
+        imgproc::canny_derivative(&self.dx, &self.dy, &mut self.edges, lo, hi, true)
+            .map_err(cv("segments: Canny"))?;
+        let n = w * h;
+        let edges = self.edges.data_bytes().map_err(cv("segments: edges"))?;
+        let gx = self.dx.data_typed::<i16>().map_err(cv("segments: dx"))?;
+        let gy = self.dy.data_typed::<i16>().map_err(cv("segments: dy"))?;
+        if edges.len() < n || gx.len() < n || gy.len() < n {
+            return Err(VisionError::Invalid(
+                "segments: image not continuous".into(),
+            ));
+        }
+        self.dir.resize(n, [0.0; 2]);
+        self.mag.resize(n, 0.0);
+        self.free.clear();
+        self.free.resize(n, false);
+        self.order.clear();
+        let mut max = 0.0f32;
+        // Edge pixels off the border: their magnitude and direction.
+        for y in 1..h - 1 {
+            for x in 1..w - 1 {
+                let i = y * w + x;
+                if edges[i] == 0 {
+                    continue;
+                }
+                let (fx, fy) = (f32::from(gx[i]) * 0.125, f32::from(gy[i]) * 0.125);
+                let m = (fx * fx + fy * fy).sqrt();
+                if m <= 0.0 {
+                    continue;
+                }
+                self.mag[i] = m;
+                // The level line runs at right angles to the gradient: (gx, gy) turned by 90°.
+                self.dir[i] = [-fy / m, fx / m];
+                self.free[i] = true;
+                self.order.push(i as u32);
+                max = max.max(m);
+            }
+        }
+        if self.order.is_empty() {
+            return Ok(());
+        }
+        // Pseudo-sort of the edge pixels by magnitude, strongest first (stable: ties keep the
+        // raster order, so the result is deterministic).
+        self.bins.clear();
+        self.bins.resize(BINS + 1, 0);
+        let scale = (BINS - 1) as f32 / max;
+        let bin_of = |m: f32| BINS - 1 - ((m * scale) as usize).min(BINS - 1);
+        for &i in &self.order {
+            self.bins[bin_of(self.mag[i as usize]) + 1] += 1;
+        }
+        for i in 1..=BINS {
+            self.bins[i] += self.bins[i - 1];
+        }
+        let edge_pixels = std::mem::take(&mut self.order);
+        self.order.resize(edge_pixels.len(), 0);
+        for &i in &edge_pixels {
+            let b = bin_of(self.mag[i as usize]);
+            let slot = self.bins[b] as usize;
+            self.bins[b] += 1;
+            if let Some(o) = self.order.get_mut(slot) {
+                *o = i;
+            }
+        }
+        for k in 0..self.order.len() {
+            let seed = self.order[k] as usize;
+            if !self.free[seed] {
+                continue;
+            }
+            if let Some(s) = self.grow(seed, w, h) {
+                out.push(s);
+            }
+        }
+        Ok(())
+    }
+
+    /// Grows the region of `seed` and turns it into a segment when it passes. A region that fails
+    /// the density test (an edge merged with texture, or a curve) is grown again at half the angle
+    /// tolerance, then cut to a shrinking radius around the seed, as LSD refines its rectangles;
+    /// the pixels the first growth took but the refined region does not are freed for other seeds.
+    fn grow(&mut self, seed: usize, w: usize, h: usize) -> Option<[f32; 4]> {
+        let tol = self.params.angle_tolerance;
+        self.grow_region(seed, w, h, tol);
+        if let Some(s) = self.segment_of_region() {
+            return Some(s);
+        }
+        if (self.region.len() as f32) < self.params.min_length {
+            return None;
+        }
+        for &(i, _, _) in &self.region {
+            self.free[i as usize] = true;
+        }
+        std::mem::swap(&mut self.region, &mut self.first);
+        self.grow_region(seed, w, h, 0.5 * tol);
+        if let Some(s) = self.segment_of_region() {
+            return Some(s);
+        }
+        let (sx, sy) = ((seed % w) as f32, (seed / w) as f32);
+        let dist2 = |&(_, x, y): &(u32, u16, u16)| {
+            (f32::from(x) - sx).powi(2) + (f32::from(y) - sy).powi(2)
+        };
+        let mut r2 = self.region.iter().map(dist2).fold(0.0f32, f32::max);
+        for _ in 0..4 {
+            r2 *= 0.5;
+            self.region.retain(|p| dist2(p) <= r2);
+            if (self.region.len() as f32) < self.params.min_length {
+                return None;
+            }
+            if let Some(s) = self.segment_of_region() {
+                return Some(s);
+            }
+        }
+        // No segment here: the whole first region is spent, so no later seed grows it again.
+        for &(i, _, _) in &self.first {
+            self.free[i as usize] = false;
+        }
+        None
+    }
+
+    /// The 8-connected region of pixels aligned with `seed`'s orientation within `tol`, marked used.
+    /// Alignment is a dot product of unit directions against the region's mean direction (no
+    /// trigonometry per pixel).
+    fn grow_region(&mut self, seed: usize, w: usize, h: usize, tol: f32) {
+        let cos_tol = tol.cos();
+        self.region.clear();
+        // `detect` refuses images over 65535 pixels a side: coordinates fit u16.
+        self.region
+            .push((seed as u32, (seed % w) as u16, (seed / w) as u16));
+        self.free[seed] = false;
+        let [mut sx, mut sy] = self.dir[seed];
+        let mut u = (sx, sy);
+        let mut k = 0;
+        while k < self.region.len() {
+            let (_, x, y) = self.region[k];
+            k += 1;
+            let (x, y) = (x as isize, y as isize);
+            for (dx, dy) in [
+                (-1, -1),
+                (0, -1),
+                (1, -1),
+                (-1, 0),
+                (1, 0),
+                (-1, 1),
+                (0, 1),
+                (1, 1),
+            ] {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 1 || ny < 1 || nx >= w as isize - 1 || ny >= h as isize - 1 {
+                    continue;
+                }
+                let j = ny as usize * w + nx as usize;
+                if !self.free[j] {
+                    continue;
+                }
+                let [ddx, ddy] = self.dir[j];
+                if ddx * u.0 + ddy * u.1 >= cos_tol {
+                    self.free[j] = false;
+                    self.region.push((j as u32, nx as u16, ny as u16));
+                    sx += ddx;
+                    sy += ddy;
+                    let n = (sx * sx + sy * sy).sqrt().max(1e-12);
+                    u = (sx / n, sy / n);
+                }
+            }
+        }
+    }
+
+    /// The region's rectangle, if long and dense enough.
+    fn segment_of_region(&self) -> Option<[f32; 4]> {
+        let p = &self.params;
+        if (self.region.len() as f32) < p.min_length {
+            return None;
+        }
+        // Centroid and inertia weighted by magnitude.
+        let (mut sw, mut cx, mut cy) = (0.0f64, 0.0f64, 0.0f64);
+        for &(i, x, y) in &self.region {
+            let m = f64::from(self.mag[i as usize]);
+            sw += m;
+            cx += m * f64::from(x);
+            cy += m * f64::from(y);
+        }
+        if sw <= 0.0 {
+            return None;
+        }
+        let (cx, cy) = (cx / sw, cy / sw);
+        let (mut ixx, mut iyy, mut ixy) = (0.0f64, 0.0f64, 0.0f64);
+        for &(i, x, y) in &self.region {
+            let m = f64::from(self.mag[i as usize]);
+            let (dx, dy) = (f64::from(x) - cx, f64::from(y) - cy);
+            ixx += m * dx * dx;
+            iyy += m * dy * dy;
+            ixy += m * dx * dy;
+        }
+        // The principal axis: the eigenvector of the larger eigenvalue of the inertia matrix.
+        let half_angle = 0.5 * (2.0 * ixy).atan2(ixx - iyy);
+        let (ux, uy) = (half_angle.cos(), half_angle.sin());
+        let (mut lo, mut hi, mut s1, mut s2) = (f64::MAX, f64::MIN, 0.0f64, 0.0f64);
+        for &(_, x, y) in &self.region {
+            let (dx, dy) = (f64::from(x) - cx, f64::from(y) - cy);
+            let along = dx * ux + dy * uy;
+            let across = -dx * uy + dy * ux;
+            lo = lo.min(along);
+            hi = hi.max(along);
+            s1 += across;
+            s2 += across * across;
+        }
+        let length = hi - lo + 1.0;
+        // The width of the uniform band with the pixels' spread across the line (√12 σ): a few
+        // stray pixels widen a region's extremes but hardly its spread.
+        let nr = self.region.len() as f64;
+        let var = (s2 / nr - (s1 / nr).powi(2)).max(0.0);
+        let width = (12.0 * var).sqrt().max(1.0);
+        if (length as f32) < p.min_length {
+            return None;
+        }
+        // A one-pixel chain at angle θ has length × max(|cos θ|, |sin θ|) pixels.
+        let density = self.region.len() as f64 / (length * ux.abs().max(uy.abs()) * width);
+        if (density as f32) < p.min_density {
+            return None;
+        }
+        Some([
+            (cx + lo * ux) as f32,
+            (cy + lo * uy) as f32,
+            (cx + hi * ux) as f32,
+            (cy + hi * uy) as f32,
+        ])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mat(img: &[u8], w: usize, h: usize) -> Mat {
+        Mat::new_rows_cols_with_data(h as i32, w as i32, img)
+            .unwrap()
+            .try_clone()
+            .unwrap()
+    }
+
+    /// A dark image with a bright half-plane on one side of the line through (x0, y0) at `angle`.
+    fn edge(w: usize, h: usize, x0: f64, y0: f64, angle: f64) -> Vec<u8> {
+        let (c, s) = (angle.cos(), angle.sin());
+        let mut img = vec![0u8; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                // Signed distance to the line, with a one-pixel ramp (anti-aliased edge).
+                let d = -(x as f64 - x0) * s + (y as f64 - y0) * c;
+                let v = (0.5 + d).clamp(0.0, 1.0);
+                img[y * w + x] = (40.0 + 160.0 * v).round() as u8;
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn a_straight_edge_is_one_segment_along_it() {
+        let (w, h) = (160, 120);
+        for deg in [0.0f64, 17.0, 45.0, 80.0, 120.0] {
+            let a = deg.to_radians();
+            let img = edge(w, h, 80.0, 60.0, a);
+            let mut det = SegmentDetector::new(SegmentParams::default());
+            let mut out = Vec::new();
+            det.detect(&mat(&img, w, h), &mut out).unwrap();
+            let long: Vec<_> = out
+                .iter()
+                .filter(|s| (s[2] - s[0]).hypot(s[3] - s[1]) > 40.0)
+                .collect();
+            assert_eq!(long.len(), 1, "{deg}°: {out:?}");
+            let s = long[0];
+            let got = f64::from(s[3] - s[1]).atan2(f64::from(s[2] - s[0]));
+            // Undirected angle difference.
+            let mut d = (got - a).rem_euclid(std::f64::consts::PI);
+            if d > std::f64::consts::FRAC_PI_2 {
+                d = std::f64::consts::PI - d;
+            }
+            assert!(d.to_degrees() < 0.5, "{deg}°: got {:.2}°", got.to_degrees());
+            // The midpoint lies on the edge (the ramp's centre, within half a pixel).
+            let (mx, my) = (0.5 * f64::from(s[0] + s[2]), 0.5 * f64::from(s[1] + s[3]));
+            let dist = -(mx - 80.0) * a.sin() + (my - 60.0) * a.cos();
+            assert!(
+                dist.abs() < 0.75,
+                "{deg}°: midpoint {dist:.2} px off the edge"
+            );
+        }
+    }
+
+    #[test]
+    fn a_flat_or_noisy_image_has_no_long_segment() {
+        let (w, h) = (64, 48);
+        let mut det = SegmentDetector::new(SegmentParams::default());
+        let mut out = Vec::new();
+        det.detect(&mat(&vec![128u8; w * h], w, h), &mut out)
+            .unwrap();
+        assert!(out.is_empty());
+        // A checkerboard of single pixels: every orientation, no straight region.
+        let img: Vec<u8> = (0..w * h)
+            .map(|i| if (i % w + i / w) % 2 == 0 { 0 } else { 255 })
+            .collect();
+        det.detect(&mat(&img, w, h), &mut out).unwrap();
+        assert!(
+            out.iter().all(|s| (s[2] - s[0]).hypot(s[3] - s[1]) < 16.0),
+            "{out:?}"
+        );
+        // Too small an image: nothing, no panic.
+        det.detect(&mat(&[0u8; 4], 2, 2), &mut out).unwrap();
+        assert!(out.is_empty());
+    }
+}
