@@ -88,6 +88,11 @@ pub struct Summary {
     pub sigma_right_max: Option<f64>,
     /// Smallest reported σ among wrong estimates, pixels.
     pub sigma_wrong_min: Option<f64>,
+    /// Over every candidate (valid or refused): the median σ of those within [`RIGHT_PX`] and of
+    /// those beyond [`WRONG_PX`], pixels (whether σ ranks right above wrong).
+    pub candidate_sigma_median: (Option<f64>, Option<f64>),
+    /// Candidates more than 3 σ off (the covariance understating the error), of all with a σ.
+    pub candidates_beyond_3_sigma: (usize, usize),
 }
 
 /// Evaluates every photo listed in `dir/ground-truth.toml` with `params` (the camera's intrinsics from
@@ -281,6 +286,20 @@ pub fn summarise(results: &[PhotoResult]) -> Summary {
             .map(|(_, s)| s)
             .collect::<Vec<f64>>()
     };
+    let cands: Vec<(f64, f64)> = results
+        .iter()
+        .filter_map(|r| Some((r.candidate_error_px?, r.candidate_evidence?.0)))
+        .filter(|(_, s)| s.is_finite())
+        .collect();
+    let cand_sigma = |right: bool| {
+        let mut v: Vec<f64> = cands
+            .iter()
+            .filter(|(e, _)| if right { *e <= RIGHT_PX } else { *e > WRONG_PX })
+            .map(|(_, s)| *s)
+            .collect();
+        v.sort_by(f64::total_cmp);
+        quantile(&v, 0.5)
+    };
     Summary {
         photos: results.len(),
         in_frame: in_frame.len(),
@@ -292,6 +311,11 @@ pub fn summarise(results: &[PhotoResult]) -> Summary {
         wrong,
         sigma_right_max: sig(true).into_iter().reduce(f64::max),
         sigma_wrong_min: sig(false).into_iter().reduce(f64::min),
+        candidate_sigma_median: (cand_sigma(true), cand_sigma(false)),
+        candidates_beyond_3_sigma: (
+            cands.iter().filter(|(e, s)| *e > 3.0 * s).count(),
+            cands.len(),
+        ),
     }
 }
 
@@ -359,6 +383,14 @@ pub fn report(results: &[PhotoResult]) -> String {
         "reported σ: right estimates at most {} px, wrong ones at least {} px",
         opt(t.sigma_right_max),
         opt(t.sigma_wrong_min)
+    );
+    let _ = writeln!(
+        s,
+        "all candidates (valid or refused): median σ {} px within {RIGHT_PX} px, {} px beyond {WRONG_PX} px; {} of {} more than 3 σ off",
+        opt(t.candidate_sigma_median.0),
+        opt(t.candidate_sigma_median.1),
+        t.candidates_beyond_3_sigma.0,
+        t.candidates_beyond_3_sigma.1
     );
     s
 }

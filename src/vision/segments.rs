@@ -69,6 +69,8 @@ pub struct SegmentDetector {
     /// Edge pixels, then the seed order.
     order: Vec<u32>,
     bins: Vec<u32>,
+    /// Width of the last image.
+    width: usize,
     /// The region: pixel index and coordinates (kept to avoid a division per pixel).
     region: Vec<(u32, u16, u16)>,
     first: Vec<(u32, u16, u16)>,
@@ -91,6 +93,7 @@ impl SegmentDetector {
     /// a side give none.
     pub fn detect(&mut self, img: &Mat, out: &mut Vec<[f32; 4]>) -> Result<(), VisionError> {
         out.clear();
+        self.order.clear();
         let (w, h) = (img.cols().max(0) as usize, img.rows().max(0) as usize);
         if w < 3 || h < 3 || w > usize::from(u16::MAX) || h > usize::from(u16::MAX) {
             return Ok(());
@@ -128,6 +131,7 @@ impl SegmentDetector {
         imgproc::canny_derivative(&self.dx, &self.dy, &mut self.edges, lo, hi, true)
             .map_err(cv("segments: Canny"))?;
         let n = w * h;
+        self.width = w;
         let edges = self.edges.data_bytes().map_err(cv("segments: edges"))?;
         let gx = self.dx.data_typed::<i16>().map_err(cv("segments: dx"))?;
         let gy = self.dy.data_typed::<i16>().map_err(cv("segments: dy"))?;
@@ -197,6 +201,20 @@ impl SegmentDetector {
             }
         }
         Ok(())
+    }
+
+    /// The last image's edge pixels: (x, y), the unit level-line direction and the gradient
+    /// magnitude (grey levels per pixel).
+    pub fn edges(&self) -> impl Iterator<Item = ([f32; 2], [f32; 2], f32)> + '_ {
+        let w = self.width.max(1);
+        self.order.iter().map(move |&i| {
+            let i = i as usize;
+            (
+                [(i % w) as f32, (i / w) as f32],
+                self.dir.get(i).copied().unwrap_or([0.0; 2]),
+                self.mag.get(i).copied().unwrap_or(0.0),
+            )
+        })
     }
 
     /// Grows the region of `seed` and turns it into a segment when it passes. A region that fails

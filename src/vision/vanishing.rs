@@ -73,6 +73,9 @@ pub struct VanishingParams {
     /// Candidate verticals (the best supported, distinct) each tried with its best horizontal pair,
     /// in [1, 10].
     pub frame_candidates: u32,
+    /// Longest free segments paired into hypotheses for the forward point near the frame's forward
+    /// direction, in [2, 200].
+    pub point_hypotheses: u32,
     /// Largest angle between a segment and the line from its midpoint to a vanishing point, degrees,
     /// in (0, 10].
     pub inlier_angle_deg: f64,
@@ -90,7 +93,10 @@ pub struct VanishingParams {
     /// Fewest distinct lines supporting the frame's three directions (segments on one line count
     /// once), in [2, 100].
     pub min_distinct_lines: u32,
-    /// Fewest distinct lines through the forward point itself, in [2, 100].
+    /// Fewest distinct lines through the forward point itself, in [2, 100]. Two lines always meet:
+    /// a corridor's two floor–wall lines are then judged by the frame around them (support,
+    /// runner-up, the pitch prior) and the a-priori line model; with more, their residuals also
+    /// count, widened for their few degrees of freedom.
     pub min_forward_lines: u32,
     /// Smallest fraction of the frame's segment length that the three directions explain, in [0, 1].
     pub min_support_fraction: f64,
@@ -102,7 +108,7 @@ pub struct VanishingParams {
     /// not exactly straight nor parallel), degrees, in (0, 5].
     pub line_angle_sigma_deg: f64,
     /// Largest standard deviation of the forward point (larger axis), pixels at 640 px width, in
-    /// (0, 100].
+    /// (0, 100]. A valid point should be within 20 px: 2.5 σ ≤ 20 px gives the default, 8.
     pub max_sigma_px: f64,
     /// Weight of the previous frame's direction in the vote, relative to the peak, in [0, 1].
     pub prior_weight: f64,
@@ -119,18 +125,19 @@ impl Default for VanishingParams {
             vertical_hypotheses: 30,
             max_tilt_deg: 25.0,
             frame_candidates: 3,
+            point_hypotheses: 30,
             inlier_angle_deg: 1.5,
             min_vote_distance_frac: 0.03,
             vote_kernel_deg: 0.75,
             frame_margin_frac: 0.05,
             max_pitch_deviation_deg: 25.0,
-            min_distinct_lines: 8,
-            min_forward_lines: 3,
+            min_distinct_lines: 2,
+            min_forward_lines: 2,
             min_support_fraction: 0.3,
             max_runner_up_ratio: 0.6,
             distinct_deg: 5.0,
             line_angle_sigma_deg: 0.25,
-            max_sigma_px: 5.0,
+            max_sigma_px: 8.0,
             prior_weight: 0.25,
         }
     }
@@ -175,6 +182,12 @@ impl VanishingParams {
             200,
         );
         open(c, "max_tilt_deg", self.max_tilt_deg, 60.0);
+        c.within_u64(
+            &k("point_hypotheses"),
+            u64::from(self.point_hypotheses),
+            2,
+            200,
+        );
         c.within_u64(
             &k("frame_candidates"),
             u64::from(self.frame_candidates),
@@ -367,6 +380,8 @@ pub struct VanishingPointFinder {
     small: Mat,
     raw: Vec<[f32; 4]>,
     detector: SegmentDetector,
+    /// Full-image pixels per working pixel.
+    work_scale: f64,
     segments: Vec<Segment>,
     voters: Vec<Voter>,
     forward_inliers: Vec<Segment>,
@@ -403,6 +418,7 @@ impl VanishingPointFinder {
             small: Mat::default(),
             raw: Vec::with_capacity(2000),
             detector: SegmentDetector::new(SegmentParams::default()),
+            work_scale: 1.0,
             segments: Vec::with_capacity(2000),
             voters: Vec::with_capacity(params.max_segments as usize),
             forward_inliers: Vec::new(),
@@ -420,6 +436,22 @@ impl VanishingPointFinder {
     /// The segments of the last frame, longest first (full-image pixels).
     pub fn segments(&self) -> &[Segment] {
         &self.segments
+    }
+
+    /// The last frame's edge pixels in full-image pixels: position, unit level-line direction and
+    /// gradient magnitude (at the working width).
+    pub fn edge_pixels(&self) -> impl Iterator<Item = (Vector2<f64>, Vector2<f64>, f64)> + '_ {
+        let f = self.work_scale;
+        self.detector.edges().map(move |(p, d, m)| {
+            (
+                Vector2::new(
+                    (f64::from(p[0]) + 0.5) * f - 0.5,
+                    (f64::from(p[1]) + 0.5) * f - 0.5,
+                ),
+                Vector2::new(f64::from(d[0]), f64::from(d[1])),
+                f64::from(m),
+            )
+        })
     }
 
     /// The segments the last frame's forward point was fitted to (its candidate's, valid or not).
@@ -523,11 +555,10 @@ impl VanishingPointFinder {
         // Hypotheses: each candidate vertical, with the strongest horizontal pair on its horizon.
         let verticals = self.vertical_candidates(limit, min_dist);
         let vertical_measured = !verticals.is_empty();
-        let ups = if verticals.is_empty() {
-            vec![self.configured_up()]
-        } else {
-            verticals
-        };
+        // The configured camera's up is always a candidate too: a few short texture streaks can
+        // outvote it among the verticals, but not in the frame's total support.
+        let mut ups = verticals;
+        ups.push(self.configured_up());
         let none = vec![false; self.voters.len()];
         let mut best: Option<(f64, Matrix3<f64>)> = None;
         for up in &ups {
@@ -587,6 +618,11 @@ impl VanishingPointFinder {
             })
             .collect();
         let total: f64 = self.voters.iter().map(|v| v.len).sum();
+        // The frame gives the direction to a few degrees (a vertical from short texture streaks tilts
+        // the horizon); the point is where the segments near that direction actually meet: the
+        // intersection of two of the longest free segments, within `distinct_deg` of it, that the
+        // most segment length supports.
+        let v0 = self.best_intersection(&forward, v0, &others, limit, min_dist);
         let own = self.refine(v0, limit, min_dist, &others, total);
         self.forward_inliers.clear();
         if let Some(o) = &own {
@@ -650,12 +686,9 @@ impl VanishingPointFinder {
             },
             ..own
         };
-        // Observability: the rotation needs lines on at least two axes.
-        let axes_seen = fit.distinct.iter().filter(|&&n| n >= 2).count();
         let status = if !self.in_view(&vp.pixel) {
             VanishingStatus::NotInView
         } else if distinct < p.min_distinct_lines
-            || axes_seen < 2
             || vp.forward_lines < p.min_forward_lines
             || vp.support_fraction < p.min_support_fraction
         {
@@ -669,6 +702,17 @@ impl VanishingPointFinder {
         } else {
             VanishingStatus::Valid
         };
+        tracing::trace!(
+            status = status.as_str(),
+            u = vp.pixel.x,
+            v = vp.pixel.y,
+            sigma_px = vp.sigma_px(),
+            forward_lines = vp.forward_lines,
+            distinct_lines = vp.distinct_lines,
+            support = vp.support_fraction,
+            runner_up = vp.runner_up_ratio,
+            "vanishing point"
+        );
         VanishingResult {
             status,
             point: (status == VanishingStatus::Valid).then_some(vp),
@@ -743,6 +787,59 @@ impl VanishingPointFinder {
             0.0
         };
         Some(((best_bin as f64 + 0.5 + frac) / BINS as f64 * quarter, best))
+    }
+
+    /// Of `seed` and the intersections of pairs of the longest `frame_hypotheses` voters not in
+    /// `skip` whose direction is within `distinct_deg` of `forward`, the one with the most inlier
+    /// length.
+    fn best_intersection(
+        &self,
+        forward: &Vector3<f64>,
+        seed: Vector2<f64>,
+        skip: &[bool],
+        limit: f64,
+        min_dist: f64,
+    ) -> Vector2<f64> {
+        let cos_near = self.params.distinct_deg.to_radians().cos();
+        let score = |v: &Vector2<f64>| {
+            let h = Vector3::new(v.x, v.y, 1.0);
+            self.voters
+                .iter()
+                .zip(skip)
+                .filter(|(_, sk)| !**sk)
+                .filter_map(|(vt, _)| {
+                    let a = angle_to(vt, &h, min_dist)?;
+                    (a < limit).then(|| vt.len * (1.0 - (a / limit).powi(2)))
+                })
+                .sum::<f64>()
+        };
+        let free: Vec<&Voter> = self
+            .voters
+            .iter()
+            .zip(skip)
+            .filter(|(_, sk)| !**sk)
+            .map(|(vt, _)| vt)
+            .take(self.params.point_hypotheses as usize)
+            .collect();
+        let mut best = (score(&seed), seed);
+        let sin_parallel = 2f64.to_radians().sin();
+        for (i, a) in free.iter().enumerate() {
+            for b in &free[i + 1..] {
+                let c = a.line.cross(&b.line);
+                if c.z.abs() < sin_parallel {
+                    continue;
+                }
+                let v = Vector2::new(c.x / c.z, c.y / c.z);
+                if self.ray(&v).dot(forward).abs() < cos_near {
+                    continue;
+                }
+                let sc = score(&v);
+                if sc > best.0 {
+                    best = (sc, v);
+                }
+            }
+        }
+        best.1
     }
 
     /// Each voter's axis of `axes` (0 vertical, 1 and 2 horizontal), the one it is nearest within
@@ -835,10 +932,13 @@ impl VanishingPointFinder {
                 n += 1;
                 support[k] += vt.len * (1.0 - (ang / limit).powi(2));
             }
-            if n < 4 {
+            if n < 2 {
                 return fit;
             }
-            let inv = hess.try_inverse()?;
+            // Damping: a rotation the segments do not observe (a corridor whose lines all run to
+            // one point says nothing of the roll about it) stays where the vote put it.
+            let damping = 1e-6 * (hess.trace() / 3.0).max(1e-12);
+            let inv = (hess + Matrix3::identity() * damping).try_inverse()?;
             let delta = -(inv * grad);
             if !delta.iter().all(|x| x.is_finite()) {
                 return fit;
@@ -1028,7 +1128,8 @@ impl VanishingPointFinder {
         total: f64,
     ) -> Option<VanishingPoint> {
         let (w_img, _) = self.camera.image_size();
-        let sigma_px = w_img as f64 / f64::from(self.params.working_width_px).min(w_img as f64);
+        let sigma_px =
+            0.5 * w_img as f64 / f64::from(self.params.working_width_px).min(w_img as f64);
         let sigma_m = self.params.line_angle_sigma_deg.to_radians();
         let weight = |len: f64| 1.0 / (sigma_m * sigma_m + (sigma_px / len).powi(2));
         let mut v = v0;
@@ -1092,7 +1193,11 @@ impl VanishingPointFinder {
                 hg += bw * bg * bg.transpose();
                 chi2 += bw * ba * ba;
             }
-            let factor = (chi2 / (f64::from(groups) - 2.0).max(1.0)).max(1.0);
+            // The residuals' variance factor, estimated with (lines − 2) degrees of freedom: with few
+            // lines it is itself uncertain, so it is scaled by (t₀.₉₇₅(dof) / z₀.₉₇₅)², which keeps a
+            // 95 % bound a 95 % bound. Never below the a-priori model.
+            let dof = (f64::from(groups) - 2.0).max(1.0);
+            let factor = (chi2 / dof * t_inflation(dof)).max(1.0);
             let covariance = hg.try_inverse().map(|c| c * factor);
             let n = inl.len() as u32;
             let rms = (inl.iter().map(|x| x.2 * x.2).sum::<f64>() / f64::from(n)).sqrt();
@@ -1120,8 +1225,9 @@ impl VanishingPointFinder {
 
     /// Segments at the working width; the voters are the longest `max_segments`, with their planes.
     fn detect_segments(&mut self, img: &GrayImage) -> Result<(), VisionError> {
-        let p = &self.params;
         let (w, h) = (img.width(), img.height());
+        self.work_scale = w as f64 / (self.params.working_width_px as usize).min(w).max(16) as f64;
+        let p = &self.params;
         let mat = img.as_mat()?;
         let ww = (p.working_width_px as usize).min(w).max(16);
         let f = w as f64 / ww as f64;
@@ -1190,6 +1296,22 @@ struct FrameFit {
     distinct: [u32; 3],
     /// Support per axis (Σ length × taper).
     support: [f64; 3],
+}
+
+/// (t₀.₉₇₅(dof) / z₀.₉₇₅)²: how much wider a 95 % interval is when the variance is estimated
+/// from `dof` degrees of freedom (Student's t) than when it is known.
+fn t_inflation(dof: f64) -> f64 {
+    // t₀.₉₇₅ for 1–10 degrees of freedom; beyond, the Cornish–Fisher expansion z + (z³ + z)/(4 dof).
+    const T: [f64; 10] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+    ];
+    let z = 1.959_964;
+    let t = if dof < 10.5 {
+        T[(dof.round().max(1.0) as usize - 1).min(9)]
+    } else {
+        z + (z * z * z + z) / (4.0 * dof)
+    };
+    (t / z).powi(2)
 }
 
 /// The horizon circle's basis for `up`: e₁ toward the camera's right, e₂ = up × e₁ (forward for a
