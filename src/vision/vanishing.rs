@@ -1368,11 +1368,17 @@ fn smooth_circular(vote: &[f64], out: &mut [f64], sigma: f64) {
     let sigma = sigma.max(0.5);
     let reach = (3.0 * sigma).ceil() as isize;
     let n = vote.len() as isize;
+    // The kernel's taps once, not per bin.
+    let mut taps = [0.0f64; 64];
+    let reach = reach.min(31);
+    for k in -reach..=reach {
+        taps[(k + reach) as usize] = (-0.5 * (k as f64 / sigma).powi(2)).exp();
+    }
     for (i, o) in out.iter_mut().enumerate() {
         let mut s = 0.0;
         for k in -reach..=reach {
             let j = (i as isize + k).rem_euclid(n) as usize;
-            s += vote[j] * (-0.5 * (k as f64 / sigma).powi(2)).exp();
+            s += vote[j] * taps[(k + reach) as usize];
         }
         *o = s;
     }
@@ -1392,12 +1398,19 @@ fn angle_to(vt: &Voter, h: &Vector3<f64>, min_dist: f64) -> Option<f64> {
     // The line through the midpoint and h: m̃ × h; its normal against the segment's.
     let m = Vector3::new(vt.mid.x, vt.mid.y, 1.0);
     let l = m.cross(h);
-    let n = l.x.hypot(l.y);
+    let n = (l.x * l.x + l.y * l.y).sqrt();
     if n < 1e-12 {
         return None;
     }
     let s = (vt.line.x * l.y - vt.line.y * l.x).abs() / n;
-    Some(s.min(1.0).asin())
+    // asin by its series below 0.2 (error under 1e-6 of the angle, 11.5°: every inlier test), the
+    // library's beyond (this runs for every segment against every hypothesis).
+    Some(if s < 0.2 {
+        let s2 = s * s;
+        s * (1.0 + s2 * (1.0 / 6.0 + s2 * (3.0 / 40.0 + s2 * (15.0 / 336.0))))
+    } else {
+        s.min(1.0).asin()
+    })
 }
 
 #[cfg(test)]
