@@ -196,7 +196,7 @@ impl SegmentDetector {
             if !self.free[seed] {
                 continue;
             }
-            if let Some(s) = self.grow(seed, w, h) {
+            if let Some(s) = self.grow(seed, w) {
                 out.push(s);
             }
         }
@@ -221,9 +221,9 @@ impl SegmentDetector {
     /// the density test (an edge merged with texture, or a curve) is grown again at half the angle
     /// tolerance, then cut to a shrinking radius around the seed, as LSD refines its rectangles;
     /// the pixels the first growth took but the refined region does not are freed for other seeds.
-    fn grow(&mut self, seed: usize, w: usize, h: usize) -> Option<[f32; 4]> {
+    fn grow(&mut self, seed: usize, w: usize) -> Option<[f32; 4]> {
         let tol = self.params.angle_tolerance;
-        self.grow_region(seed, w, h, tol);
+        self.grow_region(seed, w, tol);
         if let Some(s) = self.segment_of_region() {
             return Some(s);
         }
@@ -234,7 +234,7 @@ impl SegmentDetector {
             self.free[i as usize] = true;
         }
         std::mem::swap(&mut self.region, &mut self.first);
-        self.grow_region(seed, w, h, 0.5 * tol);
+        self.grow_region(seed, w, 0.5 * tol);
         if let Some(s) = self.segment_of_region() {
             return Some(s);
         }
@@ -263,7 +263,7 @@ impl SegmentDetector {
     /// The 8-connected region of pixels aligned with `seed`'s orientation within `tol`, marked used.
     /// Alignment is a dot product of unit directions against the region's mean direction (no
     /// trigonometry per pixel).
-    fn grow_region(&mut self, seed: usize, w: usize, h: usize, tol: f32) {
+    fn grow_region(&mut self, seed: usize, w: usize, tol: f32) {
         let cos_tol = tol.cos();
         self.region.clear();
         // `detect` refuses images over 65535 pixels a side: coordinates fit u16.
@@ -272,33 +272,33 @@ impl SegmentDetector {
         self.free[seed] = false;
         let [mut sx, mut sy] = self.dir[seed];
         let mut u = (sx, sy);
+        // Only interior pixels are ever free (`detect` leaves the border out), so every neighbour
+        // of a region pixel is inside the image: no bounds to test per neighbour.
+        let wi = w as isize;
+        let offsets = [
+            (-wi - 1, -1i16, -1i16),
+            (-wi, 0, -1),
+            (-wi + 1, 1, -1),
+            (-1, -1, 0),
+            (1, 1, 0),
+            (wi - 1, -1, 1),
+            (wi, 0, 1),
+            (wi + 1, 1, 1),
+        ];
         let mut k = 0;
         while k < self.region.len() {
-            let (_, x, y) = self.region[k];
+            let (i, x, y) = self.region[k];
             k += 1;
-            let (x, y) = (x as isize, y as isize);
-            for (dx, dy) in [
-                (-1, -1),
-                (0, -1),
-                (1, -1),
-                (-1, 0),
-                (1, 0),
-                (-1, 1),
-                (0, 1),
-                (1, 1),
-            ] {
-                let (nx, ny) = (x + dx, y + dy);
-                if nx < 1 || ny < 1 || nx >= w as isize - 1 || ny >= h as isize - 1 {
-                    continue;
-                }
-                let j = ny as usize * w + nx as usize;
-                if !self.free[j] {
+            for &(off, dx, dy) in &offsets {
+                let j = (i as isize + off) as usize;
+                if !self.free.get(j).copied().unwrap_or(false) {
                     continue;
                 }
                 let [ddx, ddy] = self.dir[j];
                 if ddx * u.0 + ddy * u.1 >= cos_tol {
                     self.free[j] = false;
-                    self.region.push((j as u32, nx as u16, ny as u16));
+                    self.region
+                        .push((j as u32, (x as i16 + dx) as u16, (y as i16 + dy) as u16));
                     sx += ddx;
                     sy += ddy;
                     let n = (sx * sx + sy * sy).sqrt().max(1e-12);
