@@ -233,6 +233,65 @@ fn bench_photos<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
             finder.find(&imgs[k % imgs.len()]).status
         })
     });
+    // The whole per-frame vision as it will run (the consensus, the line stage, the flow stage),
+    // against the plain OpenCV pipeline: GFTT + LK in the two windows (features detected anew every
+    // frame), Canny + HoughLinesP on the image below the configured horizon.
+    let frames: Vec<Frame> = imgs
+        .iter()
+        .enumerate()
+        .map(|(i, im)| Frame {
+            seq: i as u64,
+            stamp: Time::from_millis(200 * i as u64),
+            image: Arc::new(im.clone()),
+        })
+        .collect();
+    {
+        let mut det = LineDetector::new(&LineParams::default(), &model).expect("lines");
+        let mut tr = FlowTracker::new(&FlowParams::default(), &model).expect("flow");
+        let mut finder =
+            VanishingPointFinder::new(&VanishingParams::default(), &model).expect("finder");
+        let mut k = 0usize;
+        g.bench_function("vision_with_consensus", |b| {
+            b.iter(|| {
+                k += 1;
+                let f = &frames[k % frames.len()];
+                (finder.find(&f.image).status, det.process(f), tr.process(f))
+            })
+        });
+    }
+    {
+        let fp = FlowParams {
+            redetect_every_frame: true,
+            ..FlowParams::default()
+        };
+        let mut tr = FlowTracker::new(&fp, &model).expect("flow");
+        let top = (model.principal_point().y + model.horizon_ry_px()).clamp(0.0, 470.0) as i32;
+        let mut edges = opencv::core::Mat::default();
+        let mut segs = opencv::core::Vector::<opencv::core::Vec4i>::new();
+        let mut k = 0usize;
+        g.bench_function("baseline_vision", |b| {
+            b.iter(|| {
+                k += 1;
+                let f = &frames[k % frames.len()];
+                let mat = f.image.as_mat().expect("mat");
+                let roi =
+                    opencv::core::Mat::roi(&mat, opencv::core::Rect::new(0, top, 640, 480 - top))
+                        .expect("roi");
+                opencv::imgproc::canny(&roi, &mut edges, 60.0, 150.0, 3, false).expect("canny");
+                opencv::imgproc::hough_lines_p(
+                    &edges,
+                    &mut segs,
+                    1.0,
+                    1f64.to_radians(),
+                    30,
+                    32.0,
+                    6.4,
+                )
+                .expect("hough");
+                (segs.len(), tr.process(f))
+            })
+        });
+    }
     // The segment detector alone, on the photos at the finder's working size (320×240).
     let smalls: Vec<opencv::core::Mat> = imgs
         .iter()
