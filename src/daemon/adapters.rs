@@ -12,7 +12,7 @@ use crate::pipeline::{
     RobotSample, TickInputs,
 };
 use crate::telemetry::TelemetryRow;
-use crate::vision::{Frame, LineDetector};
+use crate::vision::{Frame, LineDetector, Undistorter};
 
 /// The fusion-and-control step of `control`, behind the [`Controller`] port. It hands the loop each
 /// estimate once: a sample whose sequence number was fused before is not given again, so a tick with
@@ -306,5 +306,31 @@ impl Camera for SourceCamera {
         self.0
             .reopen()
             .map_err(|e| CameraFault::Failed(format!("{}: {e}", self.0.describe())))
+    }
+}
+
+/// A camera whose lens distorts (`vision.camera` k1, k2, p1, p2 not all zero): every frame is
+/// undistorted into the pinhole frame the line and flow stages assume, before they see it.
+pub struct UndistortCamera {
+    inner: Box<dyn Camera>,
+    map: Undistorter,
+}
+
+impl UndistortCamera {
+    /// Wraps `inner`, undistorting with `map`.
+    pub fn new(inner: Box<dyn Camera>, map: Undistorter) -> UndistortCamera {
+        UndistortCamera { inner, map }
+    }
+}
+
+impl Camera for UndistortCamera {
+    fn grab(&mut self, now: crate::clock::Time) -> Result<Frame, CameraFault> {
+        let frame = self.inner.grab(now)?;
+        self.map
+            .undistort_frame(&frame)
+            .map_err(|e| CameraFault::Failed(format!("undistorting a frame: {e}")))
+    }
+    fn reopen(&mut self, now: crate::clock::Time) -> Result<(), CameraFault> {
+        self.inner.reopen(now)
     }
 }

@@ -31,10 +31,10 @@ use crate::telemetry::record::{self, RecordingCamera, RecordingTransport, TruthL
 use crate::telemetry::replay::{self, Recording, ReplayCamera, ReplayTransport};
 use crate::vision::{
     CameraModel, FlowTracker, FrameSource, ImageDir, LineDetector, RenderSource, Renderer,
-    V4l2Camera, VideoFile, VisionError,
+    Undistorter, V4l2Camera, VideoFile, VisionError,
 };
 
-use adapters::{ControlStage, FlowStage, LinesStage, SourceCamera};
+use adapters::{ControlStage, FlowStage, LinesStage, SourceCamera, UndistortCamera};
 use robot::{LinkPort, SharedPose, SimRobot};
 
 pub use summary::{Outcome, Summary, SummarySink, Totals};
@@ -338,6 +338,11 @@ pub fn assemble(
         (Some(cam), Some(dir)) => Some(Box::new(RecordingCamera::new(cam, dir)?)),
         (cam, _) => cam,
     };
+    // A distorting lens: the stages see undistorted frames (a recording keeps the lens's own).
+    let camera: Option<Box<dyn Camera>> = match (camera, Undistorter::new(&camera_model)) {
+        (Some(cam), Some(map)) => Some(Box::new(UndistortCamera::new(cam, map))),
+        (cam, _) => cam,
+    };
 
     let lines = LineDetector::new(&cfg.vision.lines, &camera_model)
         .map_err(|e| format!("vision.lines: {e}"))?;
@@ -376,7 +381,9 @@ fn open_camera(
             let pose = pose.ok_or("camera.source = \"sim\" needs link.kind = \"sim\"")?;
             let renderer =
                 Renderer::new(&cfg.world.corridor, &cfg.world.camera(&cfg.vision.camera))
-                    .map_err(|e| format!("world.corridor: {e}"))?;
+                    .and_then(|r| r.with_vibration(&cfg.world.vibration))
+                    .map_err(|e| format!("world.corridor: {e}"))?
+                    .with_threads(cfg.world.render_threads as usize);
             Ok(Box::new(RenderSource::new(
                 renderer,
                 Box::new(move |_| pose.get()),

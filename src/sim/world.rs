@@ -11,7 +11,7 @@ use crate::p2os::robot::SONAR_COUNT;
 use crate::sim::plant::{Plant, PlantConfig, PlantState};
 use crate::sim::sonar::SonarModel;
 use crate::vision::render::SplitMix64;
-use crate::vision::scene::CorridorScene;
+use crate::vision::scene::{CorridorScene, Vibration};
 use crate::vision::{CameraParams, RobotPose};
 
 /// The `[world]` config section.
@@ -48,6 +48,12 @@ pub struct WorldConfig {
     /// How much further up the simulated camera is tilted than `vision.camera.gamma_deg` says, degrees:
     /// a mounting error the vision stage does not know about. Default 0. In [−10, 10].
     pub camera_pitch_offset_deg: f64,
+    /// The simulated camera's vibration: per-frame pitch and roll jitter and pitching on floor bumps
+    /// (see [`Vibration`]). Off by default.
+    pub vibration: Vibration,
+    /// Threads the renderer splits each frame's rows over (0: one per core, at most 4). The frames are
+    /// byte-identical whatever the number. In [0, 16]. Default 0.
+    pub render_threads: u32,
 }
 
 impl Default for WorldConfig {
@@ -65,6 +71,8 @@ impl Default for WorldConfig {
             robot_model: "p2dx".to_string(),
             plant: PlantConfig::default(),
             camera_pitch_offset_deg: 0.0,
+            vibration: Vibration::default(),
+            render_threads: 0,
         }
     }
 }
@@ -106,9 +114,9 @@ impl WorldConfig {
             self.robot_length_m,
             "must be within (0, 1)",
         );
-        if let Err(e) = self.corridor.validate() {
-            c.check(false, &k("corridor"), "(section)", &e);
-        }
+        self.corridor.check(&k("corridor"), c);
+        self.vibration.check(&k("vibration"), c);
+        c.within_u64(&k("render_threads"), u64::from(self.render_threads), 0, 16);
         self.sonar.check(&k("sonar"), c);
         self.plant.check(&k("plant"), c);
         c.within(

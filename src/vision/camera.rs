@@ -33,6 +33,19 @@ pub struct CameraParams {
     pub principal_x_px: f64,
     /// Principal point row c_y, pixels from the top edge (inside the image).
     pub principal_y_px: f64,
+    /// Radial distortion k₁ of the lens (Brown–Conrady, OpenCV's convention on normalised image
+    /// coordinates x = r_x / (α_x λ), y = r_y / (α_y λ)): the lens images the pinhole point (x, y) at
+    /// (x(1 + k₁ρ² + k₂ρ⁴) + 2p₁xy + p₂(ρ² + 2x²), y(1 + k₁ρ² + k₂ρ⁴) + p₁(ρ² + 2y²) + 2p₂xy),
+    /// ρ² = x² + y². With any coefficient nonzero the pipeline undistorts every frame before the line
+    /// and flow stages (see `vision::undistort`); all zero (the default) is a pinhole camera, no cost.
+    /// In [−1, 1]; the model must not fold over within the image.
+    pub k1: f64,
+    /// Radial distortion k₂ (see `k1`). In [−1, 1]. Default 0.
+    pub k2: f64,
+    /// Tangential distortion p₁ (see `k1`). In [−0.05, 0.05]. Default 0.
+    pub p1: f64,
+    /// Tangential distortion p₂ (see `k1`). In [−0.05, 0.05]. Default 0.
+    pub p2: f64,
 }
 
 impl Default for CameraParams {
@@ -47,6 +60,10 @@ impl Default for CameraParams {
             image_height_px: 480,
             principal_x_px: 320.0,
             principal_y_px: 240.0,
+            k1: 0.0,
+            k2: 0.0,
+            p1: 0.0,
+            p2: 0.0,
         }
     }
 }
@@ -88,6 +105,45 @@ impl CameraParams {
             0.0,
             f64::from(self.image_height_px),
         );
+        c.within(&format!("{prefix}.k1"), self.k1, -1.0, 1.0);
+        c.within(&format!("{prefix}.k2"), self.k2, -1.0, 1.0);
+        c.within(&format!("{prefix}.p1"), self.p1, -0.05, 0.05);
+        c.within(&format!("{prefix}.p2"), self.p2, -0.05, 0.05);
+        let d = self.distortion();
+        if d.in_range() && self.alpha_x_px_per_m > 0.0 && self.lambda_m > 0.0 {
+            c.check(
+                d.invertible_within(self.max_normalised_radius()),
+                &format!("{prefix}.k1"),
+                self.k1,
+                "with k2, the lens model folds over (is not invertible) within the image",
+            );
+        }
+    }
+
+    /// The lens distortion coefficients (k₁, k₂, p₁, p₂).
+    pub fn distortion(&self) -> Distortion {
+        Distortion {
+            k1: self.k1,
+            k2: self.k2,
+            p1: self.p1,
+            p2: self.p2,
+        }
+    }
+
+    /// The largest normalised radius ρ of a pixel of the image (its farthest corner from the principal
+    /// point), with one pixel to spare.
+    fn max_normalised_radius(&self) -> f64 {
+        let fx = self.alpha_x_px_per_m * self.lambda_m;
+        let fy = self.alpha_y_px_per_m * self.lambda_m;
+        let dx = self
+            .principal_x_px
+            .max(f64::from(self.image_width_px) - self.principal_x_px)
+            + 1.0;
+        let dy = self
+            .principal_y_px
+            .max(f64::from(self.image_height_px) - self.principal_y_px)
+            + 1.0;
+        ((dx / fx).powi(2) + (dy / fy).powi(2)).sqrt()
     }
 
     /// The same camera with its image scaled by `s` (e.g. 0.5 for 320×240): α, image size and principal point.
@@ -158,6 +214,12 @@ impl CameraModel {
                 "camera: principal point outside the image".into(),
             ));
         }
+        let d = p.distortion();
+        if !d.in_range() || !d.invertible_within(p.max_normalised_radius()) {
+            return Err(VisionError::Invalid(format!(
+                "camera: lens distortion {d:?} out of range or not invertible within the image"
+            )));
+        }
         let g = p.gamma_deg.to_radians();
         Ok(CameraModel {
             params: p.clone(),
@@ -217,6 +279,34 @@ impl CameraModel {
     /// Pixel (u, v) of image point r (pixels from the principal point).
     pub fn pixel_from_r(&self, r: Vector2<f64>) -> Vector2<f64> {
         r + self.principal_point()
+    }
+
+    /// True when the lens has no distortion (every coefficient zero): image points are pinhole points.
+    pub fn is_pinhole(&self) -> bool {
+        self.params.distortion().is_zero()
+    }
+
+    /// Where the lens images pinhole image point `r` (pixels from the principal point): the distorted
+    /// image point, pixels from the principal point. The identity for a pinhole camera.
+    pub fn distort_r(&self, r: Vector2<f64>) -> Vector2<f64> {
+        let d = self.params.distortion();
+        if d.is_zero() {
+            return r;
+        }
+        let (x, y) = d.distort(r.x / self.fx, r.y / self.fy);
+        Vector2::new(x * self.fx, y * self.fy)
+    }
+
+    /// The pinhole image point (pixels from the principal point) that the lens images at distorted
+    /// point `rd`: the inverse of [`CameraModel::distort_r`], by Newton's method; `None` if it does
+    /// not converge (far outside the image). The identity for a pinhole camera.
+    pub fn undistort_r(&self, rd: Vector2<f64>) -> Option<Vector2<f64>> {
+        let d = self.params.distortion();
+        if d.is_zero() {
+            return Some(rd);
+        }
+        let (x, y) = d.undistort(rd.x / self.fx, rd.y / self.fy)?;
+        Some(Vector2::new(x * self.fx, y * self.fy))
     }
 
     /// Camera-frame coordinates (metres; x right, y down, z optical axis) of world point `p` at `pose`.
@@ -283,6 +373,100 @@ impl CameraModel {
     /// Lateral offset x̃₂ = cos θ (δ_x − K₃ tan θ) / K₂ (eq. 21), metres.
     pub fn offset_from_delta(&self, delta_x: f64, theta: f64) -> f64 {
         theta.cos() * (delta_x - self.k3() * theta.tan()) / self.k2()
+    }
+}
+
+/// Brown–Conrady lens distortion on normalised image coordinates (see [`CameraParams::k1`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Distortion {
+    /// Radial k₁.
+    pub k1: f64,
+    /// Radial k₂.
+    pub k2: f64,
+    /// Tangential p₁.
+    pub p1: f64,
+    /// Tangential p₂.
+    pub p2: f64,
+}
+
+impl Distortion {
+    /// True when every coefficient is zero (a pinhole camera).
+    pub fn is_zero(&self) -> bool {
+        self.k1 == 0.0 && self.k2 == 0.0 && self.p1 == 0.0 && self.p2 == 0.0
+    }
+
+    /// Every coefficient finite and within its configured range.
+    fn in_range(&self) -> bool {
+        let within = |v: f64, m: f64| v.is_finite() && v.abs() <= m;
+        within(self.k1, 1.0)
+            && within(self.k2, 1.0)
+            && within(self.p1, 0.05)
+            && within(self.p2, 0.05)
+    }
+
+    /// The distorted normalised point of pinhole point (x, y).
+    pub fn distort(&self, x: f64, y: f64) -> (f64, f64) {
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (self.k1 + r2 * self.k2);
+        (
+            x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x),
+            y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y,
+        )
+    }
+
+    /// The pinhole point whose distorted image is (xd, yd), by Newton's method from (xd, yd); `None`
+    /// when it does not converge to 1e-13 within 50 steps.
+    pub fn undistort(&self, xd: f64, yd: f64) -> Option<(f64, f64)> {
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..50 {
+            let (fx, fy) = self.distort(x, y);
+            let (ex, ey) = (xd - fx, yd - fy);
+            let r2 = x * x + y * y;
+            let radial = 1.0 + r2 * (self.k1 + r2 * self.k2);
+            let dr = 2.0 * (self.k1 + 2.0 * self.k2 * r2);
+            let jxx = radial + x * x * dr + 2.0 * self.p1 * y + 6.0 * self.p2 * x;
+            let jxy = x * y * dr + 2.0 * self.p1 * x + 2.0 * self.p2 * y;
+            let jyx = jxy;
+            let jyy = radial + y * y * dr + 6.0 * self.p1 * y + 2.0 * self.p2 * x;
+            let det = jxx * jyy - jxy * jyx;
+            if !(det.is_finite() && det.abs() > 1e-12) {
+                return None;
+            }
+            let dx = (jyy * ex - jxy * ey) / det;
+            let dy = (jxx * ey - jyx * ex) / det;
+            x += dx;
+            y += dy;
+            if dx.abs().max(dy.abs()) < 1e-13 {
+                return Some((x, y));
+            }
+        }
+        None
+    }
+
+    /// Whether the radial part is a well-conditioned one-to-one map (slope > 0.2) over every radius
+    /// the image needs: pinhole radii up to `rho_max` (undistorting the pipeline's frames) and the
+    /// pinhole radii whose distorted images reach 1.1 `rho_max` (rendering a distorted frame), with
+    /// tangential terms within their range.
+    pub fn invertible_within(&self, rho_max: f64) -> bool {
+        if self.is_zero() {
+            return true;
+        }
+        let g = |r: f64| r * (1.0 + r * r * (self.k1 + r * r * self.k2));
+        let slope = |r: f64| 1.0 + r * r * (3.0 * self.k1 + 5.0 * self.k2 * r * r);
+        let steps = 4000;
+        let top = 4.0 * rho_max;
+        let mut reached_pinhole = false;
+        for i in 0..=steps {
+            let r = top * f64::from(i) / f64::from(steps);
+            if slope(r) <= 0.2 {
+                return false;
+            }
+            reached_pinhole |= r >= rho_max;
+            if reached_pinhole && g(r) >= 1.1 * rho_max {
+                return true;
+            }
+        }
+        false
     }
 }
 

@@ -3,7 +3,9 @@
 //! The pieces, in pipeline order:
 //! - [`image`]: [`GrayImage`], the frame buffer passed between threads, and [`Frame`] (a stamped image);
 //!   `imagefile` checks image files (truncation, corruption, size) before OpenCV decodes them.
-//! - [`camera`]: the pinhole camera on the robot ([`CameraParams`], [`CameraModel`], [`RobotPose`]).
+//! - [`camera`]: the pinhole camera on the robot ([`CameraParams`], [`CameraModel`], [`RobotPose`]), with
+//!   optional Brown–Conrady lens distortion ([`Distortion`]); [`undistort`]: the [`Undistorter`] that
+//!   turns a distorted frame into the pinhole frame the line and flow stages assume.
 //! - [`scene`] and [`render`]: a corridor description and a deterministic ray-cast renderer with ground truth.
 //! - [`source`]: the [`FrameSource`] trait (V4L2 camera, video file, image directory, renderer) and fault checks.
 //! - [`flow`]: lateral optical flow in two symmetric windows and the flow-based rotation estimate ω_f.
@@ -28,9 +30,10 @@ pub mod pipeline;
 pub mod render;
 pub mod scene;
 pub mod source;
+pub mod undistort;
 pub mod vanishing;
 
-pub use camera::{CameraModel, CameraParams, RobotPose};
+pub use camera::{CameraModel, CameraParams, Distortion, RobotPose};
 pub use error::VisionError;
 pub use fixtures::record_fixtures;
 pub use flow::{FlowEstimate, FlowParams, FlowStatus, FlowTracker, WindowFlow};
@@ -40,8 +43,9 @@ pub use lines::{LineDetector, LineEstimate, LineMeasurement, LineParams, LineSta
 pub use params::VisionParams;
 pub use pipeline::{VisionEstimate, VisionPipeline};
 pub use render::Renderer;
-pub use scene::CorridorScene;
+pub use scene::{Clutter, CorridorScene, Exposure, Vibration};
 pub use source::{
     FaultMonitor, FaultParams, FrameSource, Grab, ImageDir, RenderSource, ReopenBackoff,
     SupervisedSource, V4l2Camera, VideoFile, open_source,
 };
+pub use undistort::Undistorter;

@@ -4,6 +4,7 @@
 use crate::vision::camera::CameraModel;
 use crate::vision::flow::{FlowEstimate, FlowTracker};
 use crate::vision::lines::{LineDetector, LineEstimate};
+use crate::vision::undistort::Undistorter;
 use crate::vision::{Frame, VisionError, VisionParams};
 
 /// Both measurements of one frame, with the frame's stamp and sequence number inside each.
@@ -15,11 +16,13 @@ pub struct VisionEstimate {
     pub flow: FlowEstimate,
 }
 
-/// The line detector and the flow tracker for one camera.
+/// The line detector and the flow tracker for one camera (and, for a distorting lens, the
+/// undistortion both see the frames through).
 #[derive(Debug)]
 pub struct VisionPipeline {
     lines: LineDetector,
     flow: FlowTracker,
+    undistort: Option<Undistorter>,
 }
 
 impl VisionPipeline {
@@ -29,11 +32,19 @@ impl VisionPipeline {
         Ok(VisionPipeline {
             lines: LineDetector::new(&params.lines, &camera)?,
             flow: FlowTracker::new(&params.flow, &camera)?,
+            undistort: Undistorter::new(&camera),
         })
     }
 
-    /// Measures one frame (the flow is between the previous frame given and this one).
+    /// Measures one frame (the flow is between the previous frame given and this one). With a
+    /// distorting lens the frame is undistorted first; a frame of the wrong size is measured as it is
+    /// (both stages then report it invalid).
     pub fn process(&mut self, frame: &Frame) -> VisionEstimate {
+        let undistorted = self
+            .undistort
+            .as_ref()
+            .and_then(|u| u.undistort_frame(frame).ok());
+        let frame = undistorted.as_ref().unwrap_or(frame);
         VisionEstimate {
             lines: self.lines.process(frame),
             flow: self.flow.process(frame),

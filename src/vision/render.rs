@@ -155,6 +155,31 @@ pub enum HitKind {
     EndWall = 6,
 }
 
+/// What a pixel shows, finer than [`HitKind`]: the clutter a surface carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Material {
+    /// Nothing hit.
+    Nothing,
+    /// The floor (tiles, grout and reflections included).
+    Floor,
+    /// The ceiling between lights.
+    Ceiling,
+    /// A ceiling light.
+    CeilingLight,
+    /// A side wall's own surface (textured or plain).
+    Wall,
+    /// A skirting board.
+    Skirting,
+    /// A door frame.
+    DoorFrame,
+    /// A poster.
+    Poster,
+    /// An open door's gap.
+    DoorGap,
+    /// An end wall.
+    EndWall,
+}
+
 /// Ground truth of one pixel.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Hit {
@@ -166,6 +191,17 @@ pub struct Hit {
     pub depth_m: f64,
     /// For a wall, its surface finish.
     pub surface: Option<Surface>,
+    /// What the pixel shows there (the clutter included).
+    pub material: Material,
+}
+
+/// The camera's attitude disturbance in one frame (see [`crate::vision::Vibration`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Jitter {
+    /// Pitch added to the camera's tilt γ, radians (positive up).
+    pub pitch_rad: f64,
+    /// Roll about the optical axis, radians (positive: the camera's right side down).
+    pub roll_rad: f64,
 }
 
 /// Sine and cosine of the pose's heading and its position, in f32 for the pixel loop.
@@ -177,25 +213,408 @@ struct PoseF {
     ct: f32,
 }
 
+/// Pixel material codes for the anti-aliasing pass (a pixel whose 4-neighbours differ is re-rendered);
+/// 0–6 are [`HitKind`]'s.
+const M_SKIRTING: u8 = 7;
+const M_FRAME: u8 = 8;
+const M_POSTER: u8 = 9;
+const M_LIGHT: u8 = 10;
+
+/// A wall's surface at one point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum WallHit {
+    Door,
+    Frame,
+    Skirting,
+    Poster(f32),
+    Wall(bool),
+}
+
+/// Something on a wall over a stretch of y.
+#[derive(Debug, Clone, Copy)]
+enum Feature {
+    /// An open door: |y − c| ≤ half and z ≤ top (the scene's own test, in f64).
+    Door { c: f64, half: f64, top: f64 },
+    /// A door frame's outer outline (the gap inside it is a [`Feature::Door`], tested first).
+    Frame { c: f64, half: f64, top: f64 },
+    /// A poster rectangle.
+    Poster {
+        y0: f64,
+        y1: f64,
+        z0: f64,
+        z1: f64,
+        albedo: f32,
+    },
+    /// A wall section [y0, y1) (the first one containing y wins, as `CorridorScene::surface_at`).
+    Section { y0: f64, y1: f64, textured: bool },
+}
+
+impl Feature {
+    fn bounds(&self) -> (f64, f64) {
+        match *self {
+            Feature::Door { c, half, .. } | Feature::Frame { c, half, .. } => (c - half, c + half),
+            Feature::Poster { y0, y1, .. } | Feature::Section { y0, y1, .. } => (y0, y1),
+        }
+    }
+    fn rank(&self) -> u8 {
+        match self {
+            Feature::Door { .. } => 0,
+            Feature::Frame { .. } => 1,
+            Feature::Poster { .. } => 2,
+            Feature::Section { .. } => 3,
+        }
+    }
+}
+
+/// A stretch of a wall with the features that may cover it.
+#[derive(Debug, Clone)]
+struct Span {
+    y0: f64,
+    y1: f64,
+    lo: usize,
+    hi: usize,
+}
+
+/// One wall's layout: spans between every feature edge, found through a coarse grid along y.
+#[derive(Debug, Clone)]
+struct WallMap {
+    spans: Vec<Span>,
+    feats: Vec<Feature>,
+    grid: Vec<usize>,
+    grid_y0: f64,
+    grid_inv: f64,
+    skirting_top: f64,
+}
+
+impl WallMap {
+    /// Widening of every feature's stretch when listing the candidates of a span, metres: the exact
+    /// tests are then made on the candidates, so a span edge's rounding never matters.
+    const EPS: f64 = 1e-6;
+    const CELL: f64 = 0.25;
+
+    fn new(mut feats: Vec<Feature>, length: f64, skirting_top: f64) -> WallMap {
+        // Doors first, then frames, posters, sections (in scene order: the sort is stable).
+        feats.sort_by_key(Feature::rank);
+        let mut cuts = vec![f64::NEG_INFINITY, f64::INFINITY];
+        for f in &feats {
+            let (a, b) = f.bounds();
+            cuts.push(a - Self::EPS);
+            cuts.push(b + Self::EPS);
+        }
+        cuts.retain(|c| !c.is_nan());
+        cuts.sort_by(f64::total_cmp);
+        cuts.dedup();
+        let mut spans = Vec::new();
+        let mut order = Vec::new();
+        for w in cuts.windows(2) {
+            let (y0, y1) = (w[0], w[1]);
+            let lo = order.len();
+            for f in &feats {
+                let (a, b) = f.bounds();
+                if a - Self::EPS < y1 && b + Self::EPS > y0 {
+                    order.push(*f);
+                }
+            }
+            spans.push(Span {
+                y0,
+                y1,
+                lo,
+                hi: order.len(),
+            });
+        }
+        let grid_y0 = -1.0;
+        let cells = ((length + 2.0) / Self::CELL).ceil() as usize + 1;
+        let grid = (0..cells)
+            .map(|c| {
+                let y = grid_y0 + c as f64 * Self::CELL;
+                spans.iter().position(|s| s.y1 > y).unwrap_or(0)
+            })
+            .collect();
+        WallMap {
+            spans,
+            feats: order,
+            grid,
+            grid_y0,
+            grid_inv: 1.0 / Self::CELL,
+            skirting_top,
+        }
+    }
+
+    #[inline]
+    fn classify(&self, y: f64, z: f64) -> WallHit {
+        let mut hint = usize::MAX;
+        self.classify_near(y, z, &mut hint)
+    }
+
+    /// [`WallMap::classify`] starting from span `hint` (the previous pixel's), which it updates.
+    #[inline]
+    fn classify_near(&self, y: f64, z: f64, hint: &mut usize) -> WallHit {
+        let mut i = *hint;
+        if !self.spans.get(i).is_some_and(|s| y >= s.y0 && y < s.y1) {
+            let c = ((y - self.grid_y0) * self.grid_inv).max(0.0) as usize;
+            i = self
+                .grid
+                .get(c)
+                .copied()
+                .unwrap_or(self.spans.len().saturating_sub(1));
+        }
+        while i > 0 && self.spans.get(i).is_some_and(|s| y < s.y0) {
+            i -= 1;
+        }
+        while self.spans.get(i).is_some_and(|s| y >= s.y1) {
+            i += 1;
+        }
+        *hint = i;
+        let Some(span) = self.spans.get(i) else {
+            return WallHit::Wall(false);
+        };
+        let feats = self.feats.get(span.lo..span.hi).unwrap_or(&[]);
+        let mut rest = feats;
+        while let Some((f, tail)) = rest.split_first() {
+            match *f {
+                Feature::Door { c, half, top } => {
+                    if (y - c).abs() <= half && z <= top {
+                        return WallHit::Door;
+                    }
+                }
+                Feature::Frame { c, half, top } => {
+                    if (y - c).abs() <= half && z <= top {
+                        return WallHit::Frame;
+                    }
+                }
+                _ => break,
+            }
+            rest = tail;
+        }
+        if z < self.skirting_top {
+            return WallHit::Skirting;
+        }
+        for f in rest {
+            match *f {
+                Feature::Poster {
+                    y0,
+                    y1,
+                    z0,
+                    z1,
+                    albedo,
+                } if y >= y0 && y <= y1 && z >= z0 && z <= z1 => {
+                    return WallHit::Poster(albedo);
+                }
+                Feature::Section { y0, y1, textured } if y >= y0 && y < y1 => {
+                    return WallHit::Wall(textured);
+                }
+                _ => {}
+            }
+        }
+        WallHit::Wall(false)
+    }
+}
+
+/// Ceiling lights in f32 for the pixel loop (also the reflections' source).
+#[derive(Debug, Clone, Copy)]
+struct Lights {
+    draw: bool,
+    centre_x: f32,
+    half_w: f32,
+    half_l: f32,
+    spacing: f32,
+    inv_spacing: f32,
+    last: f32,
+    albedo: f32,
+    /// Reflections: strength × albedo (0 when off) and the blur half-width.
+    reflect: f32,
+    blur: f32,
+}
+
+impl Lights {
+    /// Whether ceiling point `hit` is on a light.
+    #[inline]
+    fn covers(&self, hit: [f32; 3]) -> bool {
+        (hit[0] - self.centre_x).abs() <= self.half_w
+            && (hit[1] - self.nearest(hit[1])).abs() <= self.half_l
+    }
+
+    /// The centre of the light nearest to y along the corridor.
+    #[inline]
+    fn nearest(&self, y: f32) -> f32 {
+        floor_f32(y * self.inv_spacing + 0.5).clamp(0.0, self.last) * self.spacing
+    }
+}
+
+/// Floor tiles in f32 for the pixel loop.
+#[derive(Debug, Clone, Copy)]
+struct TilesF {
+    period: f32,
+    inv_period: f32,
+    grout: f32,
+    albedo: f32,
+    origin_x: f32,
+    origin_y: f32,
+}
+
+impl TilesF {
+    /// The fraction of [x − w/2, x + w/2] covered by the grout lines centred on origin + k·period.
+    #[inline]
+    fn coverage(&self, x: f32, w: f32, origin: f32) -> f32 {
+        let w = w.max(1e-4);
+        let s = x - origin + 0.5 * self.grout;
+        let integral = |s: f32| {
+            let n = floor_f32(s * self.inv_period);
+            n * self.grout + (s - n * self.period).clamp(0.0, self.grout)
+        };
+        ((integral(s + 0.5 * w) - integral(s - 0.5 * w)) / w).clamp(0.0, 1.0)
+    }
+}
+
+/// `x.floor()` without a libm call (exact for |x| < 2³¹).
+#[inline(always)]
+fn floor_f32(x: f32) -> f32 {
+    let t = x as i32 as f32;
+    if t > x { t - 1.0 } else { t }
+}
+
+/// `x.round().clamp(0.0, 255.0) as u8` (round half away from zero) without a libm call: the same value
+/// for every input.
+#[inline(always)]
+fn to_u8(x: f32) -> u8 {
+    // NaN and anything not above 0 round to 0; x − trunc(x) is exact.
+    if x.is_nan() || x <= 0.0 {
+        return 0;
+    }
+    if x >= 255.0 {
+        return 255;
+    }
+    let t = x as u32;
+    let up = u32::from(x - t as f32 >= 0.5);
+    (t + up) as u8
+}
+
+/// [`to_u8`] without branches, for vectorised loops: the same value for every input.
+#[inline(always)]
+fn to_u8_vec(x: f32) -> u8 {
+    // NaN and x ≤ 0 → 0; above 255 → 255; then round half away from zero (x − trunc(x) is exact).
+    let y = if x > 0.0 { x } else { 0.0 };
+    let y = if y < 255.0 { y } else { 255.0 };
+    let t = y as i32;
+    let up = i32::from(y - t as f32 >= 0.5);
+    (t + up) as u8
+}
+
+/// How one frame's rays are made.
+#[derive(Clone)]
+enum Rays {
+    /// Pinhole, no roll: per-row forward/up components (the renderer's own tables when `None`: the
+    /// nominal pitch) and per-column right components.
+    Rows(Option<(Vec<f32>, Vec<f32>)>),
+    /// Per pixel: undistorted image point (a, b) in pixels from the principal point (from the lens
+    /// table, or the pixel itself for a pinhole), mapped linearly to (right, forward, up).
+    General,
+}
+
+/// Everything about one frame that is the same for all its pixels.
+#[derive(Clone)]
+struct View {
+    p: PoseF,
+    gain: f32,
+    noise_offset: usize,
+    noise_stride: usize,
+    sin_g: f64,
+    cos_g: f64,
+    rays: Rays,
+    /// (right, forward, up) = lin·(a, b, 1), rows of 3 (general rays; f64 for subsamples and truth).
+    lin: [f64; 9],
+    lin32: [f32; 9],
+    /// World ray change per pixel step right and down: for the tiles' footprint on the floor.
+    du: [f32; 3],
+    dv: [f32; 3],
+}
+
+/// One row's rays and their hits, for the vectorised geometry pass.
+#[derive(Default)]
+struct RowScratch {
+    rx: Vec<f32>,
+    fwd: Vec<f32>,
+    up: Vec<f32>,
+    dx: Vec<f32>,
+    dy: Vec<f32>,
+    t: Vec<f32>,
+    kind: Vec<u32>,
+    hx: Vec<f32>,
+    hy: Vec<f32>,
+    hz: Vec<f32>,
+    light: Vec<u32>,
+    val: Vec<f32>,
+    noise: Vec<f32>,
+}
+
+impl RowScratch {
+    fn resize(&mut self, n: usize) {
+        for b in [
+            &mut self.rx,
+            &mut self.fwd,
+            &mut self.up,
+            &mut self.dx,
+            &mut self.dy,
+            &mut self.t,
+            &mut self.hx,
+            &mut self.hy,
+            &mut self.hz,
+            &mut self.val,
+            &mut self.noise,
+        ] {
+            b.resize(n, 0.0);
+        }
+        self.kind.resize(n, 0);
+        self.light.resize(n, 0);
+    }
+}
+
 /// The renderer: a scene and a camera with precomputed ray geometry and textures.
 #[derive(Debug, Clone)]
 pub struct Renderer {
     scene: CorridorScene,
     camera: CameraModel,
+    vibration: crate::vision::scene::Vibration,
+    threads: usize,
     col_rx: Vec<f32>,
+    row_ry: Vec<f32>,
     row_fwd: Vec<f32>,
     row_up: Vec<f32>,
+    /// For a distorting lens: per pixel, with a one-pixel border, the undistorted image point (a, b).
+    lens: Option<Vec<[f32; 2]>>,
     walls: [Lattice; 2],
+    wall_maps: [WallMap; 2],
     floor: Lattice,
     light: Vec<f32>,
     noise: Vec<f32>,
+    lights: Option<Lights>,
+    tiles: Option<TilesF>,
+    // The scene's constants as the pixel loop uses them.
+    h: f32,
+    ceil_h: f32,
+    width: f32,
+    length: f32,
+    spacing: f32,
+    wall_albedo: f32,
+    texture_contrast: f32,
+    floor_albedo: f32,
+    floor_contrast: f32,
+    ceiling_albedo: f32,
+    door_albedo: f32,
+    end_albedo: f32,
+    frame_albedo: f32,
+    skirting_albedo: f32,
 }
 
 const LIGHT_TABLE: usize = 1024;
 const NOISE_TABLE: usize = 1 << 16;
 
 impl Renderer {
-    /// Validates the scene and camera and precomputes rays, textures, lighting and the noise table.
+    /// Validates the scene and camera and precomputes rays, textures, lighting, clutter and the noise
+    /// table. The camera's distortion coefficients (`k1`, `k2`, `p1`, `p2`) are the lens the frames are
+    /// rendered through: pixel (u, v) of a frame shows the ray of the pinhole point
+    /// [`CameraModel::undistort_r`] of (u, v). No vibration (see [`Renderer::with_vibration`]); the rows
+    /// are split over one thread per core, at most 4 (see [`Renderer::with_threads`]).
     pub fn new(scene: &CorridorScene, camera: &CameraParams) -> Result<Renderer, VisionError> {
         scene.validated()?;
         let cam = CameraModel::new(camera)?;
@@ -207,12 +626,24 @@ impl Renderer {
         let (w, h) = cam.image_size();
         let pp = cam.principal_point();
         let col_rx = (0..w).map(|u| (u as f64 - pp.x) as f32).collect();
+        let row_ry = (0..h).map(|v| (v as f64 - pp.y) as f32).collect();
         let (mut row_fwd, mut row_up) = (Vec::with_capacity(h), Vec::with_capacity(h));
         for v in 0..h {
             let d = cam.ray_robot(0.0, v as f64 - pp.y);
             row_fwd.push(d.y as f32);
             row_up.push(d.z as f32);
         }
+        let lens = (!cam.is_pinhole()).then(|| {
+            let mut t = Vec::with_capacity((w + 2) * (h + 2));
+            for v in -1..=h as i64 {
+                for u in -1..=w as i64 {
+                    let rd = cam.r_from_pixel(u as f64, v as f64);
+                    let r = cam.undistort_r(rd).unwrap_or(rd);
+                    t.push([r.x as f32, r.y as f32]);
+                }
+            }
+            t
+        });
         let cell = scene.texture_scale_m;
         let seed = mix64(scene.seed);
         let walls = [
@@ -229,17 +660,147 @@ impl Renderer {
         let noise = (0..NOISE_TABLE)
             .map(|_| (rng.next_gaussian() * scene.noise_sigma) as f32)
             .collect();
+        let cl = &scene.clutter;
+        let wall_maps = [Side::Left, Side::Right].map(|side| {
+            let sections = match side {
+                Side::Left => &scene.left_wall,
+                Side::Right => &scene.right_wall,
+            };
+            let mut feats: Vec<Feature> = sections
+                .iter()
+                .map(|s| Feature::Section {
+                    y0: s.y_start_m,
+                    y1: s.y_end_m,
+                    textured: s.surface == Surface::Textured,
+                })
+                .collect();
+            for d in scene.doors.iter().filter(|d| d.side == side) {
+                feats.push(Feature::Door {
+                    c: d.y_m,
+                    half: d.width_m / 2.0,
+                    top: d.height_m,
+                });
+                if cl.door_frames.enabled {
+                    let fw = cl.door_frames.width_m;
+                    feats.push(Feature::Frame {
+                        c: d.y_m,
+                        half: d.width_m / 2.0 + fw,
+                        top: d.height_m + fw,
+                    });
+                }
+            }
+            for p in scene.posters().iter().filter(|p| p.side == side) {
+                feats.push(Feature::Poster {
+                    y0: p.y0_m,
+                    y1: p.y1_m,
+                    z0: p.z0_m,
+                    z1: p.z1_m,
+                    albedo: p.albedo as f32,
+                });
+            }
+            let skirting_top = if cl.skirting.enabled {
+                cl.skirting.height_m
+            } else {
+                f64::NEG_INFINITY
+            };
+            WallMap::new(feats, scene.length_m, skirting_top)
+        });
+        let lights = (cl.ceiling_lights.enabled || cl.reflections.enabled).then(|| {
+            let l = &cl.ceiling_lights;
+            let spacing = scene.light_spacing_m as f32;
+            Lights {
+                draw: l.enabled,
+                centre_x: (scene.width_m / 2.0) as f32,
+                half_w: (l.width_m / 2.0) as f32,
+                half_l: (l.length_m / 2.0) as f32,
+                spacing,
+                inv_spacing: 1.0 / spacing,
+                last: (scene.length_m / scene.light_spacing_m).floor() as f32,
+                albedo: l.albedo as f32,
+                reflect: if cl.reflections.enabled {
+                    (cl.reflections.strength * l.albedo) as f32
+                } else {
+                    0.0
+                },
+                blur: cl.reflections.blur_m as f32,
+            }
+        });
+        let tiles = cl.tiles.enabled.then(|| {
+            let t = &cl.tiles;
+            TilesF {
+                period: t.size_m as f32,
+                inv_period: (1.0 / t.size_m) as f32,
+                grout: t.grout_width_m as f32,
+                albedo: t.grout_albedo as f32,
+                origin_x: (t.origin_x_m + scene.width_m / 2.0) as f32,
+                origin_y: t.origin_y_m as f32,
+            }
+        });
+        let threads = std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .clamp(1, 4);
         Ok(Renderer {
             scene: scene.clone(),
-            camera: cam,
+            vibration: crate::vision::scene::Vibration::default(),
+            threads,
             col_rx,
+            row_ry,
             row_fwd,
             row_up,
+            lens,
             walls,
+            wall_maps,
             floor,
             light,
             noise,
+            lights,
+            tiles,
+            h: camera.mount_height_m as f32,
+            ceil_h: scene.ceiling_height_m as f32,
+            width: scene.width_m as f32,
+            length: scene.length_m as f32,
+            spacing: scene.light_spacing_m as f32,
+            wall_albedo: scene.wall_albedo as f32,
+            texture_contrast: scene.texture_contrast as f32,
+            floor_albedo: scene.floor_albedo as f32,
+            floor_contrast: scene.floor_texture_contrast as f32,
+            ceiling_albedo: scene.ceiling_albedo as f32,
+            door_albedo: scene.door_albedo as f32,
+            end_albedo: scene.end_albedo as f32,
+            frame_albedo: cl.door_frames.albedo as f32,
+            skirting_albedo: cl.skirting.albedo as f32,
+            camera: cam,
         })
+    }
+
+    /// The same renderer with the camera vibrating as `vibration` says (validated).
+    pub fn with_vibration(
+        mut self,
+        vibration: &crate::vision::scene::Vibration,
+    ) -> Result<Renderer, VisionError> {
+        let mut c = crate::config::Checker::default();
+        vibration.check("vibration", &mut c);
+        if let Some(v) = c.violations.first() {
+            return Err(VisionError::Invalid(format!(
+                "{} = {}: {}",
+                v.key, v.value, v.rule
+            )));
+        }
+        self.vibration = vibration.clone();
+        Ok(self)
+    }
+
+    /// The same renderer splitting each frame's rows over `threads` threads (0: one per core, at most
+    /// 4). Every pixel is computed the same way whatever the split: the frames are byte-identical.
+    pub fn with_threads(mut self, threads: usize) -> Renderer {
+        self.threads = if threads == 0 {
+            std::thread::available_parallelism()
+                .map_or(1, |n| n.get())
+                .clamp(1, 4)
+        } else {
+            threads.min(64)
+        };
+        self
     }
 
     /// The scene drawn.
@@ -247,9 +808,59 @@ impl Renderer {
         &self.scene
     }
 
-    /// The camera model used.
+    /// The camera model used (its distortion coefficients are the lens rendered through).
     pub fn camera(&self) -> &CameraModel {
         &self.camera
+    }
+
+    /// The exposure gain of frame `noise_key` (see [`crate::vision::Exposure`]): 1 without drift.
+    pub fn exposure_gain(&self, noise_key: u64) -> f64 {
+        let e = &self.scene.exposure;
+        if e.drift_stops == 0.0 {
+            return 1.0;
+        }
+        let s = mix64(self.scene.seed ^ 0x6578_706F_7375_7265);
+        let level =
+            |i: i64| (mix64(s ^ mix64(i as u64)) >> 11) as f64 * (2.0 / (1u64 << 53) as f64) - 1.0;
+        let x = noise_key as f64 / e.period_frames;
+        let i = x.floor();
+        let f = x - i;
+        let sm = f * f * (3.0 - 2.0 * f);
+        let n = level(i as i64) * (1.0 - sm) + level(i as i64 + 1) * sm;
+        (e.drift_stops * n).exp2()
+    }
+
+    /// The camera's pitch and roll disturbance in frame `noise_key` at `pose` (see
+    /// [`crate::vision::Vibration`]): white jitter drawn from the key, plus the pitching and rolling
+    /// on floor bumps at `pose.y`. Zero without vibration.
+    pub fn camera_jitter(&self, pose: &RobotPose, noise_key: u64) -> Jitter {
+        let vib = &self.vibration;
+        if !vib.any() {
+            return Jitter::default();
+        }
+        let seed = mix64(self.scene.seed ^ 0x7669_6272_6174_696F);
+        let mut rng = SplitMix64::new(mix64(seed ^ mix64(noise_key.wrapping_add(7))));
+        let white_pitch = rng.next_gaussian() * vib.pitch_rms_deg;
+        let white_roll = rng.next_gaussian() * vib.roll_rms_deg;
+        // Four sinusoids of wavelengths λ·2^(k/2 − 1), k = 0..4, seeded phases; each has RMS
+        // 1/√2, so the sum scaled by √(2/4) has RMS 1 over a long drive.
+        let bumps = |which: u64, rms: f64| {
+            if rms == 0.0 {
+                return 0.0;
+            }
+            let mut ph = SplitMix64::new(mix64(seed ^ which));
+            let sum: f64 = (0..4)
+                .map(|k| {
+                    let lambda = vib.bump_wavelength_m * 2f64.powf(f64::from(k) / 2.0 - 1.0);
+                    (std::f64::consts::TAU * (pose.y / lambda + ph.next_f64())).sin()
+                })
+                .sum();
+            rms * (0.5f64).sqrt() * sum
+        };
+        Jitter {
+            pitch_rad: (white_pitch + bumps(1, vib.bump_pitch_rms_deg)).to_radians(),
+            roll_rad: (white_roll + bumps(2, vib.bump_roll_rms_deg)).to_radians(),
+        }
     }
 
     fn check_pose(&self, pose: &RobotPose) -> Result<PoseF, VisionError> {
@@ -275,18 +886,84 @@ impl Renderer {
         })
     }
 
+    /// The per-frame constants: pose, exposure, noise selection and the rays of the camera disturbed
+    /// by `jitter`.
+    fn view(&self, pose: &RobotPose, noise_key: u64, jitter: Jitter) -> Result<View, VisionError> {
+        let p = self.check_pose(pose)?;
+        let key = mix64(self.scene.seed ^ mix64(noise_key.wrapping_add(1)));
+        let (mut sin_g, mut cos_g) = self.camera.tilt_sin_cos();
+        if jitter.pitch_rad != 0.0 {
+            let g = self.camera.params().gamma_deg.to_radians() + jitter.pitch_rad;
+            (sin_g, cos_g) = g.sin_cos();
+        }
+        let (sr, cr) = jitter.roll_rad.sin_cos();
+        let f = self.camera.focal_px();
+        let s = f / self.camera.focal_y_px();
+        // (a, b·s) rolled by the roll, then pitched as `CameraModel::ray_robot` does.
+        let lin = [
+            cr,
+            -sr * s,
+            0.0,
+            sr * sin_g,
+            cr * s * sin_g,
+            f * cos_g,
+            -sr * cos_g,
+            -cr * s * cos_g,
+            f * sin_g,
+        ];
+        let general = self.lens.is_some() || jitter.roll_rad != 0.0;
+        let rays = if general {
+            Rays::General
+        } else if jitter.pitch_rad != 0.0 {
+            let (fwd, up) = self
+                .row_ry
+                .iter()
+                .enumerate()
+                .map(|(v, _)| {
+                    let ry = v as f64 - self.camera.principal_point().y;
+                    let d = ray_pitched(f, self.camera.focal_y_px(), 0.0, ry, sin_g, cos_g);
+                    (d[1] as f32, d[2] as f32)
+                })
+                .unzip();
+            Rays::Rows(Some((fwd, up)))
+        } else {
+            Rays::Rows(None)
+        };
+        let world = |r: f64, fw: f64, u: f64| {
+            let (st, ct) = (f64::from(p.st), f64::from(p.ct));
+            [
+                (r * ct + fw * st) as f32,
+                (-r * st + fw * ct) as f32,
+                u as f32,
+            ]
+        };
+        Ok(View {
+            p,
+            gain: self.exposure_gain(noise_key) as f32,
+            noise_offset: (key as usize) & (NOISE_TABLE - 1),
+            noise_stride: ((key >> 32) as usize | 1) & (NOISE_TABLE - 1),
+            sin_g,
+            cos_g,
+            rays,
+            lin32: lin.map(|c| c as f32),
+            du: world(lin[0], lin[3], lin[6]),
+            dv: world(lin[1], lin[4], lin[7]),
+            lin,
+        })
+    }
+
     /// Casts a ray (robot-frame forward and up components `fwd`, `up`, lateral `rx`; camera-z component f)
-    /// and returns (kind, t, hit point); the depth is t·f.
-    #[inline]
-    fn cast(&self, p: PoseF, rx: f32, fwd: f32, up: f32) -> (HitKind, f32, [f32; 3]) {
-        let s = &self.scene;
-        let h = self.camera.params().mount_height_m as f32;
+    /// and returns (kind, t, hit point, world direction across and along); the depth is t·f. Never
+    /// [`HitKind::Door`]: the wall's layout says that.
+    #[inline(always)]
+    fn cast(&self, p: &PoseF, rx: f32, fwd: f32, up: f32) -> (HitKind, f32, [f32; 3], [f32; 2]) {
+        let h = self.h;
         let dx = rx * p.ct + fwd * p.st;
         let dy = -rx * p.st + fwd * p.ct;
         let (mut kind, mut t) = if up < 0.0 {
             (HitKind::Floor, h / -up)
         } else if up > 0.0 {
-            (HitKind::Ceiling, (s.ceiling_height_m as f32 - h) / up)
+            (HitKind::Ceiling, (self.ceil_h - h) / up)
         } else {
             (HitKind::Nothing, f32::INFINITY)
         };
@@ -296,13 +973,13 @@ impl Renderer {
                 (kind, t) = (HitKind::LeftWall, tw);
             }
         } else if dx > 0.0 {
-            let tw = (s.width_m as f32 - p.x) / dx;
+            let tw = (self.width - p.x) / dx;
             if tw < t {
                 (kind, t) = (HitKind::RightWall, tw);
             }
         }
         let te = if dy > 0.0 {
-            (s.length_m as f32 - p.y) / dy
+            (self.length - p.y) / dy
         } else if dy < 0.0 {
             p.y / -dy
         } else {
@@ -312,61 +989,420 @@ impl Renderer {
             (kind, t) = (HitKind::EndWall, te);
         }
         let hit = [p.x + t * dx, p.y + t * dy, h + t * up];
-        if matches!(kind, HitKind::LeftWall | HitKind::RightWall) {
-            let side = if kind == HitKind::LeftWall {
-                Side::Left
-            } else {
-                Side::Right
-            };
-            if !s.doors.is_empty() && s.door_at(side, f64::from(hit[1]), f64::from(hit[2])) {
-                kind = HitKind::Door;
-            }
-        }
-        (kind, t, hit)
+        (kind, t, hit, [dx, dy])
     }
 
-    #[inline]
+    #[inline(always)]
     fn light_at(&self, y: f32) -> f32 {
-        let phase = (y / self.scene.light_spacing_m as f32).rem_euclid(1.0);
+        // (y / spacing).rem_euclid(1.0), without fmodf: x − trunc(x) is exactly x % 1.
+        let q = y / self.spacing;
+        let r = if q.abs() < 8_388_608.0 {
+            q - (q as i32) as f32
+        } else {
+            0.0
+        };
+        let phase = if r < 0.0 { r + 1.0 } else { r };
         self.light
             .get((phase * LIGHT_TABLE as f32) as usize)
             .copied()
             .unwrap_or(1.0)
     }
 
-    /// The noise-free grey level seen along a ray.
-    #[inline]
-    fn shade(&self, p: PoseF, rx: f32, fwd: f32, up: f32) -> (f32, HitKind) {
-        let s = &self.scene;
-        let (kind, _, hit) = self.cast(p, rx, fwd, up);
-        let v = match kind {
-            HitKind::Nothing => 0.0,
-            HitKind::Floor => {
-                let tex = self.floor.sample(hit[0], hit[1]);
-                s.floor_albedo as f32
-                    * (1.0 + s.floor_texture_contrast as f32 * tex)
-                    * self.light_at(hit[1])
-            }
-            HitKind::Ceiling => s.ceiling_albedo as f32 * self.light_at(hit[1]),
-            HitKind::LeftWall | HitKind::RightWall => {
-                let (side, lat) = if kind == HitKind::LeftWall {
-                    (Side::Left, &self.walls[0])
-                } else {
-                    (Side::Right, &self.walls[1])
-                };
-                let tex = match s.surface_at(side, f64::from(hit[1])) {
-                    Surface::Textured => s.texture_contrast as f32 * lat.sample(hit[1], hit[2]),
-                    Surface::Plain => 0.0,
-                };
-                s.wall_albedo as f32 * (1.0 + tex) * self.light_at(hit[1])
-            }
-            HitKind::Door => s.door_albedo as f32,
-            HitKind::EndWall => s.end_albedo as f32 * self.light_at(hit[1]),
-        };
-        (v, kind)
+    /// The noise-free grey level seen along a ray, and the pixel's material code.
+    #[inline(always)]
+    fn shade(&self, view: &View, rx: f32, fwd: f32, up: f32) -> (f32, u8) {
+        let (kind, t, hit, d) = self.cast(&view.p, rx, fwd, up);
+        let light = self.light_at(hit[1]);
+        let mut hint = usize::MAX;
+        self.shade_hit(view, kind, t, hit, d, up, light, &mut hint)
     }
 
-    /// Renders the view from `pose`; `noise_key` (e.g. the frame number) selects the sensor noise.
+    /// The grey level and material code of a cast ray: its kind, t, hit point, world direction
+    /// (across, along) and up component, and the lighting at the hit (`light_at(hit[1])`); `hint` is
+    /// the wall span of the previous pixel.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn shade_hit(
+        &self,
+        view: &View,
+        kind: HitKind,
+        t: f32,
+        hit: [f32; 3],
+        d: [f32; 2],
+        up: f32,
+        light: f32,
+        hint: &mut usize,
+    ) -> (f32, u8) {
+        match kind {
+            HitKind::Nothing | HitKind::Door => (0.0, 0),
+            HitKind::Floor => {
+                let tex = self.floor.sample(hit[0], hit[1]);
+                let mut v = self.floor_albedo * (1.0 + self.floor_contrast * tex) * light;
+                if let Some(tl) = &self.tiles {
+                    v = self.grout(view, tl, v, t, hit, d, up, light);
+                }
+                if let Some(l) = self.lights.as_ref().filter(|l| l.reflect > 0.0) {
+                    v += self.reflection(view, l, d, up);
+                }
+                (v, HitKind::Floor as u8)
+            }
+            HitKind::Ceiling => {
+                if let Some(l) = self.lights.as_ref().filter(|l| l.draw && l.covers(hit)) {
+                    return (l.albedo, M_LIGHT);
+                }
+                (self.ceiling_albedo * light, HitKind::Ceiling as u8)
+            }
+            HitKind::LeftWall | HitKind::RightWall => {
+                let (map, lat) = if kind == HitKind::LeftWall {
+                    (&self.wall_maps[0], &self.walls[0])
+                } else {
+                    (&self.wall_maps[1], &self.walls[1])
+                };
+                match map.classify_near(f64::from(hit[1]), f64::from(hit[2]), hint) {
+                    WallHit::Door => (self.door_albedo, HitKind::Door as u8),
+                    WallHit::Frame => (self.frame_albedo * light, M_FRAME),
+                    WallHit::Skirting => (self.skirting_albedo * light, M_SKIRTING),
+                    WallHit::Poster(a) => (a * light, M_POSTER),
+                    WallHit::Wall(textured) => {
+                        let tex = if textured {
+                            self.texture_contrast * lat.sample(hit[1], hit[2])
+                        } else {
+                            0.0
+                        };
+                        (self.wall_albedo * (1.0 + tex) * light, kind as u8)
+                    }
+                }
+            }
+            HitKind::EndWall => (self.end_albedo * light, HitKind::EndWall as u8),
+        }
+    }
+
+    /// The floor's grey level `v` with the grout lines over the pixel's footprint mixed in.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn grout(
+        &self,
+        view: &View,
+        tl: &TilesF,
+        v: f32,
+        t: f32,
+        hit: [f32; 3],
+        d: [f32; 2],
+        up: f32,
+        light: f32,
+    ) -> f32 {
+        // The floor point P = C + t·d, t = h / −d_z: ∂P/∂s = t (∂d/∂s − d ∂d_z/∂s / d_z).
+        let (ru, rv) = (view.du[2] / up, view.dv[2] / up);
+        let wx = (t * (view.du[0] - d[0] * ru)).abs() + (t * (view.dv[0] - d[0] * rv)).abs();
+        let wy = (t * (view.du[1] - d[1] * ru)).abs() + (t * (view.dv[1] - d[1] * rv)).abs();
+        let cx = tl.coverage(hit[0], wx, tl.origin_x);
+        let cy = tl.coverage(hit[1], wy, tl.origin_y);
+        let cover = cx + cy - cx * cy;
+        v * (1.0 - cover) + tl.albedo * light * cover
+    }
+
+    /// The blurred mirror image of the ceiling lights at a floor point seen along (d, up).
+    #[inline(always)]
+    fn reflection(&self, view: &View, l: &Lights, d: [f32; 2], up: f32) -> f32 {
+        // The mirrored ray meets the ceiling where the ray would meet the ceiling mirrored below
+        // the floor (z = −H): a distance (h + H) down.
+        let tm = (self.h + self.ceil_h) / -up;
+        let (qx, qy) = (view.p.x + tm * d[0], view.p.y + tm * d[1]);
+        let b2 = 2.0 * l.blur;
+        let sx = ((l.half_w + l.blur - (qx - l.centre_x).abs()) / b2).clamp(0.0, 1.0);
+        let sy = ((l.half_l + l.blur - (qy - l.nearest(qy)).abs()) / b2).clamp(0.0, 1.0);
+        l.reflect * sx * sy
+    }
+
+    #[inline(always)]
+    fn noise(&self, view: &View, i: usize) -> f32 {
+        self.noise
+            .get((view.noise_offset + i.wrapping_mul(view.noise_stride)) & (NOISE_TABLE - 1))
+            .copied()
+            .unwrap_or(0.0)
+    }
+
+    /// The ray (right, forward, up) of image point (a, b) (pixels from the principal point, pinhole)
+    /// under a general view.
+    #[inline(always)]
+    fn general_ray(l: &[f32; 9], a: f32, b: f32) -> (f32, f32, f32) {
+        (
+            l[0] * a + l[1] * b + l[2],
+            l[3] * a + l[4] * b + l[5],
+            l[6] * a + l[7] * b + l[8],
+        )
+    }
+
+    /// Shades row `v`: grey levels into `px`, material codes into `kinds`. The rays' geometry and
+    /// lighting are computed for the whole row first, in loops the compiler vectorises (the same
+    /// IEEE operations as [`Renderer::cast`] and [`Renderer::light_at`], so the same bits), then each
+    /// pixel is shaded.
+    fn shade_row(
+        &self,
+        view: &View,
+        v: usize,
+        px: &mut [u8],
+        kinds: &mut [u8],
+        sc: &mut RowScratch,
+    ) {
+        let w = self.col_rx.len();
+        let base = v * w;
+        let gain = view.gain;
+        sc.resize(w);
+        // 1. The rays.
+        match &view.rays {
+            Rays::Rows(rows) => {
+                let (fwd, up) = match rows {
+                    Some((f, u)) => (f.get(v).copied(), u.get(v).copied()),
+                    None => (self.row_fwd.get(v).copied(), self.row_up.get(v).copied()),
+                };
+                let (Some(fwd), Some(up)) = (fwd, up) else {
+                    return;
+                };
+                sc.rx.copy_from_slice(&self.col_rx);
+                sc.fwd.fill(fwd);
+                sc.up.fill(up);
+            }
+            Rays::General => {
+                let l = &view.lin32;
+                let b_row = self.row_ry.get(v).copied().unwrap_or(0.0);
+                let lens_row = self
+                    .lens
+                    .as_ref()
+                    .and_then(|t| t.get((v + 1) * (w + 2) + 1..(v + 1) * (w + 2) + 1 + w));
+                for u in 0..w {
+                    let (a, b) = match lens_row {
+                        Some(row) => row.get(u).map_or((0.0, 0.0), |&[a, b]| (a, b)),
+                        None => (self.col_rx.get(u).copied().unwrap_or(0.0), b_row),
+                    };
+                    let (rx, fwd, up) = Self::general_ray(l, a, b);
+                    if let (Some(r), Some(f), Some(z)) =
+                        (sc.rx.get_mut(u), sc.fwd.get_mut(u), sc.up.get_mut(u))
+                    {
+                        (*r, *f, *z) = (rx, fwd, up);
+                    }
+                }
+            }
+        }
+        // 2. Geometry and lighting of the row.
+        self.cast_row(&view.p, sc);
+        // 3. Shading, noise, quantisation.
+        let mut hint = [usize::MAX; 2];
+        for u in 0..w {
+            let (Some(&kind), Some(&t), Some(&x), Some(&y), Some(&z)) = (
+                sc.kind.get(u),
+                sc.t.get(u),
+                sc.hx.get(u),
+                sc.hy.get(u),
+                sc.hz.get(u),
+            ) else {
+                continue;
+            };
+            let (Some(&dx), Some(&dy), Some(&up), Some(&li)) =
+                (sc.dx.get(u), sc.dy.get(u), sc.up.get(u), sc.light.get(u))
+            else {
+                continue;
+            };
+            let kind = match kind {
+                1 => HitKind::Floor,
+                2 => HitKind::Ceiling,
+                3 => HitKind::LeftWall,
+                4 => HitKind::RightWall,
+                6 => HitKind::EndWall,
+                _ => HitKind::Nothing,
+            };
+            let light = self.light.get(li as usize).copied().unwrap_or(1.0);
+            let h = &mut hint[usize::from(kind == HitKind::RightWall)];
+            let (val, m) = self.shade_hit(view, kind, t, [x, y, z], [dx, dy], up, light, h);
+            if let (Some(p), Some(k)) = (sc.val.get_mut(u), kinds.get_mut(u)) {
+                *p = val;
+                *k = m;
+            }
+        }
+        // 4. Exposure, noise and quantisation (vectorised but for the noise lookups).
+        for (u, n) in sc.noise.iter_mut().enumerate() {
+            *n = self.noise(view, base + u);
+        }
+        for ((p, &val), &n) in px.iter_mut().zip(&sc.val).zip(&sc.noise) {
+            *p = to_u8_vec(val * gain + n);
+        }
+    }
+
+    /// [`Renderer::cast`] and the index of [`Renderer::light_at`]'s table for every ray of a row,
+    /// branch-free so that it vectorises: every candidate t is computed and the nearest selected.
+    #[inline(never)]
+    fn cast_row(&self, p: &PoseF, sc: &mut RowScratch) {
+        let n = sc.rx.len();
+        let (h, ceil_h, width, length, spacing) =
+            (self.h, self.ceil_h, self.width, self.length, self.spacing);
+        let (zf, zc, wl, wr, ef, eb) = (h, ceil_h - h, p.x, width - p.x, length - p.y, p.y);
+        let rx = &sc.rx[..n];
+        let fwd = &sc.fwd[..n];
+        let up = &sc.up[..n];
+        let dxs = &mut sc.dx[..n];
+        let dys = &mut sc.dy[..n];
+        let ts = &mut sc.t[..n];
+        let kinds = &mut sc.kind[..n];
+        let hx = &mut sc.hx[..n];
+        let hy = &mut sc.hy[..n];
+        let hz = &mut sc.hz[..n];
+        let light = &mut sc.light[..n];
+        for i in 0..n {
+            let (r, f, z) = (rx[i], fwd[i], up[i]);
+            let dx = r * p.ct + f * p.st;
+            let dy = -r * p.st + f * p.ct;
+            // Floor or ceiling: h / −up = h / |up| and (H − h) / up, exactly.
+            let tz = (if z < 0.0 { zf } else { zc }) / z.abs();
+            let kz: u32 = if z < 0.0 {
+                1
+            } else if z > 0.0 {
+                2
+            } else {
+                0
+            };
+            let tz = if kz == 0 { f32::INFINITY } else { tz };
+            let tw = (if dx < 0.0 { wl } else { wr }) / dx.abs();
+            let kw: u32 = if dx < 0.0 { 3 } else { 4 };
+            let tw = if dx == 0.0 { f32::INFINITY } else { tw };
+            let (k, t) = if tw < tz { (kw, tw) } else { (kz, tz) };
+            let te = (if dy > 0.0 { ef } else { eb }) / dy.abs();
+            let te = if dy == 0.0 { f32::INFINITY } else { te };
+            let (k, t) = if te < t { (6, te) } else { (k, t) };
+            let y = p.y + t * dy;
+            dxs[i] = dx;
+            dys[i] = dy;
+            ts[i] = t;
+            kinds[i] = k;
+            hx[i] = p.x + t * dx;
+            hy[i] = y;
+            hz[i] = h + t * z;
+            // light_at: (y / spacing).rem_euclid(1) × table size, as an index.
+            let q = y / spacing;
+            let r = if q.abs() < 8_388_608.0 {
+                q - (q as i32) as f32
+            } else {
+                0.0
+            };
+            let phase = if r < 0.0 { r + 1.0 } else { r };
+            // phase ∈ [0, 1] or NaN: through i32 is the same index (NaN → 0) and vectorises better.
+            light[i] = (phase * LIGHT_TABLE as f32) as i32 as u32;
+        }
+    }
+
+    /// The ray of fractional pixel (u, v) of the rendered image (for supersampling and ground truth),
+    /// in f64.
+    fn sub_ray(&self, view: &View, u: f64, v: f64) -> [f64; 3] {
+        let pp = self.camera.principal_point();
+        match view.rays {
+            Rays::Rows(_) => ray_pitched(
+                self.camera.focal_px(),
+                self.camera.focal_y_px(),
+                u - pp.x,
+                v - pp.y,
+                view.sin_g,
+                view.cos_g,
+            ),
+            Rays::General => {
+                let (a, b) = match &self.lens {
+                    Some(t) => {
+                        let w = self.col_rx.len() + 2;
+                        let h = self.row_ry.len() + 2;
+                        // The lens table has a one-pixel border: entry (u + 1, v + 1) is pixel (u, v).
+                        let (x, y) = (
+                            (u + 1.0).clamp(0.0, (w - 1) as f64),
+                            (v + 1.0).clamp(0.0, (h - 1) as f64),
+                        );
+                        let (x0, y0) = ((x as usize).min(w - 2), (y as usize).min(h - 2));
+                        let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+                        let at = |i: usize, j: usize, c: usize| {
+                            t.get(j * w + i).map_or(0.0, |e| f64::from(e[c]))
+                        };
+                        let lerp = |c: usize| {
+                            let top = at(x0, y0, c) * (1.0 - fx) + at(x0 + 1, y0, c) * fx;
+                            let bot = at(x0, y0 + 1, c) * (1.0 - fx) + at(x0 + 1, y0 + 1, c) * fx;
+                            top * (1.0 - fy) + bot * fy
+                        };
+                        (lerp(0), lerp(1))
+                    }
+                    None => (u - pp.x, v - pp.y),
+                };
+                let l = &view.lin;
+                [
+                    l[0] * a + l[1] * b + l[2],
+                    l[3] * a + l[4] * b + l[5],
+                    l[6] * a + l[7] * b + l[8],
+                ]
+            }
+        }
+    }
+
+    /// Re-renders pixel (u, v) as the mean of a 2×2 supersampling.
+    fn redo(&self, view: &View, u: usize, v: usize) -> u8 {
+        let mut acc = 0.0f32;
+        for (du, dv) in [(-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25)] {
+            let d = self.sub_ray(view, u as f64 + du, v as f64 + dv);
+            acc += self.shade(view, d[0] as f32, d[1] as f32, d[2] as f32).0;
+        }
+        let i = v * self.col_rx.len() + u;
+        to_u8(acc * 0.25 * view.gain + self.noise(view, i))
+    }
+
+    /// Renders rows `v0..v1` into `out` (those rows only): shades them and the rows either side (for
+    /// their materials), then re-renders with 2×2 supersampling every pixel whose material differs
+    /// from a 4-neighbour's.
+    fn render_band(&self, view: &View, v0: usize, v1: usize, out: &mut [u8]) {
+        let w = self.col_rx.len();
+        let h = self.row_ry.len();
+        let (k0, k1) = (v0.saturating_sub(1), (v1 + 1).min(h));
+        let mut kinds = vec![0u8; (k1 - k0) * w];
+        let mut scratch = vec![0u8; w];
+        let mut sc = RowScratch::default();
+        for v in k0..k1 {
+            let Some(krow) = kinds.get_mut((v - k0) * w..(v - k0 + 1) * w) else {
+                continue;
+            };
+            let prow = if (v0..v1).contains(&v) {
+                out.get_mut((v - v0) * w..(v - v0 + 1) * w)
+            } else {
+                None
+            };
+            match prow {
+                Some(p) => self.shade_row(view, v, p, krow, &mut sc),
+                None => self.shade_row(view, v, &mut scratch, krow, &mut sc),
+            }
+        }
+        // A pixel is re-rendered when a 4-neighbour's material differs (byte compares that vectorise).
+        let mut marks = vec![false; w];
+        let row_of = |v: usize| kinds.get((v - k0) * w..(v - k0 + 1) * w);
+        for v in v0..v1 {
+            let Some(row) = row_of(v) else { continue };
+            marks.fill(false);
+            for u in 0..w.saturating_sub(1) {
+                let d = row[u] != row[u + 1];
+                marks[u] |= d;
+                marks[u + 1] |= d;
+            }
+            for other in [v.checked_sub(1), (v + 1 < h).then_some(v + 1)]
+                .into_iter()
+                .flatten()
+            {
+                if let Some(o) = row_of(other) {
+                    for ((m, a), b) in marks.iter_mut().zip(o).zip(row) {
+                        *m |= a != b;
+                    }
+                }
+            }
+            for (u, _) in marks.iter().enumerate().filter(|(_, m)| **m) {
+                let val = self.redo(view, u, v);
+                if let Some(px) = out.get_mut((v - v0) * w + u) {
+                    *px = val;
+                }
+            }
+        }
+    }
+
+    /// Renders the view from `pose`; `noise_key` (e.g. the frame number) selects the sensor noise, the
+    /// exposure gain and the vibration.
     pub fn render(&self, pose: &RobotPose, noise_key: u64) -> Result<GrayImage, VisionError> {
         let (w, h) = self.camera.image_size();
         let mut img = GrayImage::filled(w, h, 0);
@@ -374,7 +1410,7 @@ impl Renderer {
         Ok(img)
     }
 
-    /// Renders into an existing image of the camera's size (no allocation but a small scratch buffer).
+    /// Renders into an existing image of the camera's size (no allocation but small scratch buffers).
     pub fn render_into(
         &self,
         pose: &RobotPose,
@@ -390,82 +1426,119 @@ impl Renderer {
                 want_h: h,
             });
         }
-        let p = self.check_pose(pose)?;
-        let key = mix64(self.scene.seed ^ mix64(noise_key.wrapping_add(1)));
-        let offset = (key as usize) & (NOISE_TABLE - 1);
-        let stride = ((key >> 32) as usize | 1) & (NOISE_TABLE - 1);
-        let noise = |i: usize| {
-            self.noise
-                .get((offset + i.wrapping_mul(stride)) & (NOISE_TABLE - 1))
-                .copied()
-                .unwrap_or(0.0)
-        };
-        let mut kinds = vec![0u8; w * h];
+        let view = self.view(pose, noise_key, self.camera_jitter(pose, noise_key))?;
+        let bands = self.threads.clamp(1, h.max(1));
+        let rows = h.div_ceil(bands);
         let data = img.data_mut();
-        for (v, (&fwd, &up)) in self.row_fwd.iter().zip(&self.row_up).enumerate() {
-            let row = v * w;
-            for (u, &rx) in self.col_rx.iter().enumerate() {
-                let (val, kind) = self.shade(p, rx, fwd, up);
-                let i = row + u;
-                if let (Some(px), Some(k)) = (data.get_mut(i), kinds.get_mut(i)) {
-                    *px = (val + noise(i)).round().clamp(0.0, 255.0) as u8;
-                    *k = kind as u8;
-                }
-            }
+        if bands == 1 {
+            self.render_band(&view, 0, h, data);
+            return Ok(());
         }
-        // Anti-alias where the surface changes between neighbours: 2×2 supersampling of both pixels.
-        let pp = self.camera.principal_point();
-        let redo = |i: usize, data: &mut [u8]| {
-            let (u, v) = ((i % w) as f64, (i / w) as f64);
-            let mut acc = 0.0f32;
-            for (du, dv) in [(-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25)] {
-                let d = self.camera.ray_robot(u + du - pp.x, v + dv - pp.y);
-                acc += self.shade(p, d.x as f32, d.y as f32, d.z as f32).0;
+        std::thread::scope(|s| {
+            let mut chunks = data.chunks_mut(rows * w).enumerate();
+            let first = chunks.next();
+            for (b, chunk) in chunks {
+                let view = &view;
+                s.spawn(move || {
+                    let v0 = b * rows;
+                    self.render_band(view, v0, (v0 + rows).min(h), chunk);
+                });
             }
-            if let Some(px) = data.get_mut(i) {
-                *px = (acc * 0.25 + noise(i)).round().clamp(0.0, 255.0) as u8;
+            if let Some((_, chunk)) = first {
+                self.render_band(&view, 0, rows.min(h), chunk);
             }
-        };
-        let mut marked = vec![false; w * h];
-        for v in 0..h {
-            for u in 0..w {
-                let i = v * w + u;
-                let k = kinds.get(i).copied();
-                let right = if u + 1 < w {
-                    kinds.get(i + 1).copied()
-                } else {
-                    k
-                };
-                let below = if v + 1 < h {
-                    kinds.get(i + w).copied()
-                } else {
-                    k
-                };
-                if right != k {
-                    marked[i] = true;
-                    marked[i + 1] = true;
-                }
-                if below != k {
-                    marked[i] = true;
-                    marked[i + w] = true;
-                }
-            }
-        }
-        for (i, &m) in marked.iter().enumerate() {
-            if m {
-                redo(i, data);
-            }
-        }
+        });
         Ok(())
     }
 
-    /// Ground truth at pixel (u, v) (fractional pixels allowed): the surface hit, the world point and its depth.
+    /// Ground truth at pixel (u, v) (fractional pixels allowed) of a rendered frame without vibration
+    /// (or with vibration at [`Jitter::default`]): the surface hit, the world point and its depth. With
+    /// a distorting lens, (u, v) are coordinates in the rendered, distorted image (as
+    /// [`Renderer::render`] draws it); the pinhole point is [`CameraModel::undistort_r`] of them.
     pub fn hit_at(&self, pose: &RobotPose, u: f64, v: f64) -> Result<Hit, VisionError> {
-        let p = self.check_pose(pose)?;
-        let r = self.camera.r_from_pixel(u, v);
-        let d = self.camera.ray_robot(r.x, r.y);
-        let (kind, t, hit) = self.cast(p, d.x as f32, d.y as f32, d.z as f32);
+        self.hit_in_view(pose, &self.view(pose, 0, Jitter::default())?, u, v)
+    }
+
+    /// [`Renderer::hit_at`] for frame `noise_key`: with the camera disturbed by its
+    /// [`Renderer::camera_jitter`], as rendered.
+    pub fn hit_at_frame(
+        &self,
+        pose: &RobotPose,
+        noise_key: u64,
+        u: f64,
+        v: f64,
+    ) -> Result<Hit, VisionError> {
+        let view = self.view(pose, noise_key, self.camera_jitter(pose, noise_key))?;
+        self.hit_in_view(pose, &view, u, v)
+    }
+
+    fn hit_in_view(
+        &self,
+        _pose: &RobotPose,
+        view: &View,
+        u: f64,
+        v: f64,
+    ) -> Result<Hit, VisionError> {
+        let d = match (&self.lens, &view.rays) {
+            // A pinhole camera without roll: exactly the old pinhole ray.
+            (None, Rays::Rows(_)) => {
+                let r = self.camera.r_from_pixel(u, v);
+                ray_pitched(
+                    self.camera.focal_px(),
+                    self.camera.focal_y_px(),
+                    r.x,
+                    r.y,
+                    view.sin_g,
+                    view.cos_g,
+                )
+            }
+            _ => {
+                let rd = self.camera.r_from_pixel(u, v);
+                let r = self.camera.undistort_r(rd).ok_or_else(|| {
+                    VisionError::Invalid(format!("hit_at: pixel ({u}, {v}) outside the lens model"))
+                })?;
+                let l = &view.lin;
+                [
+                    l[0] * r.x + l[1] * r.y + l[2],
+                    l[3] * r.x + l[4] * r.y + l[5],
+                    l[6] * r.x + l[7] * r.y + l[8],
+                ]
+            }
+        };
+        let (mut kind, t, hit, _) = self.cast(&view.p, d[0] as f32, d[1] as f32, d[2] as f32);
         let point = Vector3::new(f64::from(hit[0]), f64::from(hit[1]), f64::from(hit[2]));
+        let mut material = match kind {
+            HitKind::Nothing => Material::Nothing,
+            HitKind::Floor => Material::Floor,
+            HitKind::Ceiling => Material::Ceiling,
+            HitKind::EndWall => Material::EndWall,
+            _ => Material::Wall,
+        };
+        if kind == HitKind::Ceiling
+            && self
+                .lights
+                .as_ref()
+                .is_some_and(|l| l.draw && l.covers(hit))
+        {
+            material = Material::CeilingLight;
+        }
+        let side = match kind {
+            HitKind::LeftWall => Some(0),
+            HitKind::RightWall => Some(1),
+            _ => None,
+        };
+        if let Some(i) = side {
+            material = match self.wall_maps[i].classify(point.y, point.z) {
+                WallHit::Door => {
+                    kind = HitKind::Door;
+                    Material::DoorGap
+                }
+                WallHit::Frame => Material::DoorFrame,
+                WallHit::Skirting => Material::Skirting,
+                WallHit::Poster(_) => Material::Poster,
+                WallHit::Wall(_) => Material::Wall,
+            };
+        }
         let surface = match kind {
             HitKind::LeftWall => Some(self.scene.surface_at(Side::Left, point.y)),
             HitKind::RightWall => Some(self.scene.surface_at(Side::Right, point.y)),
@@ -476,23 +1549,70 @@ impl Renderer {
             point,
             depth_m: f64::from(t) * self.camera.focal_px(),
             surface,
+            material,
         })
     }
 
-    /// Per-pixel depth along the optical axis Z, metres, row-major (infinite where nothing is hit).
+    /// Per-pixel depth along the optical axis Z, metres, row-major (infinite where nothing is hit), of
+    /// a rendered frame without vibration. With a distorting lens the pixels are those of the rendered,
+    /// distorted image.
     pub fn depth_map(&self, pose: &RobotPose) -> Result<Vec<f32>, VisionError> {
-        let p = self.check_pose(pose)?;
+        self.depth_in_view(&self.view(pose, 0, Jitter::default())?)
+    }
+
+    /// [`Renderer::depth_map`] of frame `noise_key`, with the camera disturbed by its
+    /// [`Renderer::camera_jitter`].
+    pub fn depth_map_frame(
+        &self,
+        pose: &RobotPose,
+        noise_key: u64,
+    ) -> Result<Vec<f32>, VisionError> {
+        self.depth_in_view(&self.view(pose, noise_key, self.camera_jitter(pose, noise_key))?)
+    }
+
+    fn depth_in_view(&self, view: &View) -> Result<Vec<f32>, VisionError> {
         let f = self.camera.focal_px() as f32;
-        let mut out = Vec::with_capacity(self.col_rx.len() * self.row_fwd.len());
-        for (&fwd, &up) in self.row_fwd.iter().zip(&self.row_up) {
-            out.extend(
-                self.col_rx
-                    .iter()
-                    .map(|&rx| self.cast(p, rx, fwd, up).1 * f),
-            );
+        let w = self.col_rx.len();
+        let mut out = Vec::with_capacity(w * self.row_ry.len());
+        for v in 0..self.row_ry.len() {
+            match &view.rays {
+                Rays::Rows(rows) => {
+                    let (fwd, up) = match rows {
+                        Some((fw, u)) => (fw[v], u[v]),
+                        None => (self.row_fwd[v], self.row_up[v]),
+                    };
+                    out.extend(
+                        self.col_rx
+                            .iter()
+                            .map(|&rx| self.cast(&view.p, rx, fwd, up).1 * f),
+                    );
+                }
+                Rays::General => {
+                    for u in 0..w {
+                        let (a, b) = match &self.lens {
+                            Some(t) => {
+                                let e = t[(v + 1) * (w + 2) + u + 1];
+                                (e[0], e[1])
+                            }
+                            None => (self.col_rx[u], self.row_ry[v]),
+                        };
+                        let (rx, fwd, up) = Self::general_ray(&view.lin32, a, b);
+                        out.push(self.cast(&view.p, rx, fwd, up).1 * f);
+                    }
+                }
+            }
         }
         Ok(out)
     }
+}
+
+/// `CameraModel::ray_robot` for a camera tilted by the angle of sine `sin_g` and cosine `cos_g`: the
+/// same arithmetic, so that the nominal tilt gives the same bits.
+#[inline]
+fn ray_pitched(fx: f64, fy: f64, rx: f64, ry: f64, sin_g: f64, cos_g: f64) -> [f64; 3] {
+    let ry = ry * fx / fy;
+    let f = fx;
+    [rx, ry * sin_g + f * cos_g, -ry * cos_g + f * sin_g]
 }
 
 #[cfg(test)]

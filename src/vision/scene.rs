@@ -1,9 +1,14 @@
 //! The corridor description the renderer draws and the simulator's world config embeds: size, wall sections
-//! (textured or plain), open doors, floor, ceiling, floor–wall contrast, lighting, sensor noise and seed.
+//! (textured or plain), open doors, floor, ceiling, floor–wall contrast, lighting, sensor noise and seed;
+//! the clutter real corridors have ([`Clutter`]: door frames, posters, skirting boards, ceiling lights,
+//! floor tiles, reflections), the camera's exposure drift ([`Exposure`]) and the camera's vibration on
+//! the robot ([`Vibration`], configured in `[world.vibration]`). Every one of these is off by default.
 
 use serde::{Deserialize, Serialize};
 
+use crate::config::Checker;
 use crate::vision::VisionError;
+use crate::vision::render::{SplitMix64, mix64};
 
 /// Which wall.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -100,8 +105,12 @@ pub struct CorridorScene {
     pub light_variation: f64,
     /// Sensor noise standard deviation, grey levels (≥ 0).
     pub noise_sigma: f64,
-    /// Seed of the texture and noise.
+    /// Seed of the texture and noise (and of the poster layout, the exposure drift and the vibration).
     pub seed: u64,
+    /// Clutter on the walls, floor and ceiling (`[world.corridor.clutter]`); every kind off by default.
+    pub clutter: Clutter,
+    /// The camera's exposure drift (`[world.corridor.exposure]`); off by default.
+    pub exposure: Exposure,
 }
 
 impl Default for CorridorScene {
@@ -133,6 +142,8 @@ impl Default for CorridorScene {
             light_variation: 0.12,
             noise_sigma: 2.0,
             seed: 1,
+            clutter: Clutter::default(),
+            exposure: Exposure::default(),
         }
     }
 }
@@ -168,8 +179,128 @@ impl CorridorScene {
         }
     }
 
-    /// Checks every field's range.
+    /// Checks every field's range, the clutter's and the exposure's included (the first violation).
     pub fn validate(&self) -> Result<(), String> {
+        self.validate_base()?;
+        let mut c = Checker::default();
+        self.check_extras("corridor", &mut c);
+        match c.violations.first() {
+            Some(v) => Err(format!(
+                "corridor scene: {} = {}: {}",
+                v.key, v.value, v.rule
+            )),
+            None => Ok(()),
+        }
+    }
+
+    /// Pushes a violation for the scene's base fields (one for the section, key `prefix`) and one
+    /// per bad clutter or exposure key (`{prefix}.clutter.…`, `{prefix}.exposure.…`).
+    pub fn check(&self, prefix: &str, c: &mut Checker) {
+        if let Err(e) = self.validate_base() {
+            c.check(false, prefix, "(section)", &e);
+        }
+        self.check_extras(prefix, c);
+    }
+
+    fn check_extras(&self, prefix: &str, c: &mut Checker) {
+        self.clutter.check(&format!("{prefix}.clutter"), c);
+        self.exposure.check(&format!("{prefix}.exposure"), c);
+        let cl = &self.clutter;
+        if cl.skirting.enabled {
+            c.check(
+                cl.skirting.height_m < self.ceiling_height_m,
+                &format!("{prefix}.clutter.skirting.height_m"),
+                cl.skirting.height_m,
+                "must be below the ceiling",
+            );
+        }
+        if cl.posters.enabled {
+            let p = &cl.posters;
+            c.check(
+                p.bottom_m + p.height_m < self.ceiling_height_m,
+                &format!("{prefix}.clutter.posters.height_m"),
+                p.height_m,
+                "bottom_m + height_m must be below the ceiling",
+            );
+        }
+        if cl.ceiling_lights.enabled || cl.reflections.enabled {
+            c.check(
+                cl.ceiling_lights.width_m < self.width_m
+                    && cl.ceiling_lights.length_m < self.light_spacing_m,
+                &format!("{prefix}.clutter.ceiling_lights"),
+                "(section)",
+                "a light must be narrower than the corridor and shorter than light_spacing_m",
+            );
+        }
+    }
+
+    /// The posters on the walls (empty unless `clutter.posters.enabled`): one slot every `spacing_m`
+    /// along each wall (the right wall's slots half a spacing on), each filled with probability
+    /// `fill`, its centre jittered by up to ±20 % of the spacing, its grey level drawn in
+    /// [`albedo_min`, `albedo_max`] and kept at least 30 grey levels from the wall's; a poster that
+    /// would overlap a door (with its frame and 0.1 m to spare) or the corridor's ends is left out.
+    /// A pure function of the scene (its seed).
+    ///
+    /// [`albedo_min`]: Posters::albedo_min
+    /// [`albedo_max`]: Posters::albedo_max
+    pub fn posters(&self) -> Vec<PosterRect> {
+        let p = &self.clutter.posters;
+        if !p.enabled {
+            return Vec::new();
+        }
+        let frame = if self.clutter.door_frames.enabled {
+            self.clutter.door_frames.width_m
+        } else {
+            0.0
+        };
+        let mut out = Vec::new();
+        for (n, side) in [Side::Left, Side::Right].into_iter().enumerate() {
+            let mut rng = SplitMix64::new(mix64(self.seed ^ 0x706F_7374_6572) ^ n as u64);
+            let slots = (self.length_m / p.spacing_m).ceil() as u64 + 1;
+            for k in 0..slots {
+                let (r_fill, r_pos, r_alb) = (rng.next_f64(), rng.next_f64(), rng.next_f64());
+                let y = (k as f64 + 0.5 + 0.5 * n as f64) * p.spacing_m
+                    + (r_pos - 0.5) * 0.4 * p.spacing_m;
+                let (y0, y1) = (y - p.width_m / 2.0, y + p.width_m / 2.0);
+                let clear_of_doors = self.doors.iter().filter(|d| d.side == side).all(|d| {
+                    y1 < d.y_m - d.width_m / 2.0 - frame - 0.1
+                        || y0 > d.y_m + d.width_m / 2.0 + frame + 0.1
+                });
+                if r_fill >= p.fill || y0 < 0.1 || y1 > self.length_m - 0.1 || !clear_of_doors {
+                    continue;
+                }
+                let mut albedo = p.albedo_min + (p.albedo_max - p.albedo_min) * r_alb;
+                if (albedo - self.wall_albedo).abs() < 30.0 {
+                    albedo = if albedo >= self.wall_albedo && self.wall_albedo + 30.0 <= 255.0 {
+                        self.wall_albedo + 30.0
+                    } else if self.wall_albedo >= 30.0 {
+                        self.wall_albedo - 30.0
+                    } else {
+                        self.wall_albedo + 30.0
+                    };
+                }
+                out.push(PosterRect {
+                    side,
+                    y0_m: y0,
+                    y1_m: y1,
+                    z0_m: p.bottom_m,
+                    z1_m: p.bottom_m + p.height_m,
+                    albedo,
+                });
+            }
+        }
+        out
+    }
+
+    /// Positions of the ceiling lights' centres along the corridor, metres: every `light_spacing_m`
+    /// from y = 0 to the corridor's length (where `light_variation`'s brightness peaks), on the
+    /// centreline.
+    pub fn light_positions(&self) -> Vec<f64> {
+        let n = (self.length_m / self.light_spacing_m).floor() as usize;
+        (0..=n).map(|k| k as f64 * self.light_spacing_m).collect()
+    }
+
+    fn validate_base(&self) -> Result<(), String> {
         let fin = |v: f64| v.is_finite();
         let grey = |v: f64| fin(v) && (0.0..=255.0).contains(&v);
         let frac = |v: f64| fin(v) && (0.0..1.0).contains(&v);
@@ -248,6 +379,373 @@ impl CorridorScene {
 
     pub(crate) fn validated(&self) -> Result<(), VisionError> {
         self.validate().map_err(VisionError::Invalid)
+    }
+}
+
+/// Dark frames (architraves) around the open doors, on the wall: `width_m` wide on both sides of the
+/// gap and above it (`[world.corridor.clutter.door_frames]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DoorFrames {
+    /// Draw them. Default false.
+    pub enabled: bool,
+    /// Width of the frame around the gap, metres. In [0.01, 0.3]. Default 0.07.
+    pub width_m: f64,
+    /// Grey level of the frame (lit like the walls), in [0, 255]. Default 60.
+    pub albedo: f64,
+}
+
+impl Default for DoorFrames {
+    fn default() -> Self {
+        DoorFrames {
+            enabled: false,
+            width_m: 0.07,
+            albedo: 60.0,
+        }
+    }
+}
+
+/// Posters: plain rectangles of contrasting grey on both walls (`[world.corridor.clutter.posters]`);
+/// their layout is [`CorridorScene::posters`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Posters {
+    /// Draw them. Default false.
+    pub enabled: bool,
+    /// One poster slot every this far along each wall, metres. In [0.5, 50]; more than `width_m`. Default 3.5.
+    pub spacing_m: f64,
+    /// Probability that a slot has a poster, in [0, 1]. Default 0.6.
+    pub fill: f64,
+    /// Poster width along the corridor, metres. In [0.05, 3]. Default 0.6.
+    pub width_m: f64,
+    /// Poster height, metres. In [0.05, 2]. Default 0.85.
+    pub height_m: f64,
+    /// Height of the poster's lower edge above the floor, metres. In [0, 2]. Default 1.0.
+    pub bottom_m: f64,
+    /// Darkest poster grey level, in [0, 255]. Default 30.
+    pub albedo_min: f64,
+    /// Brightest poster grey level, in [`albedo_min`, 255]. Default 245.
+    ///
+    /// [`albedo_min`]: Posters::albedo_min
+    pub albedo_max: f64,
+}
+
+impl Default for Posters {
+    fn default() -> Self {
+        Posters {
+            enabled: false,
+            spacing_m: 3.5,
+            fill: 0.6,
+            width_m: 0.6,
+            height_m: 0.85,
+            bottom_m: 1.0,
+            albedo_min: 30.0,
+            albedo_max: 245.0,
+        }
+    }
+}
+
+/// One poster of [`CorridorScene::posters`]: a rectangle on a wall.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PosterRect {
+    /// The wall.
+    pub side: Side,
+    /// Start along the corridor, metres.
+    pub y0_m: f64,
+    /// End along the corridor, metres.
+    pub y1_m: f64,
+    /// Lower edge above the floor, metres.
+    pub z0_m: f64,
+    /// Upper edge above the floor, metres.
+    pub z1_m: f64,
+    /// Grey level (lit like the walls).
+    pub albedo: f64,
+}
+
+/// Skirting boards: a darker strip `height_m` high along the bottom of both side walls, broken by the
+/// door gaps (`[world.corridor.clutter.skirting]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Skirting {
+    /// Draw them. Default false.
+    pub enabled: bool,
+    /// Height of the board, metres. In [0.01, 0.5]. Default 0.08.
+    pub height_m: f64,
+    /// Grey level of the board (lit like the walls, untextured), in [0, 255]. Default 95.
+    pub albedo: f64,
+}
+
+impl Default for Skirting {
+    fn default() -> Self {
+        Skirting {
+            enabled: false,
+            height_m: 0.08,
+            albedo: 95.0,
+        }
+    }
+}
+
+/// Ceiling lights: bright rectangles on the ceiling's centreline, one every `light_spacing_m` (see
+/// [`CorridorScene::light_positions`]) (`[world.corridor.clutter.ceiling_lights]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CeilingLights {
+    /// Draw them. Default false.
+    pub enabled: bool,
+    /// Length of a light along the corridor, metres. In [0.05, 5]; less than `light_spacing_m`. Default 1.2.
+    pub length_m: f64,
+    /// Width of a light across the corridor, metres. In [0.05, 2]; less than the corridor. Default 0.3.
+    pub width_m: f64,
+    /// Grey level of a light (emitted: not shaded by `light_variation`), in [0, 255]. Default 250.
+    pub albedo: f64,
+}
+
+impl Default for CeilingLights {
+    fn default() -> Self {
+        CeilingLights {
+            enabled: false,
+            length_m: 1.2,
+            width_m: 0.3,
+            albedo: 250.0,
+        }
+    }
+}
+
+/// Floor tiles: grout lines on a square grid, one family along the corridor (x = const) and one across
+/// it (y = const) (`[world.corridor.clutter.tiles]`). The lines are drawn with their exact coverage of
+/// each pixel's footprint on the floor (box-filtered), so lines thinner than a pixel fade to grey
+/// rather than alias.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Tiles {
+    /// Draw them. Default false.
+    pub enabled: bool,
+    /// Tile size (grout line spacing), metres. In [0.05, 5]. Default 0.6.
+    pub size_m: f64,
+    /// Grout line width, metres. In [0.001, size_m / 4]. Default 0.008.
+    pub grout_width_m: f64,
+    /// Grout grey level (lit like the floor), in [0, 255]. Default 40.
+    pub grout_albedo: f64,
+    /// Position of one line along the corridor, metres right of the centreline (x̃). In [−5, 5]. Default 0.
+    pub origin_x_m: f64,
+    /// Position of one line across the corridor, metres along it. In [−5, 5]. Default 0.
+    pub origin_y_m: f64,
+}
+
+impl Default for Tiles {
+    fn default() -> Self {
+        Tiles {
+            enabled: false,
+            size_m: 0.6,
+            grout_width_m: 0.008,
+            grout_albedo: 40.0,
+            origin_x_m: 0.0,
+            origin_y_m: 0.0,
+        }
+    }
+}
+
+/// Reflections: a glossy floor mirrors the ceiling lights (their size from [`CeilingLights`], drawn or
+/// not), blurred (`[world.corridor.clutter.reflections]`). A floor point seen along a ray going down
+/// adds `strength` × the light's grey level × the light's footprint, smoothed over `blur_m`, at the
+/// point where the mirrored ray meets the ceiling.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Reflections {
+    /// Draw them. Default false.
+    pub enabled: bool,
+    /// Fraction of the light's grey level reflected, in [0, 1]. Default 0.25.
+    pub strength: f64,
+    /// Half-width of the blur on the mirrored ceiling, metres (the light's edges ramp linearly over
+    /// 2 × this). In [0.001, 2]. Default 0.3.
+    pub blur_m: f64,
+}
+
+impl Default for Reflections {
+    fn default() -> Self {
+        Reflections {
+            enabled: false,
+            strength: 0.25,
+            blur_m: 0.3,
+        }
+    }
+}
+
+/// Clutter real corridors have (`[world.corridor.clutter]`): each kind has its own `enabled` key, off
+/// by default.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Clutter {
+    /// Dark frames around the doors.
+    pub door_frames: DoorFrames,
+    /// Posters on the walls.
+    pub posters: Posters,
+    /// Skirting boards along the bottom of the walls.
+    pub skirting: Skirting,
+    /// Bright lights on the ceiling.
+    pub ceiling_lights: CeilingLights,
+    /// Floor tiles (grout lines).
+    pub tiles: Tiles,
+    /// The ceiling lights mirrored on a glossy floor.
+    pub reflections: Reflections,
+}
+
+impl Clutter {
+    /// True when any kind is enabled.
+    pub fn any(&self) -> bool {
+        self.door_frames.enabled
+            || self.posters.enabled
+            || self.skirting.enabled
+            || self.ceiling_lights.enabled
+            || self.tiles.enabled
+            || self.reflections.enabled
+    }
+
+    /// Pushes a violation for every field out of its range (keys `{prefix}.kind.field`), whether the
+    /// kind is enabled or not.
+    pub fn check(&self, prefix: &str, c: &mut Checker) {
+        let k = |kind: &str, f: &str| format!("{prefix}.{kind}.{f}");
+        let f = &self.door_frames;
+        c.within(&k("door_frames", "width_m"), f.width_m, 0.01, 0.3);
+        c.within(&k("door_frames", "albedo"), f.albedo, 0.0, 255.0);
+        let p = &self.posters;
+        c.within(&k("posters", "spacing_m"), p.spacing_m, 0.5, 50.0);
+        c.within(&k("posters", "fill"), p.fill, 0.0, 1.0);
+        c.within(&k("posters", "width_m"), p.width_m, 0.05, 3.0);
+        c.check(
+            p.width_m < p.spacing_m,
+            &k("posters", "width_m"),
+            p.width_m,
+            "must be less than spacing_m",
+        );
+        c.within(&k("posters", "height_m"), p.height_m, 0.05, 2.0);
+        c.within(&k("posters", "bottom_m"), p.bottom_m, 0.0, 2.0);
+        c.within(&k("posters", "albedo_min"), p.albedo_min, 0.0, 255.0);
+        c.within(
+            &k("posters", "albedo_max"),
+            p.albedo_max,
+            p.albedo_min.clamp(0.0, 255.0),
+            255.0,
+        );
+        let s = &self.skirting;
+        c.within(&k("skirting", "height_m"), s.height_m, 0.01, 0.5);
+        c.within(&k("skirting", "albedo"), s.albedo, 0.0, 255.0);
+        let l = &self.ceiling_lights;
+        c.within(&k("ceiling_lights", "length_m"), l.length_m, 0.05, 5.0);
+        c.within(&k("ceiling_lights", "width_m"), l.width_m, 0.05, 2.0);
+        c.within(&k("ceiling_lights", "albedo"), l.albedo, 0.0, 255.0);
+        let t = &self.tiles;
+        c.within(&k("tiles", "size_m"), t.size_m, 0.05, 5.0);
+        c.within(
+            &k("tiles", "grout_width_m"),
+            t.grout_width_m,
+            0.001,
+            (t.size_m / 4.0).max(0.001),
+        );
+        c.within(&k("tiles", "grout_albedo"), t.grout_albedo, 0.0, 255.0);
+        c.within(&k("tiles", "origin_x_m"), t.origin_x_m, -5.0, 5.0);
+        c.within(&k("tiles", "origin_y_m"), t.origin_y_m, -5.0, 5.0);
+        let r = &self.reflections;
+        c.within(&k("reflections", "strength"), r.strength, 0.0, 1.0);
+        c.within(&k("reflections", "blur_m"), r.blur_m, 0.001, 2.0);
+    }
+}
+
+/// The camera's exposure drift (`[world.corridor.exposure]`): a global gain on every pixel of a frame
+/// before the sensor noise, like an auto-exposure wandering. Frame k (the renderer's noise key) has
+/// gain g(k) = 2^(drift_stops · n(k / period_frames)), where n is smooth seeded value noise in [−1, 1]:
+/// uniform values at the integers, blended by smoothstep between them. A pure function of the seed
+/// and k ([`crate::vision::Renderer::exposure_gain`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Exposure {
+    /// Largest excursion of the gain, in stops (factors of 2): the gain stays within
+    /// [2^−drift_stops, 2^drift_stops]. 0 turns the drift off. In [0, 2]. Default 0.
+    pub drift_stops: f64,
+    /// Correlation length of the drift, frames (a new random level every this many frames). In
+    /// [1, 100000]. Default 25 (5 s at 5 frames/s).
+    pub period_frames: f64,
+}
+
+impl Default for Exposure {
+    fn default() -> Self {
+        Exposure {
+            drift_stops: 0.0,
+            period_frames: 25.0,
+        }
+    }
+}
+
+impl Exposure {
+    /// Pushes a violation for every field out of its range (keys `{prefix}.field`).
+    pub fn check(&self, prefix: &str, c: &mut Checker) {
+        c.within(&format!("{prefix}.drift_stops"), self.drift_stops, 0.0, 2.0);
+        c.within(
+            &format!("{prefix}.period_frames"),
+            self.period_frames,
+            1.0,
+            100_000.0,
+        );
+    }
+}
+
+/// The camera's vibration on the robot (`[world.vibration]`): per-frame pitch and roll jitter (white,
+/// Gaussian, from the frame's noise key) plus a low-frequency pitching and rolling as the robot drives
+/// over floor bumps (a function of the distance along the corridor: four sinusoids of wavelengths
+/// `bump_wavelength_m` × 2^−1, 2^−½, 1 and 2^½ with seeded phases, scaled so that their RMS over a
+/// long drive is the configured one). Pitch is positive up (adds to `vision.camera.gamma_deg`); roll is
+/// about the optical axis, positive with the camera's right side down (a horizontal world line then
+/// rises to the right in the image). All default 0 (off). See
+/// [`crate::vision::Renderer::camera_jitter`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Vibration {
+    /// RMS of the per-frame (white) pitch jitter, degrees. In [0, 5]. Default 0.
+    pub pitch_rms_deg: f64,
+    /// RMS of the per-frame (white) roll jitter, degrees. In [0, 5]. Default 0.
+    pub roll_rms_deg: f64,
+    /// RMS of the low-frequency pitching on floor bumps, degrees. In [0, 5]. Default 0.
+    pub bump_pitch_rms_deg: f64,
+    /// RMS of the low-frequency rolling on floor bumps, degrees. In [0, 5]. Default 0.
+    pub bump_roll_rms_deg: f64,
+    /// Central wavelength of the floor bumps along the corridor, metres. In [0.05, 100]. Default 1.5.
+    pub bump_wavelength_m: f64,
+}
+
+impl Default for Vibration {
+    fn default() -> Self {
+        Vibration {
+            pitch_rms_deg: 0.0,
+            roll_rms_deg: 0.0,
+            bump_pitch_rms_deg: 0.0,
+            bump_roll_rms_deg: 0.0,
+            bump_wavelength_m: 1.5,
+        }
+    }
+}
+
+impl Vibration {
+    /// True when any amplitude is nonzero.
+    pub fn any(&self) -> bool {
+        self.pitch_rms_deg != 0.0
+            || self.roll_rms_deg != 0.0
+            || self.bump_pitch_rms_deg != 0.0
+            || self.bump_roll_rms_deg != 0.0
+    }
+
+    /// True when the camera may roll (a roll amplitude is nonzero).
+    pub fn rolls(&self) -> bool {
+        self.roll_rms_deg != 0.0 || self.bump_roll_rms_deg != 0.0
+    }
+
+    /// Pushes a violation for every field out of its range (keys `{prefix}.field`).
+    pub fn check(&self, prefix: &str, c: &mut Checker) {
+        let k = |f: &str| format!("{prefix}.{f}");
+        c.within(&k("pitch_rms_deg"), self.pitch_rms_deg, 0.0, 5.0);
+        c.within(&k("roll_rms_deg"), self.roll_rms_deg, 0.0, 5.0);
+        c.within(&k("bump_pitch_rms_deg"), self.bump_pitch_rms_deg, 0.0, 5.0);
+        c.within(&k("bump_roll_rms_deg"), self.bump_roll_rms_deg, 0.0, 5.0);
+        c.within(&k("bump_wavelength_m"), self.bump_wavelength_m, 0.05, 100.0);
     }
 }
 
