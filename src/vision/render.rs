@@ -120,6 +120,12 @@ impl Lattice {
         let fv = (v * self.inv_cell).clamp(0.0, (self.nv - 2) as f32);
         let (iu, iv) = (fu as usize, fv as usize);
         let (a, b) = (fu - iu as f32, fv - iv as f32);
+        self.sample_cell(iu, iv, a, b)
+    }
+
+    /// The texture in lattice cell (iu, iv) at fractions (a, b) across it.
+    #[inline(always)]
+    fn sample_cell(&self, iu: usize, iv: usize, a: f32, b: f32) -> f32 {
         let k = iv * self.nu + iu;
         match (
             self.data.get(k..k + 2),
@@ -424,6 +430,7 @@ struct Lights {
     /// Reflections: strength × albedo (0 when off) and the blur half-width.
     reflect: f32,
     blur: f32,
+    inv_ramp: f32,
 }
 
 impl Lights {
@@ -466,11 +473,27 @@ impl TilesF {
     }
 }
 
-/// `x.floor()` without a libm call (exact for |x| < 2³¹).
+/// 2²³: adding it to a float in [0, 2²³) rounds it to an integer (the spacing of floats there is 1).
+const TWO_23: f32 = 8_388_608.0;
+
+/// `x.floor()` for |x| < 2²², branch-free and without integer conversions (so that loops of it
+/// vectorise): (x + 1.5·2²³) − 1.5·2²³ rounds x to the nearest integer, exactly.
 #[inline(always)]
 fn floor_f32(x: f32) -> f32 {
-    let t = x as i32 as f32;
-    if t > x { t - 1.0 } else { t }
+    const MAGIC: f32 = 12_582_912.0;
+    let r = (x + MAGIC) - MAGIC;
+    if r > x { r - 1.0 } else { r }
+}
+
+/// `x.trunc()`, exactly, for every f32 (NaN and infinities pass through), branch-free and without
+/// integer conversions: |x| rounded to an integer by adding 2²³, then corrected down.
+#[inline(always)]
+fn trunc_f32(x: f32) -> f32 {
+    let a = x.abs();
+    let r = (a + TWO_23) - TWO_23;
+    let t = if r > a { r - 1.0 } else { r };
+    let t = if a >= TWO_23 { a } else { t };
+    t.copysign(x)
 }
 
 /// `x.round().clamp(0.0, 255.0) as u8` (round half away from zero) without a libm call: the same value
@@ -489,15 +512,18 @@ fn to_u8(x: f32) -> u8 {
     (t + up) as u8
 }
 
-/// [`to_u8`] without branches, for vectorised loops: the same value for every input.
+/// [`to_u8`] without branches or integer conversions, for vectorised loops: the same value for every
+/// input.
 #[inline(always)]
 fn to_u8_vec(x: f32) -> u8 {
-    // NaN and x ≤ 0 → 0; above 255 → 255; then round half away from zero (x − trunc(x) is exact).
+    // NaN and x ≤ 0 → 0; above 255 → 255; then round half away from zero (y − floor(y) is exact);
+    // an integer v in [0, 255] plus 2²³ has v in its low mantissa bits.
     let y = if x > 0.0 { x } else { 0.0 };
     let y = if y < 255.0 { y } else { 255.0 };
-    let t = y as i32;
-    let up = i32::from(y - t as f32 >= 0.5);
-    (t + up) as u8
+    let r = (y + TWO_23) - TWO_23;
+    let fl = if r > y { r - 1.0 } else { r };
+    let v = if y - fl >= 0.5 { fl + 1.0 } else { fl };
+    (v + TWO_23).to_bits() as u8
 }
 
 /// How one frame's rays are made.
@@ -542,9 +568,14 @@ struct RowScratch {
     hx: Vec<f32>,
     hy: Vec<f32>,
     hz: Vec<f32>,
-    light: Vec<u32>,
+    light: Vec<f32>,
     val: Vec<f32>,
     noise: Vec<f32>,
+    cover: Vec<f32>,
+    refl: Vec<f32>,
+    wx: Vec<f32>,
+    wy: Vec<f32>,
+    cx: Vec<f32>,
 }
 
 impl RowScratch {
@@ -561,11 +592,16 @@ impl RowScratch {
             &mut self.hz,
             &mut self.val,
             &mut self.noise,
+            &mut self.cover,
+            &mut self.refl,
+            &mut self.wx,
+            &mut self.wy,
+            &mut self.cx,
         ] {
             b.resize(n, 0.0);
         }
         self.kind.resize(n, 0);
-        self.light.resize(n, 0);
+        self.light.resize(n, 0.0);
     }
 }
 
@@ -723,6 +759,7 @@ impl Renderer {
                     0.0
                 },
                 blur: cl.reflections.blur_m as f32,
+                inv_ramp: (0.5 / cl.reflections.blur_m) as f32,
             }
         });
         let tiles = cl.tiles.enabled.then(|| {
@@ -996,11 +1033,7 @@ impl Renderer {
     fn light_at(&self, y: f32) -> f32 {
         // (y / spacing).rem_euclid(1.0), without fmodf: x − trunc(x) is exactly x % 1.
         let q = y / self.spacing;
-        let r = if q.abs() < 8_388_608.0 {
-            q - (q as i32) as f32
-        } else {
-            0.0
-        };
+        let r = q - trunc_f32(q);
         let phase = if r < 0.0 { r + 1.0 } else { r };
         self.light
             .get((phase * LIGHT_TABLE as f32) as usize)
@@ -1014,23 +1047,41 @@ impl Renderer {
         let (kind, t, hit, d) = self.cast(&view.p, rx, fwd, up);
         let light = self.light_at(hit[1]);
         let mut hint = usize::MAX;
-        self.shade_hit(view, kind, t, hit, d, up, light, &mut hint)
+        let floor = if kind == HitKind::Floor {
+            self.floor_clutter(view, t, hit, d, up)
+        } else {
+            [0.0; 2]
+        };
+        self.shade_hit(view, kind, hit, light, floor, &mut hint)
     }
 
-    /// The grey level and material code of a cast ray: its kind, t, hit point, world direction
-    /// (across, along) and up component, and the lighting at the hit (`light_at(hit[1])`); `hint` is
-    /// the wall span of the previous pixel.
-    #[allow(clippy::too_many_arguments)]
+    /// The floor clutter at a floor hit: the grout's coverage of the pixel's footprint and the
+    /// reflections' grey level (0 for what is off).
+    #[inline(always)]
+    fn floor_clutter(&self, view: &View, t: f32, hit: [f32; 3], d: [f32; 2], up: f32) -> [f32; 2] {
+        let cover = self.tiles.as_ref().map_or(0.0, |tl| {
+            grout_cover(tl, view, t, hit[0], hit[1], d[0], d[1], up)
+        });
+        let refl = match &self.lights {
+            Some(l) if l.reflect > 0.0 => {
+                reflection(l, self.h + self.ceil_h, &view.p, d[0], d[1], up)
+            }
+            _ => 0.0,
+        };
+        [cover, refl]
+    }
+
+    /// The grey level and material code of a cast ray: its kind, hit point, the lighting at the hit
+    /// (`light_at(hit[1])`) and, on the floor, its [`Renderer::floor_clutter`]; `hint` is the wall
+    /// span of the previous pixel.
     #[inline(always)]
     fn shade_hit(
         &self,
-        view: &View,
+        _view: &View,
         kind: HitKind,
-        t: f32,
         hit: [f32; 3],
-        d: [f32; 2],
-        up: f32,
         light: f32,
+        [cover, refl]: [f32; 2],
         hint: &mut usize,
     ) -> (f32, u8) {
         match kind {
@@ -1039,10 +1090,10 @@ impl Renderer {
                 let tex = self.floor.sample(hit[0], hit[1]);
                 let mut v = self.floor_albedo * (1.0 + self.floor_contrast * tex) * light;
                 if let Some(tl) = &self.tiles {
-                    v = self.grout(view, tl, v, t, hit, d, up, light);
+                    v = v * (1.0 - cover) + tl.albedo * light * cover;
                 }
-                if let Some(l) = self.lights.as_ref().filter(|l| l.reflect > 0.0) {
-                    v += self.reflection(view, l, d, up);
+                if self.lights.is_some_and(|l| l.reflect > 0.0) {
+                    v += refl;
                 }
                 (v, HitKind::Floor as u8)
             }
@@ -1075,43 +1126,6 @@ impl Renderer {
             }
             HitKind::EndWall => (self.end_albedo * light, HitKind::EndWall as u8),
         }
-    }
-
-    /// The floor's grey level `v` with the grout lines over the pixel's footprint mixed in.
-    #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
-    fn grout(
-        &self,
-        view: &View,
-        tl: &TilesF,
-        v: f32,
-        t: f32,
-        hit: [f32; 3],
-        d: [f32; 2],
-        up: f32,
-        light: f32,
-    ) -> f32 {
-        // The floor point P = C + t·d, t = h / −d_z: ∂P/∂s = t (∂d/∂s − d ∂d_z/∂s / d_z).
-        let (ru, rv) = (view.du[2] / up, view.dv[2] / up);
-        let wx = (t * (view.du[0] - d[0] * ru)).abs() + (t * (view.dv[0] - d[0] * rv)).abs();
-        let wy = (t * (view.du[1] - d[1] * ru)).abs() + (t * (view.dv[1] - d[1] * rv)).abs();
-        let cx = tl.coverage(hit[0], wx, tl.origin_x);
-        let cy = tl.coverage(hit[1], wy, tl.origin_y);
-        let cover = cx + cy - cx * cy;
-        v * (1.0 - cover) + tl.albedo * light * cover
-    }
-
-    /// The blurred mirror image of the ceiling lights at a floor point seen along (d, up).
-    #[inline(always)]
-    fn reflection(&self, view: &View, l: &Lights, d: [f32; 2], up: f32) -> f32 {
-        // The mirrored ray meets the ceiling where the ray would meet the ceiling mirrored below
-        // the floor (z = −H): a distance (h + H) down.
-        let tm = (self.h + self.ceil_h) / -up;
-        let (qx, qy) = (view.p.x + tm * d[0], view.p.y + tm * d[1]);
-        let b2 = 2.0 * l.blur;
-        let sx = ((l.half_w + l.blur - (qx - l.centre_x).abs()) / b2).clamp(0.0, 1.0);
-        let sy = ((l.half_l + l.blur - (qy - l.nearest(qy)).abs()) / b2).clamp(0.0, 1.0);
-        l.reflect * sx * sy
     }
 
     #[inline(always)]
@@ -1184,23 +1198,20 @@ impl Renderer {
                 }
             }
         }
-        // 2. Geometry and lighting of the row.
+        // 2. Geometry and lighting of the row, and the floor clutter if any.
         self.cast_row(&view.p, sc);
+        if self.tiles.is_some() || self.lights.is_some_and(|l| l.reflect > 0.0) {
+            self.floor_clutter_row(view, sc);
+        }
         // 3. Shading, noise, quantisation.
         let mut hint = [usize::MAX; 2];
         for u in 0..w {
-            let (Some(&kind), Some(&t), Some(&x), Some(&y), Some(&z)) = (
-                sc.kind.get(u),
-                sc.t.get(u),
-                sc.hx.get(u),
-                sc.hy.get(u),
-                sc.hz.get(u),
-            ) else {
+            let (Some(&kind), Some(&x), Some(&y), Some(&z)) =
+                (sc.kind.get(u), sc.hx.get(u), sc.hy.get(u), sc.hz.get(u))
+            else {
                 continue;
             };
-            let (Some(&dx), Some(&dy), Some(&up), Some(&li)) =
-                (sc.dx.get(u), sc.dy.get(u), sc.up.get(u), sc.light.get(u))
-            else {
+            let Some(&li) = sc.light.get(u) else {
                 continue;
             };
             let kind = match kind {
@@ -1213,7 +1224,11 @@ impl Renderer {
             };
             let light = self.light.get(li as usize).copied().unwrap_or(1.0);
             let h = &mut hint[usize::from(kind == HitKind::RightWall)];
-            let (val, m) = self.shade_hit(view, kind, t, [x, y, z], [dx, dy], up, light, h);
+            let floor = [
+                sc.cover.get(u).copied().unwrap_or(0.0),
+                sc.refl.get(u).copied().unwrap_or(0.0),
+            ];
+            let (val, m) = self.shade_hit(view, kind, [x, y, z], light, floor, h);
             if let (Some(p), Some(k)) = (sc.val.get_mut(u), kinds.get_mut(u)) {
                 *p = val;
                 *k = m;
@@ -1225,6 +1240,47 @@ impl Renderer {
         }
         for ((p, &val), &n) in px.iter_mut().zip(&sc.val).zip(&sc.noise) {
             *p = to_u8_vec(val * gain + n);
+        }
+    }
+
+    /// [`Renderer::floor_clutter`] of every ray of a row (as if each hit the floor), vectorised.
+    #[inline(never)]
+    fn floor_clutter_row(&self, view: &View, sc: &mut RowScratch) {
+        let n = sc.t.len();
+        let (t, x, y, dx, dy, up) = (
+            &sc.t[..n],
+            &sc.hx[..n],
+            &sc.hy[..n],
+            &sc.dx[..n],
+            &sc.dy[..n],
+            &sc.up[..n],
+        );
+        if let Some(tl) = &self.tiles {
+            // In simple loops, one quantity each, so that the compiler vectorises them across
+            // pixels: the same operations as `grout_cover`.
+            let (wx, wy, cx) = (&mut sc.wx[..n], &mut sc.wy[..n], &mut sc.cx[..n]);
+            let (du, dv) = (view.du, view.dv);
+            for i in 0..n {
+                let inv = 1.0 / up[i];
+                let (ru, rv) = (du[2] * inv, dv[2] * inv);
+                wx[i] = (t[i] * (du[0] - dx[i] * ru)).abs() + (t[i] * (dv[0] - dx[i] * rv)).abs();
+                wy[i] = (t[i] * (du[1] - dy[i] * ru)).abs() + (t[i] * (dv[1] - dy[i] * rv)).abs();
+            }
+            for i in 0..n {
+                cx[i] = tl.coverage(x[i], wx[i], tl.origin_x);
+            }
+            let cover = &mut sc.cover[..n];
+            for i in 0..n {
+                let cy = tl.coverage(y[i], wy[i], tl.origin_y);
+                cover[i] = cx[i] + cy - cx[i] * cy;
+            }
+        }
+        if let Some(l) = self.lights.as_ref().filter(|l| l.reflect > 0.0) {
+            let refl = &mut sc.refl[..n];
+            let hh = self.h + self.ceil_h;
+            for i in 0..n {
+                refl[i] = reflection(l, hh, &view.p, dx[i], dy[i], up[i]);
+            }
         }
     }
 
@@ -1276,16 +1332,11 @@ impl Renderer {
             hx[i] = p.x + t * dx;
             hy[i] = y;
             hz[i] = h + t * z;
-            // light_at: (y / spacing).rem_euclid(1) × table size, as an index.
+            // light_at: (y / spacing).rem_euclid(1) × table size (x % 1 is x − trunc(x), exactly).
             let q = y / spacing;
-            let r = if q.abs() < 8_388_608.0 {
-                q - (q as i32) as f32
-            } else {
-                0.0
-            };
+            let r = q - trunc_f32(q);
             let phase = if r < 0.0 { r + 1.0 } else { r };
-            // phase ∈ [0, 1] or NaN: through i32 is the same index (NaN → 0) and vectorises better.
-            light[i] = (phase * LIGHT_TABLE as f32) as i32 as u32;
+            light[i] = phase * LIGHT_TABLE as f32;
         }
     }
 
@@ -1604,6 +1655,34 @@ impl Renderer {
         }
         Ok(out)
     }
+}
+
+/// The fraction of a floor pixel's footprint the grout lines cover: the floor point P = C + t·d,
+/// t = h / −d_z, moves by ∂P/∂s = t (∂d/∂s − d ∂d_z/∂s / d_z) per pixel step s; the footprint's
+/// extent along x and y is the sum of the two steps' extents; the two families of lines cover
+/// c_x + c_y − c_x c_y. Branch-free (vectorises).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn grout_cover(tl: &TilesF, view: &View, t: f32, x: f32, y: f32, dx: f32, dy: f32, up: f32) -> f32 {
+    let inv = 1.0 / up;
+    let (ru, rv) = (view.du[2] * inv, view.dv[2] * inv);
+    let wx = (t * (view.du[0] - dx * ru)).abs() + (t * (view.dv[0] - dx * rv)).abs();
+    let wy = (t * (view.du[1] - dy * ru)).abs() + (t * (view.dv[1] - dy * rv)).abs();
+    let cx = tl.coverage(x, wx, tl.origin_x);
+    let cy = tl.coverage(y, wy, tl.origin_y);
+    cx + cy - cx * cy
+}
+
+/// The blurred mirror image of the ceiling lights at a floor point seen along (dx, dy, up): the
+/// mirrored ray meets the ceiling where the ray would meet the ceiling mirrored below the floor
+/// (z = −H), a height `hh` = h + H down. Branch-free (vectorises).
+#[inline(always)]
+fn reflection(l: &Lights, hh: f32, p: &PoseF, dx: f32, dy: f32, up: f32) -> f32 {
+    let tm = hh / -up;
+    let (qx, qy) = (p.x + tm * dx, p.y + tm * dy);
+    let sx = ((l.half_w + l.blur - (qx - l.centre_x).abs()) * l.inv_ramp).clamp(0.0, 1.0);
+    let sy = ((l.half_l + l.blur - (qy - l.nearest(qy)).abs()) * l.inv_ramp).clamp(0.0, 1.0);
+    l.reflect * sx * sy
 }
 
 /// `CameraModel::ray_robot` for a camera tilted by the angle of sine `sin_g` and cosine `cos_g`: the
