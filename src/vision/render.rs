@@ -555,6 +555,9 @@ struct View {
     dv: [f32; 3],
 }
 
+/// A row for a thread: its index, its pixels and, for the shading pass, its material codes.
+type RowJob<'a> = (usize, &'a mut [u8], Option<&'a mut [u8]>);
+
 /// One row's rays and their hits, for the vectorised geometry pass.
 #[derive(Default)]
 struct RowScratch {
@@ -568,7 +571,7 @@ struct RowScratch {
     hx: Vec<f32>,
     hy: Vec<f32>,
     hz: Vec<f32>,
-    light: Vec<f32>,
+    light: Vec<u32>,
     val: Vec<f32>,
     noise: Vec<f32>,
     cover: Vec<f32>,
@@ -601,7 +604,7 @@ impl RowScratch {
             b.resize(n, 0.0);
         }
         self.kind.resize(n, 0);
-        self.light.resize(n, 0.0);
+        self.light.resize(n, 0);
     }
 }
 
@@ -1178,22 +1181,26 @@ impl Renderer {
                 sc.up.fill(up);
             }
             Rays::General => {
-                let l = &view.lin32;
-                let b_row = self.row_ry.get(v).copied().unwrap_or(0.0);
+                let l = view.lin32;
+                let n = w;
+                let (rx, fw, up) = (&mut sc.rx[..n], &mut sc.fwd[..n], &mut sc.up[..n]);
                 let lens_row = self
                     .lens
                     .as_ref()
                     .and_then(|t| t.get((v + 1) * (w + 2) + 1..(v + 1) * (w + 2) + 1 + w));
-                for u in 0..w {
-                    let (a, b) = match lens_row {
-                        Some(row) => row.get(u).map_or((0.0, 0.0), |&[a, b]| (a, b)),
-                        None => (self.col_rx.get(u).copied().unwrap_or(0.0), b_row),
-                    };
-                    let (rx, fwd, up) = Self::general_ray(l, a, b);
-                    if let (Some(r), Some(f), Some(z)) =
-                        (sc.rx.get_mut(u), sc.fwd.get_mut(u), sc.up.get_mut(u))
-                    {
-                        (*r, *f, *z) = (rx, fwd, up);
+                match lens_row {
+                    Some(row) => {
+                        for i in 0..n {
+                            let [a, b] = row[i];
+                            (rx[i], fw[i], up[i]) = Self::general_ray(&l, a, b);
+                        }
+                    }
+                    None => {
+                        let b = self.row_ry.get(v).copied().unwrap_or(0.0);
+                        let cols = &self.col_rx[..n];
+                        for i in 0..n {
+                            (rx[i], fw[i], up[i]) = Self::general_ray(&l, cols[i], b);
+                        }
                     }
                 }
             }
@@ -1246,19 +1253,26 @@ impl Renderer {
     /// [`Renderer::floor_clutter`] of every ray of a row (as if each hit the floor), vectorised.
     #[inline(never)]
     fn floor_clutter_row(&self, view: &View, sc: &mut RowScratch) {
-        let n = sc.t.len();
+        // Only over the pixels from the first floor hit to the last.
+        let Some(lo) = sc.kind.iter().position(|&k| k == 1) else {
+            return;
+        };
+        let hi = sc.kind.iter().rposition(|&k| k == 1).map_or(lo, |i| i + 1);
+        let r = lo..hi;
+        let n = hi - lo;
         let (t, x, y, dx, dy, up) = (
-            &sc.t[..n],
-            &sc.hx[..n],
-            &sc.hy[..n],
-            &sc.dx[..n],
-            &sc.dy[..n],
-            &sc.up[..n],
+            &sc.t[r.clone()],
+            &sc.hx[r.clone()],
+            &sc.hy[r.clone()],
+            &sc.dx[r.clone()],
+            &sc.dy[r.clone()],
+            &sc.up[r.clone()],
         );
         if let Some(tl) = &self.tiles {
             // In simple loops, one quantity each, so that the compiler vectorises them across
             // pixels: the same operations as `grout_cover`.
             let (wx, wy, cx) = (&mut sc.wx[..n], &mut sc.wy[..n], &mut sc.cx[..n]);
+            let cover = &mut sc.cover[r.clone()];
             let (du, dv) = (view.du, view.dv);
             for i in 0..n {
                 let inv = 1.0 / up[i];
@@ -1269,14 +1283,13 @@ impl Renderer {
             for i in 0..n {
                 cx[i] = tl.coverage(x[i], wx[i], tl.origin_x);
             }
-            let cover = &mut sc.cover[..n];
             for i in 0..n {
                 let cy = tl.coverage(y[i], wy[i], tl.origin_y);
                 cover[i] = cx[i] + cy - cx[i] * cy;
             }
         }
         if let Some(l) = self.lights.as_ref().filter(|l| l.reflect > 0.0) {
-            let refl = &mut sc.refl[..n];
+            let refl = &mut sc.refl[r];
             let hh = self.h + self.ceil_h;
             for i in 0..n {
                 refl[i] = reflection(l, hh, &view.p, dx[i], dy[i], up[i]);
@@ -1336,7 +1349,12 @@ impl Renderer {
             let q = y / spacing;
             let r = q - trunc_f32(q);
             let phase = if r < 0.0 { r + 1.0 } else { r };
-            light[i] = phase * LIGHT_TABLE as f32;
+            // `(phase * 1024) as usize` (NaN → 0), without a float-to-int conversion: an integer-valued
+            // float in [0, 2²³) plus 2²³ holds it in its mantissa.
+            let x = phase * LIGHT_TABLE as f32;
+            let x = if x >= 0.0 { x } else { 0.0 };
+            let x = if x < TWO_23 { floor_f32(x) } else { 0.0 };
+            light[i] = (x + TWO_23).to_bits() & 0x007F_FFFF;
         }
     }
 
@@ -1398,56 +1416,42 @@ impl Renderer {
         to_u8(acc * 0.25 * view.gain + self.noise(view, i))
     }
 
-    /// Renders rows `v0..v1` into `out` (those rows only): shades them and the rows either side (for
-    /// their materials), then re-renders with 2×2 supersampling every pixel whose material differs
-    /// from a 4-neighbour's.
-    fn render_band(&self, view: &View, v0: usize, v1: usize, out: &mut [u8]) {
+    /// Re-renders with 2×2 supersampling every pixel of row `v` (`out`) whose material differs from a
+    /// 4-neighbour's (`kinds`: the whole frame's material codes).
+    fn antialias_row(
+        &self,
+        view: &View,
+        v: usize,
+        kinds: &[u8],
+        out: &mut [u8],
+        marks: &mut Vec<bool>,
+    ) {
         let w = self.col_rx.len();
         let h = self.row_ry.len();
-        let (k0, k1) = (v0.saturating_sub(1), (v1 + 1).min(h));
-        let mut kinds = vec![0u8; (k1 - k0) * w];
-        let mut scratch = vec![0u8; w];
-        let mut sc = RowScratch::default();
-        for v in k0..k1 {
-            let Some(krow) = kinds.get_mut((v - k0) * w..(v - k0 + 1) * w) else {
-                continue;
-            };
-            let prow = if (v0..v1).contains(&v) {
-                out.get_mut((v - v0) * w..(v - v0 + 1) * w)
-            } else {
-                None
-            };
-            match prow {
-                Some(p) => self.shade_row(view, v, p, krow, &mut sc),
-                None => self.shade_row(view, v, &mut scratch, krow, &mut sc),
+        let row_of = |v: usize| kinds.get(v * w..(v + 1) * w);
+        let Some(row) = row_of(v) else { return };
+        // Byte compares that vectorise.
+        marks.clear();
+        marks.resize(w, false);
+        for u in 0..w.saturating_sub(1) {
+            let d = row[u] != row[u + 1];
+            marks[u] |= d;
+            marks[u + 1] |= d;
+        }
+        for other in [v.checked_sub(1), (v + 1 < h).then_some(v + 1)]
+            .into_iter()
+            .flatten()
+        {
+            if let Some(o) = row_of(other) {
+                for ((m, a), b) in marks.iter_mut().zip(o).zip(row) {
+                    *m |= a != b;
+                }
             }
         }
-        // A pixel is re-rendered when a 4-neighbour's material differs (byte compares that vectorise).
-        let mut marks = vec![false; w];
-        let row_of = |v: usize| kinds.get((v - k0) * w..(v - k0 + 1) * w);
-        for v in v0..v1 {
-            let Some(row) = row_of(v) else { continue };
-            marks.fill(false);
-            for u in 0..w.saturating_sub(1) {
-                let d = row[u] != row[u + 1];
-                marks[u] |= d;
-                marks[u + 1] |= d;
-            }
-            for other in [v.checked_sub(1), (v + 1 < h).then_some(v + 1)]
-                .into_iter()
-                .flatten()
-            {
-                if let Some(o) = row_of(other) {
-                    for ((m, a), b) in marks.iter_mut().zip(o).zip(row) {
-                        *m |= a != b;
-                    }
-                }
-            }
-            for (u, _) in marks.iter().enumerate().filter(|(_, m)| **m) {
-                let val = self.redo(view, u, v);
-                if let Some(px) = out.get_mut((v - v0) * w + u) {
-                    *px = val;
-                }
+        for (u, _) in marks.iter().enumerate().filter(|(_, m)| **m) {
+            let val = self.redo(view, u, v);
+            if let Some(px) = out.get_mut(u) {
+                *px = val;
             }
         }
     }
@@ -1478,27 +1482,52 @@ impl Renderer {
             });
         }
         let view = self.view(pose, noise_key, self.camera_jitter(pose, noise_key))?;
-        let bands = self.threads.clamp(1, h.max(1));
-        let rows = h.div_ceil(bands);
+        let threads = self.threads.clamp(1, h.max(1));
+        let mut kinds = vec![0u8; w * h];
         let data = img.data_mut();
-        if bands == 1 {
-            self.render_band(&view, 0, h, data);
-            return Ok(());
+        // Two passes, each with the rows dealt to the threads in blocks of ROWS_PER_BLOCK, round
+        // robin (the floor rows cost more than the ceiling's): shading (grey levels and material
+        // codes), then anti-aliasing (which reads the neighbouring rows' materials). Every pixel is
+        // computed the same way whatever the deal.
+        const ROWS_PER_BLOCK: usize = 8;
+        let deal = |v: usize| (v / ROWS_PER_BLOCK) % threads;
+        let run = |jobs: Vec<Vec<RowJob>>, kinds: Option<&[u8]>| {
+            let work = |job: Vec<RowJob>| {
+                let mut sc = RowScratch::default();
+                let mut marks = Vec::new();
+                for (v, px, k) in job {
+                    match (k, kinds) {
+                        (Some(k), _) => self.shade_row(&view, v, px, k, &mut sc),
+                        (None, Some(all)) => self.antialias_row(&view, v, all, px, &mut marks),
+                        (None, None) => {}
+                    }
+                }
+            };
+            let mut jobs = jobs.into_iter();
+            let mine = jobs.next();
+            std::thread::scope(|s| {
+                for job in jobs {
+                    s.spawn(move || work(job));
+                }
+                if let Some(job) = mine {
+                    work(job);
+                }
+            });
+        };
+        let mut shade: Vec<Vec<_>> = (0..threads).map(|_| Vec::new()).collect();
+        for (v, (px, k)) in data.chunks_mut(w).zip(kinds.chunks_mut(w)).enumerate() {
+            if let Some(job) = shade.get_mut(deal(v)) {
+                job.push((v, px, Some(k)));
+            }
         }
-        std::thread::scope(|s| {
-            let mut chunks = data.chunks_mut(rows * w).enumerate();
-            let first = chunks.next();
-            for (b, chunk) in chunks {
-                let view = &view;
-                s.spawn(move || {
-                    let v0 = b * rows;
-                    self.render_band(view, v0, (v0 + rows).min(h), chunk);
-                });
+        run(shade, None);
+        let mut aa: Vec<Vec<_>> = (0..threads).map(|_| Vec::new()).collect();
+        for (v, px) in data.chunks_mut(w).enumerate() {
+            if let Some(job) = aa.get_mut(deal(v)) {
+                job.push((v, px, None));
             }
-            if let Some((_, chunk)) = first {
-                self.render_band(&view, 0, rows.min(h), chunk);
-            }
-        });
+        }
+        run(aa, Some(&kinds));
         Ok(())
     }
 

@@ -27,6 +27,7 @@ pub struct Undistorter {
     /// Per output pixel: horizontal weight (of the right column) and vertical weight (of the lower
     /// row), in 1/256ths (0..=256).
     weights: Vec<[u16; 2]>,
+    threads: usize,
 }
 
 impl Undistorter {
@@ -60,7 +61,23 @@ impl Undistorter {
             height: h,
             src,
             weights,
+            threads: std::thread::available_parallelism()
+                .map_or(1, |n| n.get())
+                .clamp(1, 4),
         })
+    }
+
+    /// The same map splitting each frame's rows over `threads` threads (0: one per core, at most 4);
+    /// the output is the same whatever the number.
+    pub fn with_threads(mut self, threads: usize) -> Undistorter {
+        self.threads = if threads == 0 {
+            std::thread::available_parallelism()
+                .map_or(1, |n| n.get())
+                .clamp(1, 4)
+        } else {
+            threads.min(64)
+        };
+        self
     }
 
     /// The image size the map is for.
@@ -142,6 +159,11 @@ mod tests {
             }
         }
         let und = Undistorter::new(&cam).unwrap().undistort(&ramp).unwrap();
+        // Whatever the threads, the same image.
+        for t in [1, 3] {
+            let again = Undistorter::new(&cam).unwrap().with_threads(t);
+            assert_eq!(again.undistort(&ramp).unwrap(), und);
+        }
         for (u, v) in [(320usize, 240usize), (100, 100), (600, 400), (50, 430)] {
             let d = cam.pixel_from_r(cam.distort_r(cam.r_from_pixel(u as f64, v as f64)));
             let want = d.x / 4.0 + d.y / 4.0;
