@@ -579,6 +579,8 @@ struct RowScratch {
     wx: Vec<f32>,
     wy: Vec<f32>,
     cx: Vec<f32>,
+    /// The anti-aliasing pass's marked columns.
+    marked: Vec<usize>,
 }
 
 impl RowScratch {
@@ -646,6 +648,8 @@ pub struct Renderer {
 }
 
 const LIGHT_TABLE: usize = 1024;
+/// The anti-aliasing's 2×2 supersampling offsets, pixels, in the order their shades are summed.
+const SUBSAMPLES: [(f64, f64); 4] = [(-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25)];
 const NOISE_TABLE: usize = 1 << 16;
 
 impl Renderer {
@@ -1032,50 +1036,9 @@ impl Renderer {
         (kind, t, hit, [dx, dy])
     }
 
-    #[inline(always)]
-    fn light_at(&self, y: f32) -> f32 {
-        // (y / spacing).rem_euclid(1.0), without fmodf: x − trunc(x) is exactly x % 1.
-        let q = y / self.spacing;
-        let r = q - trunc_f32(q);
-        let phase = if r < 0.0 { r + 1.0 } else { r };
-        self.light
-            .get((phase * LIGHT_TABLE as f32) as usize)
-            .copied()
-            .unwrap_or(1.0)
-    }
-
-    /// The noise-free grey level seen along a ray, and the pixel's material code.
-    #[inline(always)]
-    fn shade(&self, view: &View, rx: f32, fwd: f32, up: f32) -> (f32, u8) {
-        let (kind, t, hit, d) = self.cast(&view.p, rx, fwd, up);
-        let light = self.light_at(hit[1]);
-        let mut hint = usize::MAX;
-        let floor = if kind == HitKind::Floor {
-            self.floor_clutter(view, t, hit, d, up)
-        } else {
-            [0.0; 2]
-        };
-        self.shade_hit(view, kind, hit, light, floor, &mut hint)
-    }
-
-    /// The floor clutter at a floor hit: the grout's coverage of the pixel's footprint and the
-    /// reflections' grey level (0 for what is off).
-    #[inline(always)]
-    fn floor_clutter(&self, view: &View, t: f32, hit: [f32; 3], d: [f32; 2], up: f32) -> [f32; 2] {
-        let cover = self.tiles.as_ref().map_or(0.0, |tl| {
-            grout_cover(tl, view, t, hit[0], hit[1], d[0], d[1], up)
-        });
-        let refl = match &self.lights {
-            Some(l) if l.reflect > 0.0 => {
-                reflection(l, self.h + self.ceil_h, &view.p, d[0], d[1], up)
-            }
-            _ => 0.0,
-        };
-        [cover, refl]
-    }
-
     /// The grey level and material code of a cast ray: its kind, hit point, the lighting at the hit
-    /// (`light_at(hit[1])`) and, on the floor, its [`Renderer::floor_clutter`]; `hint` is the wall
+    /// (the lighting table at `hit[1] / light_spacing_m`) and, on the floor, its clutter (grout
+    /// coverage, reflection: see [`Renderer::floor_clutter_row`]); `hint` is the wall
     /// span of the previous pixel.
     #[inline(always)]
     fn shade_hit(
@@ -1152,7 +1115,8 @@ impl Renderer {
 
     /// Shades row `v`: grey levels into `px`, material codes into `kinds`. The rays' geometry and
     /// lighting are computed for the whole row first, in loops the compiler vectorises (the same
-    /// IEEE operations as [`Renderer::cast`] and [`Renderer::light_at`], so the same bits), then each
+    /// IEEE operations as [`Renderer::cast`] and the lighting phase `(y / spacing).rem_euclid(1)`, so
+    /// the same bits as a ray cast alone), then each
     /// pixel is shaded.
     fn shade_row(
         &self,
@@ -1210,32 +1174,10 @@ impl Renderer {
         if self.tiles.is_some() || self.lights.is_some_and(|l| l.reflect > 0.0) {
             self.floor_clutter_row(view, sc);
         }
-        // 3. Shading, noise, quantisation.
+        // 3. Shading.
         let mut hint = [usize::MAX; 2];
         for u in 0..w {
-            let (Some(&kind), Some(&x), Some(&y), Some(&z)) =
-                (sc.kind.get(u), sc.hx.get(u), sc.hy.get(u), sc.hz.get(u))
-            else {
-                continue;
-            };
-            let Some(&li) = sc.light.get(u) else {
-                continue;
-            };
-            let kind = match kind {
-                1 => HitKind::Floor,
-                2 => HitKind::Ceiling,
-                3 => HitKind::LeftWall,
-                4 => HitKind::RightWall,
-                6 => HitKind::EndWall,
-                _ => HitKind::Nothing,
-            };
-            let light = self.light.get(li as usize).copied().unwrap_or(1.0);
-            let h = &mut hint[usize::from(kind == HitKind::RightWall)];
-            let floor = [
-                sc.cover.get(u).copied().unwrap_or(0.0),
-                sc.refl.get(u).copied().unwrap_or(0.0),
-            ];
-            let (val, m) = self.shade_hit(view, kind, [x, y, z], light, floor, h);
+            let (val, m) = self.shade_scratch(view, sc, u, &mut hint);
             if let (Some(p), Some(k)) = (sc.val.get_mut(u), kinds.get_mut(u)) {
                 *p = val;
                 *k = m;
@@ -1250,7 +1192,47 @@ impl Renderer {
         }
     }
 
-    /// [`Renderer::floor_clutter`] of every ray of a row (as if each hit the floor), vectorised.
+    /// The grey level and material code of ray `i` of the scratch after [`Renderer::cast_row`] (and
+    /// [`Renderer::floor_clutter_row`] when there is floor clutter); `hint` holds each wall's span.
+    #[inline(always)]
+    fn shade_scratch(
+        &self,
+        view: &View,
+        sc: &RowScratch,
+        i: usize,
+        hint: &mut [usize; 2],
+    ) -> (f32, u8) {
+        let (Some(&kind), Some(&x), Some(&y), Some(&z), Some(&li)) = (
+            sc.kind.get(i),
+            sc.hx.get(i),
+            sc.hy.get(i),
+            sc.hz.get(i),
+            sc.light.get(i),
+        ) else {
+            return (0.0, 0);
+        };
+        let kind = match kind {
+            1 => HitKind::Floor,
+            2 => HitKind::Ceiling,
+            3 => HitKind::LeftWall,
+            4 => HitKind::RightWall,
+            6 => HitKind::EndWall,
+            _ => HitKind::Nothing,
+        };
+        let light = self.light.get(li as usize).copied().unwrap_or(1.0);
+        let h = &mut hint[usize::from(kind == HitKind::RightWall)];
+        let floor = [
+            sc.cover.get(i).copied().unwrap_or(0.0),
+            sc.refl.get(i).copied().unwrap_or(0.0),
+        ];
+        self.shade_hit(view, kind, [x, y, z], light, floor, h)
+    }
+
+    /// The floor clutter of every ray of a row (as if each hit the floor), in loops that vectorise:
+    /// the grout's coverage of the pixel's footprint (the floor point P = C + t·d, t = h / −d_z, moves
+    /// by ∂P/∂s = t (∂d/∂s − d ∂d_z/∂s / d_z) per pixel step s; the footprint's extent along x and y
+    /// is the sum of the two steps'; the two families of lines cover c_x + c_y − c_x c_y) and the
+    /// reflections' grey level ([`reflection`]).
     #[inline(never)]
     fn floor_clutter_row(&self, view: &View, sc: &mut RowScratch) {
         // Only over the pixels from the first floor hit to the last.
@@ -1270,7 +1252,7 @@ impl Renderer {
         );
         if let Some(tl) = &self.tiles {
             // In simple loops, one quantity each, so that the compiler vectorises them across
-            // pixels: the same operations as `grout_cover`.
+            // pixels.
             let (wx, wy, cx) = (&mut sc.wx[..n], &mut sc.wy[..n], &mut sc.cx[..n]);
             let cover = &mut sc.cover[r.clone()];
             let (du, dv) = (view.du, view.dv);
@@ -1297,7 +1279,7 @@ impl Renderer {
         }
     }
 
-    /// [`Renderer::cast`] and the index of [`Renderer::light_at`]'s table for every ray of a row,
+    /// [`Renderer::cast`] and the index of the lighting table for every ray of a row,
     /// branch-free so that it vectorises: every candidate t is computed and the nearest selected.
     #[inline(never)]
     fn cast_row(&self, p: &PoseF, sc: &mut RowScratch) {
@@ -1345,7 +1327,7 @@ impl Renderer {
             hx[i] = p.x + t * dx;
             hy[i] = y;
             hz[i] = h + t * z;
-            // light_at: (y / spacing).rem_euclid(1) × table size (x % 1 is x − trunc(x), exactly).
+            // The lighting: (y / spacing).rem_euclid(1) × table size (x % 1 is x − trunc(x), exactly).
             let q = y / spacing;
             let r = q - trunc_f32(q);
             let phase = if r < 0.0 { r + 1.0 } else { r };
@@ -1405,19 +1387,9 @@ impl Renderer {
         }
     }
 
-    /// Re-renders pixel (u, v) as the mean of a 2×2 supersampling.
-    fn redo(&self, view: &View, u: usize, v: usize) -> u8 {
-        let mut acc = 0.0f32;
-        for (du, dv) in [(-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25)] {
-            let d = self.sub_ray(view, u as f64 + du, v as f64 + dv);
-            acc += self.shade(view, d[0] as f32, d[1] as f32, d[2] as f32).0;
-        }
-        let i = v * self.col_rx.len() + u;
-        to_u8(acc * 0.25 * view.gain + self.noise(view, i))
-    }
-
     /// Re-renders with 2×2 supersampling every pixel of row `v` (`out`) whose material differs from a
-    /// 4-neighbour's (`kinds`: the whole frame's material codes).
+    /// 4-neighbour's (`kinds`: the whole frame's material codes). The row's subsamples go through the
+    /// row pipeline together; a pixel is the mean of its four (summed in [`SUBSAMPLES`]' order).
     fn antialias_row(
         &self,
         view: &View,
@@ -1425,6 +1397,7 @@ impl Renderer {
         kinds: &[u8],
         out: &mut [u8],
         marks: &mut Vec<bool>,
+        sc: &mut RowScratch,
     ) {
         let w = self.col_rx.len();
         let h = self.row_ry.len();
@@ -1448,12 +1421,36 @@ impl Renderer {
                 }
             }
         }
-        for (u, _) in marks.iter().enumerate().filter(|(_, m)| **m) {
-            let val = self.redo(view, u, v);
-            if let Some(px) = out.get_mut(u) {
-                *px = val;
+        let mut marked = std::mem::take(&mut sc.marked);
+        marked.clear();
+        marked.extend((0..w).filter(|&u| marks[u]));
+        if marked.is_empty() {
+            sc.marked = marked;
+            return;
+        }
+        sc.resize(4 * marked.len());
+        for (j, &u) in marked.iter().enumerate() {
+            for (s, (du, dv)) in SUBSAMPLES.iter().enumerate() {
+                let d = self.sub_ray(view, u as f64 + du, v as f64 + dv);
+                let i = 4 * j + s;
+                (sc.rx[i], sc.fwd[i], sc.up[i]) = (d[0] as f32, d[1] as f32, d[2] as f32);
             }
         }
+        self.cast_row(&view.p, sc);
+        if self.tiles.is_some() || self.lights.is_some_and(|l| l.reflect > 0.0) {
+            self.floor_clutter_row(view, sc);
+        }
+        let mut hint = [usize::MAX; 2];
+        for (j, &u) in marked.iter().enumerate() {
+            let mut acc = 0.0f32;
+            for s in 0..4 {
+                acc += self.shade_scratch(view, sc, 4 * j + s, &mut hint).0;
+            }
+            if let Some(px) = out.get_mut(u) {
+                *px = to_u8(acc * 0.25 * view.gain + self.noise(view, v * w + u));
+            }
+        }
+        sc.marked = marked;
     }
 
     /// Renders the view from `pose`; `noise_key` (e.g. the frame number) selects the sensor noise, the
@@ -1498,7 +1495,9 @@ impl Renderer {
                 for (v, px, k) in job {
                     match (k, kinds) {
                         (Some(k), _) => self.shade_row(&view, v, px, k, &mut sc),
-                        (None, Some(all)) => self.antialias_row(&view, v, all, px, &mut marks),
+                        (None, Some(all)) => {
+                            self.antialias_row(&view, v, all, px, &mut marks, &mut sc)
+                        }
                         (None, None) => {}
                     }
                 }
@@ -1684,22 +1683,6 @@ impl Renderer {
         }
         Ok(out)
     }
-}
-
-/// The fraction of a floor pixel's footprint the grout lines cover: the floor point P = C + t·d,
-/// t = h / −d_z, moves by ∂P/∂s = t (∂d/∂s − d ∂d_z/∂s / d_z) per pixel step s; the footprint's
-/// extent along x and y is the sum of the two steps' extents; the two families of lines cover
-/// c_x + c_y − c_x c_y. Branch-free (vectorises).
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn grout_cover(tl: &TilesF, view: &View, t: f32, x: f32, y: f32, dx: f32, dy: f32, up: f32) -> f32 {
-    let inv = 1.0 / up;
-    let (ru, rv) = (view.du[2] * inv, view.dv[2] * inv);
-    let wx = (t * (view.du[0] - dx * ru)).abs() + (t * (view.dv[0] - dx * rv)).abs();
-    let wy = (t * (view.du[1] - dy * ru)).abs() + (t * (view.dv[1] - dy * rv)).abs();
-    let cx = tl.coverage(x, wx, tl.origin_x);
-    let cy = tl.coverage(y, wy, tl.origin_y);
-    cx + cy - cx * cy
 }
 
 /// The blurred mirror image of the ceiling lights at a floor point seen along (dx, dy, up): the
