@@ -1,11 +1,31 @@
-//! A deterministic ray-cast renderer of a [`CorridorScene`] through the pinhole [`CameraModel`], with ground
-//! truth (the surface hit and its depth along the optical axis).
+//! A deterministic ray-cast renderer of a [`CorridorScene`] through the [`CameraModel`] (pinhole, or
+//! through the Brown–Conrady lens its distortion coefficients describe), with ground truth (the surface
+//! hit, what it shows, and its depth along the optical axis).
 //!
-//! Everything is a pure function of (scene, camera, pose, noise key): textures are hash-based value noise
-//! precomputed on lattices fixed to the walls and floor (so image motion is real optical flow); sensor noise
-//! is drawn from a seeded table. Per-row and per-column ray geometry is precomputed; pixels where the surface
-//! changes (floor–wall boundary, door gaps, ceiling) are re-rendered with 2×2 supersampling, so edges are
-//! anti-aliased as in a real camera.
+//! Everything is a pure function of (scene, camera, vibration, pose, noise key): textures are hash-based
+//! value noise precomputed on lattices fixed to the walls and floor (so image motion is real optical
+//! flow); sensor noise is drawn from a seeded table; the exposure gain and the camera's jitter are drawn
+//! from the key (and, for floor bumps, the pose). Pixels where the material changes (floor–wall
+//! boundary, door gaps and frames, posters, skirting, lights, ceiling) are re-rendered with 2×2
+//! supersampling, so edges are anti-aliased as in a real camera; grout lines thinner than a pixel are
+//! box-filtered over the pixel's footprint instead.
+//!
+//! Clutter ([`crate::vision::Clutter`]), exposure drift ([`crate::vision::Exposure`]), vibration
+//! ([`crate::vision::Vibration`], [`Renderer::with_vibration`]) and lens distortion
+//! ([`CameraParams::k1`] …) are all off by default; off, the frames are bit for bit those of the
+//! renderer before they existed.
+//!
+//! Speed: each row's ray geometry (the three candidate hits, the nearest, the hit point, the lighting
+//! phase, the floor clutter, the quantisation) is computed in branch-free loops the compiler vectorises,
+//! with the very IEEE operations a ray cast alone performs (no libm calls: rounding and truncation by
+//! the exact 1.5·2²³ trick), then each pixel is shaded (texture lookups, wall layout through a span
+//! table); rows are dealt to threads in blocks, round robin, in two passes (shading, then
+//! anti-aliasing). A pixel is computed the same way whatever the number of threads: the frames are
+//! byte-identical.
+//!
+//! Ground truth ([`Renderer::hit_at`], [`Renderer::depth_map`], and their `_frame` forms for a
+//! vibrating camera) takes pixel coordinates of the rendered image: with a distorting lens, the
+//! distorted image.
 
 use std::f32::consts::TAU;
 
