@@ -1072,3 +1072,87 @@ fn the_commented_block_in_paper_experiment_toml_is_a_valid_config() {
     assert!(!shipped.world.corridor.clutter.any() && !shipped.world.vibration.any());
     assert_eq!(shipped.vision.camera.k1, 0.0);
 }
+
+#[test]
+fn the_pipeline_undistorts_before_the_line_stage() {
+    use agvd::clock::Time;
+    use agvd::vision::{Frame, VisionParams, VisionPipeline};
+    use std::sync::Arc;
+    let mut params = VisionParams::default();
+    params.camera.k1 = -0.25;
+    params.camera.k2 = 0.08;
+    let scene = CorridorScene::paper_experiment(30.0);
+    let r = renderer(&scene, &params.camera);
+    let pinhole_view = VisionParams::default();
+    let (mut knows, mut ignores) = (
+        VisionPipeline::new(&params).unwrap(),
+        VisionPipeline::new(&pinhole_view).unwrap(),
+    );
+    let (mut err_knows, mut err_ignores) = (0.0f64, 0.0f64);
+    // Heading 0.12 rad puts the vanishing point 120 px left of the principal point: the floor–wall
+    // lines do not pass through the lens's centre, so the lens bends them (lines through the centre
+    // stay straight under a radial lens).
+    for k in 0..6u64 {
+        let pose = RobotPose {
+            x: 1.15,
+            y: 4.0 + 0.04 * k as f64,
+            theta: 0.12,
+        };
+        let frame = Frame {
+            seq: k,
+            stamp: Time::from_millis(200 * k),
+            image: Arc::new(r.render(&pose, k).unwrap()),
+        };
+        let truth = pose.x - scene.width_m / 2.0;
+        if let Some(m) = knows.process(&frame).lines.measurement {
+            err_knows = err_knows.max((m.lateral_offset_m - truth).abs());
+        } else {
+            panic!("frame {k}: no lines through the lens");
+        }
+        if let Some(m) = ignores.process(&frame).lines.measurement {
+            err_ignores = err_ignores.max((m.lateral_offset_m - truth).abs());
+        }
+    }
+    // Undistorted, the lines give the offset as on a pinhole camera (to 2 cm, as pipeline.rs's own
+    // test); read as if pinhole, the bent lines do not.
+    println!("undistorted: {err_knows:.4} m, as if pinhole: {err_ignores:.4} m");
+    assert!(err_knows < 0.02, "{err_knows}");
+    assert!(
+        err_ignores > 2.0 * err_knows,
+        "{err_ignores} vs {err_knows}"
+    );
+}
+
+#[test]
+fn a_simulated_mission_through_a_lens_sees_as_well_as_a_pinhole_one() {
+    // 20 s of the default mission with the lens on: the daemon's camera path undistorts, and the
+    // vision estimate stays on the truth (telemetry: vision_lateral_m against true_lateral_m).
+    let dir = std::env::temp_dir().join(format!("agvd-render-reality-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("lens.csv");
+    let sets: Vec<String> = [
+        "run.duration_s=20".to_string(),
+        "vision.camera.k1=-0.25".to_string(),
+        "vision.camera.k2=0.08".to_string(),
+        format!("telemetry.csv={}", csv.display()),
+        "telemetry.figures=".to_string(),
+    ]
+    .into();
+    let cfg = agvd::config::load(None, &sets).unwrap();
+    agvd::daemon::run(&cfg, agvd::daemon::Inputs::Live).unwrap();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (vis, truth) = (col("vision_lateral_m"), col("true_lateral_m"));
+    let errors: Vec<f64> = lines
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Some(f.get(vis)?.parse::<f64>().ok()? - f.get(truth)?.parse::<f64>().ok()?)
+        })
+        .collect();
+    assert!(errors.len() > 80, "{} vision rows", errors.len());
+    let worst = errors.iter().fold(0.0f64, |m, e| m.max(e.abs()));
+    assert!(worst < 0.02, "worst vision lateral error {worst} m");
+    let _ = std::fs::remove_dir_all(&dir);
+}
