@@ -299,6 +299,9 @@ struct Span {
     y1: f64,
     lo: usize,
     hi: usize,
+    /// `Some(textured)` when the only candidate is one wall section that holds the whole stretch:
+    /// every point of it is that section's surface (or the skirting).
+    uniform: Option<bool>,
 }
 
 /// One wall's layout: spans between every feature edge, found through a coarse grid along y.
@@ -341,11 +344,24 @@ impl WallMap {
                     order.push(*f);
                 }
             }
+            let uniform = match order.get(lo..) {
+                Some(
+                    [
+                        Feature::Section {
+                            y0: a,
+                            y1: b,
+                            textured,
+                        },
+                    ],
+                ) if *a <= y0 && y1 <= *b => Some(*textured),
+                _ => None,
+            };
             spans.push(Span {
                 y0,
                 y1,
                 lo,
                 hi: order.len(),
+                uniform,
             });
         }
         let grid_y0 = -1.0;
@@ -373,7 +389,7 @@ impl WallMap {
     }
 
     /// [`WallMap::classify`] starting from span `hint` (the previous pixel's), which it updates.
-    #[inline]
+    #[inline(always)]
     fn classify_near(&self, y: f64, z: f64, hint: &mut usize) -> WallHit {
         let mut i = *hint;
         if !self.spans.get(i).is_some_and(|s| y >= s.y0 && y < s.y1) {
@@ -394,6 +410,13 @@ impl WallMap {
         let Some(span) = self.spans.get(i) else {
             return WallHit::Wall(false);
         };
+        if let Some(textured) = span.uniform {
+            return if z < self.skirting_top {
+                WallHit::Skirting
+            } else {
+                WallHit::Wall(textured)
+            };
+        }
         let feats = self.feats.get(span.lo..span.hi).unwrap_or(&[]);
         let mut rest = feats;
         while let Some((f, tail)) = rest.split_first() {
