@@ -587,6 +587,9 @@ struct View {
     gain: f32,
     noise_offset: usize,
     noise_stride: usize,
+    /// The noise of pixel i is `noise_perm[i mod 2¹⁶]` (the table read with the frame's offset and
+    /// stride, once; empty for a view that draws nothing).
+    noise_perm: Vec<f32>,
     sin_g: f64,
     cos_g: f64,
     rays: Rays,
@@ -1029,6 +1032,7 @@ impl Renderer {
             gain: self.exposure_gain(noise_key) as f32,
             noise_offset: (key as usize) & (NOISE_TABLE - 1),
             noise_stride: ((key >> 32) as usize | 1) & (NOISE_TABLE - 1),
+            noise_perm: Vec::new(),
             sin_g,
             cos_g,
             rays,
@@ -1137,12 +1141,32 @@ impl Renderer {
         }
     }
 
+    /// The sensor noise of pixel `i` in `view`'s frame: the table entry (offset + i·stride) mod 2¹⁶.
+    /// Since 2¹⁶·stride ≡ 0, it depends on i mod 2¹⁶ only.
     #[inline(always)]
     fn noise(&self, view: &View, i: usize) -> f32 {
-        self.noise
-            .get((view.noise_offset + i.wrapping_mul(view.noise_stride)) & (NOISE_TABLE - 1))
-            .copied()
-            .unwrap_or(0.0)
+        match view.noise_perm.get(i & (NOISE_TABLE - 1)) {
+            Some(&n) => n,
+            None => self
+                .noise
+                .get((view.noise_offset + i.wrapping_mul(view.noise_stride)) & (NOISE_TABLE - 1))
+                .copied()
+                .unwrap_or(0.0),
+        }
+    }
+
+    /// The frame's noise table in pixel order, [`Renderer::noise`] for i = 0..2¹⁶.
+    fn noise_perm(&self, view: &View) -> Vec<f32> {
+        (0..NOISE_TABLE)
+            .map(|j| {
+                self.noise
+                    .get(
+                        (view.noise_offset + j.wrapping_mul(view.noise_stride)) & (NOISE_TABLE - 1),
+                    )
+                    .copied()
+                    .unwrap_or(0.0)
+            })
+            .collect()
     }
 
     /// The ray (right, forward, up) of image point (a, b) (pixels from the principal point, pinhole)
@@ -1219,20 +1243,66 @@ impl Renderer {
         }
         // 3. Shading.
         let mut hint = [usize::MAX; 2];
-        for u in 0..w {
-            let (val, m) = self.shade_scratch(view, sc, u, &mut hint);
-            if let (Some(p), Some(k)) = (sc.val.get_mut(u), kinds.get_mut(u)) {
-                *p = val;
-                *k = m;
-            }
+        let floor = sc.cover.iter().zip(&sc.refl);
+        let hits = sc
+            .kind
+            .iter()
+            .zip(&sc.hx)
+            .zip(&sc.hy)
+            .zip(&sc.hz)
+            .zip(&sc.light);
+        for (((((((&kind, &x), &y), &z), &li), (&cover, &refl)), val), k) in
+            hits.zip(floor).zip(sc.val.iter_mut()).zip(kinds.iter_mut())
+        {
+            (*val, *k) = self.shade_one(view, kind, [x, y, z], li, [cover, refl], &mut hint);
         }
-        // 4. Exposure, noise and quantisation (vectorised but for the noise lookups).
-        for (u, n) in sc.noise.iter_mut().enumerate() {
-            *n = self.noise(view, base + u);
+        // 4. Exposure, noise and quantisation, vectorised: the row's noise is one or two contiguous
+        // stretches of the frame's noise in pixel order.
+        let start = base & (NOISE_TABLE - 1);
+        let first = w.min(NOISE_TABLE - start);
+        match (
+            view.noise_perm.get(start..start + first),
+            view.noise_perm.get(..w - first),
+        ) {
+            (Some(a), Some(b)) => {
+                for (n, &x) in sc.noise.iter_mut().zip(a.iter().chain(b)) {
+                    *n = x;
+                }
+            }
+            _ => {
+                for (u, n) in sc.noise.iter_mut().enumerate() {
+                    *n = self.noise(view, base + u);
+                }
+            }
         }
         for ((p, &val), &n) in px.iter_mut().zip(&sc.val).zip(&sc.noise) {
             *p = to_u8_vec(val * gain + n);
         }
+    }
+
+    /// The grey level and material code of a ray of [`Renderer::cast_row`]: its kind code, hit point,
+    /// lighting index and floor clutter; `hint` holds each wall's span.
+    #[inline(always)]
+    fn shade_one(
+        &self,
+        view: &View,
+        kind: u32,
+        hit: [f32; 3],
+        li: u32,
+        floor: [f32; 2],
+        hint: &mut [usize; 2],
+    ) -> (f32, u8) {
+        let kind = match kind {
+            1 => HitKind::Floor,
+            2 => HitKind::Ceiling,
+            3 => HitKind::LeftWall,
+            4 => HitKind::RightWall,
+            6 => HitKind::EndWall,
+            _ => HitKind::Nothing,
+        };
+        let light = self.light.get(li as usize).copied().unwrap_or(1.0);
+        let h = &mut hint[usize::from(kind == HitKind::RightWall)];
+        self.shade_hit(view, kind, hit, light, floor, h)
     }
 
     /// The grey level and material code of ray `i` of the scratch after [`Renderer::cast_row`] (and
@@ -1521,7 +1591,8 @@ impl Renderer {
                 want_h: h,
             });
         }
-        let view = self.view(pose, noise_key, self.camera_jitter(pose, noise_key))?;
+        let mut view = self.view(pose, noise_key, self.camera_jitter(pose, noise_key))?;
+        view.noise_perm = self.noise_perm(&view);
         let threads = self.threads.clamp(1, h.max(1));
         let mut kinds = vec![0u8; w * h];
         let data = img.data_mut();
