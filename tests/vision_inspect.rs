@@ -43,6 +43,16 @@ fn york_photo_with_its_intrinsics() {
     assert!(json["lines"]["right"]["m"].as_f64().unwrap() > 0.0);
     assert!(json.get("flow").is_none());
     assert_eq!(json["camera"]["focal_px"], 674.92);
+    // The consensus vanishing point, with the default configuration (no horizon gate involved):
+    // valid and within 10 px of the database's truth (201.3, 222.2).
+    let c = &json["consensus"];
+    assert_eq!(c["status"], "valid", "{c}");
+    let (cx, cy) = (
+        c["point_px"][0].as_f64().unwrap(),
+        c["point_px"][1].as_f64().unwrap(),
+    );
+    assert!((cx - 201.3).hypot(cy - 222.2) < 10.0, "({cx}, {cy})");
+    assert!(c["sigma_px"].as_f64().unwrap() < 8.0);
     let _ = std::fs::copy(&out, std::env::temp_dir().join("agvd-york-annotated.png"));
     let png = GrayImage::load(&out).unwrap();
     assert_eq!((png.width(), png.height()), (640, 480));

@@ -20,6 +20,7 @@ use crate::vision::camera::{CameraModel, CameraParams, ImageLine};
 use crate::vision::flow::{FlowStatus, FlowTracker};
 use crate::vision::image::write_png;
 use crate::vision::lines::{LineDetector, LineStatus};
+use crate::vision::vanishing::{VanishingPointFinder, VanishingStatus};
 use crate::vision::{Frame, GrayImage, VisionError, VisionParams};
 
 /// A chosen floor–wall line in the report.
@@ -114,6 +115,9 @@ pub struct InspectReport {
     pub quality: Option<f64>,
     /// The two chosen lines (`null` when invalid).
     pub lines: Option<ReportLines>,
+    /// The consensus vanishing point of the whole frame (`src/vision/vanishing.rs`), independent of
+    /// the line stage's horizon gate.
+    pub consensus: ReportConsensus,
     /// The camera used.
     pub camera: ReportCamera,
     /// Flow from IMAGE to IMAGE2 (absent with one image).
@@ -122,6 +126,21 @@ pub struct InspectReport {
     /// The annotated PNG written, if any.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub annotated: Option<String>,
+}
+
+/// The consensus vanishing point in the report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ReportConsensus {
+    /// Its outcome (`valid`, or why not).
+    pub status: VanishingStatus,
+    /// The point [x, y], pixels, origin top-left (`null` unless valid).
+    pub point_px: Option<[f64; 2]>,
+    /// Its standard deviation along the worse axis, pixels (`null` unless valid).
+    pub sigma_px: Option<f64>,
+    /// The camera pitch its row gives, degrees, negative down (`null` unless valid).
+    pub pitch_deg: Option<f64>,
+    /// Distinct lines through it (`null` unless valid).
+    pub lines: Option<u32>,
 }
 
 /// The camera for an image of `w`×`h`: the config's, scaled to the image, with the overrides applied.
@@ -181,6 +200,17 @@ pub fn inspect(
         image: img.clone(),
     };
     let est = det.process(&frame);
+    let mut finder = VanishingPointFinder::new(&params.vanishing, &cam)?;
+    let found = finder.find(&img);
+    let consensus = ReportConsensus {
+        status: found.status,
+        point_px: found.point.map(|p| [p.pixel.x, p.pixel.y]),
+        sigma_px: found.point.map(|p| p.sigma_px()),
+        pitch_deg: found
+            .point
+            .map(|p| finder.pitch_of_row(p.pixel.y).to_degrees()),
+        lines: found.point.map(|p| p.forward_lines),
+    };
     let pp = cam.principal_point();
     let line = |l: ImageLine, vp: [f64; 2], left: bool, inliers: u32, rms_px: f64| {
         // From the vanishing point to the image border on the line's side.
@@ -249,6 +279,7 @@ pub fn inspect(
         delta_x_px: m.map(|m| m.delta_x_px),
         quality: m.map(|m| m.quality),
         lines,
+        consensus,
         camera: ReportCamera {
             size_px: [w, h],
             focal_px: cam.focal_px(),
