@@ -601,7 +601,8 @@ struct View {
     dv: [f32; 3],
 }
 
-/// A row for a thread: its index, its pixels and, for the shading pass, its material codes.
+/// A block of rows for a thread: its first row, its pixels and, for the shading pass, its material
+/// codes.
 type RowJob<'a> = (usize, &'a mut [u8], Option<&'a mut [u8]>);
 
 /// One row's rays and their hits, for the vectorised geometry pass.
@@ -1596,50 +1597,55 @@ impl Renderer {
         let threads = self.threads.clamp(1, h.max(1));
         let mut kinds = vec![0u8; w * h];
         let data = img.data_mut();
-        // Two passes, each with the rows dealt to the threads in blocks of ROWS_PER_BLOCK, round
-        // robin (the floor rows cost more than the ceiling's): shading (grey levels and material
-        // codes), then anti-aliasing (which reads the neighbouring rows' materials). Every pixel is
-        // computed the same way whatever the deal.
+        // Two passes: shading (grey levels and material codes), then anti-aliasing (which reads the
+        // neighbouring rows' materials). In each, the threads take blocks of ROWS_PER_BLOCK rows from
+        // a shared queue until it is empty, so a thread slowed by another process takes fewer. Every
+        // pixel is computed the same way whoever takes its block.
         const ROWS_PER_BLOCK: usize = 8;
-        let deal = |v: usize| (v / ROWS_PER_BLOCK) % threads;
-        let run = |jobs: Vec<Vec<RowJob>>, kinds: Option<&[u8]>| {
-            let work = |job: Vec<RowJob>| {
+        let run = |blocks: Vec<RowJob>, kinds: Option<&[u8]>| {
+            let queue = std::sync::Mutex::new(blocks.into_iter());
+            let work = || {
                 let mut sc = RowScratch::default();
                 let mut marks = Vec::new();
-                for (v, px, k) in job {
-                    match (k, kinds) {
-                        (Some(k), _) => self.shade_row(&view, v, px, k, &mut sc),
-                        (None, Some(all)) => {
-                            self.antialias_row(&view, v, all, px, &mut marks, &mut sc)
+                loop {
+                    let next = queue.lock().unwrap_or_else(|e| e.into_inner()).next();
+                    let Some((v0, px, mut k)) = next else { break };
+                    for (i, row) in px.chunks_mut(w).enumerate() {
+                        let v = v0 + i;
+                        match (k.as_deref_mut(), kinds) {
+                            (Some(k), _) => {
+                                if let Some(krow) = k.get_mut(i * w..(i + 1) * w) {
+                                    self.shade_row(&view, v, row, krow, &mut sc);
+                                }
+                            }
+                            (None, Some(all)) => {
+                                self.antialias_row(&view, v, all, row, &mut marks, &mut sc)
+                            }
+                            (None, None) => {}
                         }
-                        (None, None) => {}
                     }
                 }
             };
-            let mut jobs = jobs.into_iter();
-            let mine = jobs.next();
             std::thread::scope(|s| {
-                for job in jobs {
-                    s.spawn(move || work(job));
+                for _ in 1..threads {
+                    s.spawn(work);
                 }
-                if let Some(job) = mine {
-                    work(job);
-                }
+                work();
             });
         };
-        let mut shade: Vec<Vec<_>> = (0..threads).map(|_| Vec::new()).collect();
-        for (v, (px, k)) in data.chunks_mut(w).zip(kinds.chunks_mut(w)).enumerate() {
-            if let Some(job) = shade.get_mut(deal(v)) {
-                job.push((v, px, Some(k)));
-            }
-        }
+        let block = ROWS_PER_BLOCK * w;
+        let shade: Vec<RowJob> = data
+            .chunks_mut(block)
+            .zip(kinds.chunks_mut(block))
+            .enumerate()
+            .map(|(b, (px, k))| (b * ROWS_PER_BLOCK, px, Some(k)))
+            .collect();
         run(shade, None);
-        let mut aa: Vec<Vec<_>> = (0..threads).map(|_| Vec::new()).collect();
-        for (v, px) in data.chunks_mut(w).enumerate() {
-            if let Some(job) = aa.get_mut(deal(v)) {
-                job.push((v, px, None));
-            }
-        }
+        let aa: Vec<RowJob> = data
+            .chunks_mut(block)
+            .enumerate()
+            .map(|(b, px)| (b * ROWS_PER_BLOCK, px, None))
+            .collect();
         run(aa, Some(&kinds));
         Ok(())
     }
