@@ -3,9 +3,10 @@
 //! Runs `config/sim.toml` (the embedded default, 150 s) and `config/paper-experiment.toml` (140 s)
 //! under the virtual clock through [`agvd::daemon::run`], as `agvd --config …` does, without the SVG
 //! figures (written after the run, not part of it), and prints one row per run: simulated seconds,
-//! wall-clock seconds and the real-time factor (simulated ÷ wall). Each is run plain (the configs as
-//! shipped) and cluttered (every renderer feature on: clutter, exposure drift, vibration and lens
-//! distortion, undistorted by the pipeline).
+//! wall-clock seconds, the real-time factor (simulated ÷ wall), and the run's true lateral RMS and
+//! vision validity. Each config is run plain (as shipped), `+clutter` (the six clutter kinds on) and
+//! `+everything` (clutter, exposure drift, vibration and lens distortion, undistorted by the
+//! pipeline).
 //!
 //! Extra arguments filter the rows by name (`cargo bench --bench mission -- sim`); `--quick` runs
 //! each mission for 30 simulated seconds only. This is a plain binary (`harness = false`): a mission
@@ -18,14 +19,18 @@ use std::time::Instant;
 use agvd::config::Config;
 use agvd::daemon::{Inputs, run};
 
-/// Every renderer feature on (`--set` overrides), as `agvd --config … --set …` would take them.
-pub const CLUTTERED: &[&str] = &[
+/// The six clutter kinds on (`--set` overrides, as `agvd --config … --set …` takes them).
+pub const CLUTTER: &[&str] = &[
     "world.corridor.clutter.door_frames.enabled=true",
     "world.corridor.clutter.posters.enabled=true",
     "world.corridor.clutter.skirting.enabled=true",
     "world.corridor.clutter.ceiling_lights.enabled=true",
     "world.corridor.clutter.tiles.enabled=true",
     "world.corridor.clutter.reflections.enabled=true",
+];
+
+/// With [`CLUTTER`]: every other renderer feature on.
+pub const REST: &[&str] = &[
     "world.corridor.exposure.drift_stops=0.3",
     "world.vibration.pitch_rms_deg=0.2",
     "world.vibration.roll_rms_deg=0.2",
@@ -56,32 +61,38 @@ fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let tmp = std::env::temp_dir().join(format!("agvd-bench-mission-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).expect("temporary directory");
-    let runs: [(&str, &str, bool); 4] = [
-        ("sim", "config/sim.toml", false),
-        ("sim+cluttered", "config/sim.toml", true),
-        ("paper-experiment", "config/paper-experiment.toml", false),
+    let runs: [(&str, &str, &[&[&str]]); 6] = [
+        ("sim", "config/sim.toml", &[]),
+        ("sim+clutter", "config/sim.toml", &[CLUTTER]),
+        ("sim+everything", "config/sim.toml", &[CLUTTER, REST]),
+        ("paper-experiment", "config/paper-experiment.toml", &[]),
         (
-            "paper-experiment+cluttered",
+            "paper-experiment+clutter",
             "config/paper-experiment.toml",
-            true,
+            &[CLUTTER],
+        ),
+        (
+            "paper-experiment+everything",
+            "config/paper-experiment.toml",
+            &[CLUTTER, REST],
         ),
     ];
     println!(
-        "{:<28} {:>10} {:>9} {:>10} {:>8} {:>9}",
+        "{:<30} {:>10} {:>9} {:>10} {:>8} {:>9}",
         "mission", "simulated", "wall", "real-time", "lateral", "vision"
     );
     println!(
-        "{:<28} {:>10} {:>9} {:>10} {:>8} {:>9}",
+        "{:<30} {:>10} {:>9} {:>10} {:>8} {:>9}",
         "", "s", "s", "factor", "RMS m", "valid %"
     );
-    for (name, config, cluttered) in runs {
+    for (name, config, features) in runs {
         if !filters.is_empty() && !filters.iter().any(|f| name.contains(f.as_str())) {
             continue;
         }
-        let mut sets: Vec<String> = Vec::new();
-        if cluttered {
-            sets.extend(CLUTTERED.iter().map(|s| s.to_string()));
-        }
+        let mut sets: Vec<String> = features
+            .iter()
+            .flat_map(|f| f.iter().map(|s| s.to_string()))
+            .collect();
         if quick {
             sets.push("run.duration_s=30".to_string());
         }
@@ -95,7 +106,7 @@ fn main() {
         let t = &summary.totals;
         let simulated = t.rows as f64 * t.tick_s;
         println!(
-            "{:<28} {:>10.1} {:>9.2} {:>9.1}x {:>8.3} {:>9.0}",
+            "{:<30} {:>10.1} {:>9.2} {:>9.1}x {:>8.3} {:>9.0}",
             name,
             simulated,
             wall,
