@@ -8,8 +8,9 @@
 //! `+everything` (clutter, exposure drift, vibration and lens distortion, undistorted by the
 //! pipeline).
 //!
-//! Extra arguments filter the rows by name (`cargo bench --bench mission -- sim`); `--quick` runs
-//! each mission for 30 simulated seconds only. This is a plain binary (`harness = false`): a mission
+//! Extra arguments pick rows by name (`cargo bench --bench mission -- sim sim+clutter`); `--quick`
+//! runs each mission for 30 simulated seconds only; `--repeat N` runs each row N times and reports
+//! the fastest (the machine may be shared: the fastest run is the one least disturbed). This is a plain binary (`harness = false`): a mission
 //! takes seconds, and one run is the measurement (the virtual clock makes it deterministic; only
 //! the wall time varies).
 
@@ -57,7 +58,17 @@ fn main() {
         .filter(|a| a != "--bench")
         .collect();
     let quick = args.iter().any(|a| a == "--quick");
-    let filters: Vec<&String> = args.iter().filter(|a| !a.starts_with("--")).collect();
+    let repeat: usize = args
+        .iter()
+        .position(|a| a == "--repeat")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(1)
+        .max(1);
+    let filters: Vec<&String> = args
+        .iter()
+        .filter(|a| !a.starts_with("--") && a.parse::<usize>().is_err())
+        .collect();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let tmp = std::env::temp_dir().join(format!("agvd-bench-mission-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).expect("temporary directory");
@@ -86,7 +97,7 @@ fn main() {
         "", "s", "s", "factor", "RMS m", "valid %"
     );
     for (name, config, features) in runs {
-        if !filters.is_empty() && !filters.iter().any(|f| name.contains(f.as_str())) {
+        if !filters.is_empty() && !filters.iter().any(|f| f.as_str() == name) {
             continue;
         }
         let mut sets: Vec<String> = features
@@ -100,9 +111,15 @@ fn main() {
         sets.push(format!("telemetry.csv={}", csv.display()));
         sets.push("telemetry.figures=".to_string());
         let cfg = load(&root.join(config), &sets);
-        let t0 = Instant::now();
-        let summary = run(&cfg, Inputs::Live).expect("the mission runs");
-        let wall = t0.elapsed().as_secs_f64();
+        let mut wall = f64::INFINITY;
+        let mut summary = None;
+        for _ in 0..repeat {
+            let t0 = Instant::now();
+            let s = run(&cfg, Inputs::Live).expect("the mission runs");
+            wall = wall.min(t0.elapsed().as_secs_f64());
+            summary = Some(s);
+        }
+        let Some(summary) = summary else { continue };
         let t = &summary.totals;
         let simulated = t.rows as f64 * t.tick_s;
         println!(

@@ -134,7 +134,8 @@ impl WorldConfig {
     }
 
     /// The simulated camera: the configured one (`vision.camera`), tilted by
-    /// `camera_pitch_offset_deg`.
+    /// `camera_pitch_offset_deg`. Its lens (`k1`, `k2`, `p1`, `p2`) is the configured one: the world
+    /// renders through the coefficients the pipeline undistorts with.
     pub fn camera(&self, configured: &CameraParams) -> CameraParams {
         CameraParams {
             gamma_deg: configured.gamma_deg + self.camera_pitch_offset_deg,
