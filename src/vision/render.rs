@@ -569,6 +569,79 @@ fn to_u8_vec(x: f32) -> u8 {
     (v + TWO_23).to_bits() as u8
 }
 
+/// A distorting lens's inverse on a coarse grid: the pinhole image point (a, b) (pixels from the
+/// principal point) of the distorted pixels at every [`LensGrid::STEP`]-th column and row, from one
+/// step outside the image to one past it, interpolated bilinearly in between. The map is a smooth
+/// polynomial's inverse: over an 8-pixel cell the interpolation is off by ⅛·64 px²·|∂²r/∂u²|, under
+/// 0.01 px for the lenses the config admits (`tests`: 0.02 px for k₁ = −0.3, k₂ = 0.1), and the grid
+/// is 40 KB where a per-pixel table would be 2.5 MB of memory traffic per frame.
+#[derive(Debug, Clone)]
+struct LensGrid {
+    nx: usize,
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+impl LensGrid {
+    const STEP: usize = 8;
+
+    fn new(cam: &CameraModel) -> LensGrid {
+        let (w, h) = cam.image_size();
+        let s = Self::STEP;
+        let (nx, ny) = ((w + 2 * s) / s + 2, (h + 2 * s) / s + 2);
+        let (mut a, mut b) = (Vec::with_capacity(nx * ny), Vec::with_capacity(nx * ny));
+        for j in 0..ny {
+            for i in 0..nx {
+                let (u, v) = ((i * s) as f64 - s as f64, (j * s) as f64 - s as f64);
+                let rd = cam.r_from_pixel(u, v);
+                let r = cam.undistort_r(rd).unwrap_or(rd);
+                a.push(r.x as f32);
+                b.push(r.y as f32);
+            }
+        }
+        LensGrid { nx, a, b }
+    }
+
+    /// (a, b) at fractional pixel (u, v), u and v in [−STEP, size + STEP].
+    fn at(&self, u: f64, v: f64) -> (f64, f64) {
+        let s = Self::STEP as f64;
+        let ny = self.a.len() / self.nx;
+        let (gx, gy) = (
+            ((u + s) / s).clamp(0.0, (self.nx - 1) as f64),
+            ((v + s) / s).clamp(0.0, (ny - 1) as f64),
+        );
+        let (i, j) = ((gx as usize).min(self.nx - 2), (gy as usize).min(ny - 2));
+        let (fx, fy) = (gx - i as f64, gy - j as f64);
+        let lerp = |t: &[f32]| {
+            let at = |i: usize, j: usize| t.get(j * self.nx + i).map_or(0.0, |&x| f64::from(x));
+            let top = at(i, j) * (1.0 - fx) + at(i + 1, j) * fx;
+            let bot = at(i, j + 1) * (1.0 - fx) + at(i + 1, j + 1) * fx;
+            top * (1.0 - fy) + bot * fy
+        };
+        (lerp(&self.a), lerp(&self.b))
+    }
+
+    /// (a, b) of every pixel of row `v` into `a`, `b` (the row's width).
+    fn row(&self, v: usize, a: &mut [f32], b: &mut [f32]) {
+        let s = Self::STEP;
+        let ny = self.a.len() / self.nx;
+        let j = ((v + s) / s).min(ny - 2);
+        let fy = ((v + s) - j * s) as f32 / s as f32;
+        let node = |t: &[f32], i: usize| {
+            let at = |j: usize| t.get(j * self.nx + i).copied().unwrap_or(0.0);
+            at(j) + fy * (at(j + 1) - at(j))
+        };
+        for (u, (pa, pb)) in a.iter_mut().zip(b.iter_mut()).enumerate() {
+            let i = ((u + s) / s).min(self.nx - 2);
+            let fx = ((u + s) - i * s) as f32 / s as f32;
+            let (a0, a1) = (node(&self.a, i), node(&self.a, i + 1));
+            let (b0, b1) = (node(&self.b, i), node(&self.b, i + 1));
+            *pa = a0 + fx * (a1 - a0);
+            *pb = b0 + fx * (b1 - b0);
+        }
+    }
+}
+
 /// How one frame's rays are made.
 #[derive(Clone)]
 enum Rays {
@@ -668,8 +741,8 @@ pub struct Renderer {
     row_ry: Vec<f32>,
     row_fwd: Vec<f32>,
     row_up: Vec<f32>,
-    /// For a distorting lens: per pixel, with a one-pixel border, the undistorted image point (a, b).
-    lens: Option<Vec<[f32; 2]>>,
+    /// For a distorting lens: the undistorted image point (a, b) of every pixel, on a coarse grid.
+    lens: Option<LensGrid>,
     walls: [Lattice; 2],
     wall_maps: [WallMap; 2],
     floor: Lattice,
@@ -723,17 +796,7 @@ impl Renderer {
             row_fwd.push(d.y as f32);
             row_up.push(d.z as f32);
         }
-        let lens = (!cam.is_pinhole()).then(|| {
-            let mut t = Vec::with_capacity((w + 2) * (h + 2));
-            for v in -1..=h as i64 {
-                for u in -1..=w as i64 {
-                    let rd = cam.r_from_pixel(u as f64, v as f64);
-                    let r = cam.undistort_r(rd).unwrap_or(rd);
-                    t.push([r.x as f32, r.y as f32]);
-                }
-            }
-            t
-        });
+        let lens = (!cam.is_pinhole()).then(|| LensGrid::new(&cam));
         let cell = scene.texture_scale_m;
         let seed = mix64(scene.seed);
         let walls = [
@@ -1091,7 +1154,6 @@ impl Renderer {
     #[inline(always)]
     fn shade_hit(
         &self,
-        _view: &View,
         kind: HitKind,
         hit: [f32; 3],
         light: f32,
@@ -1216,15 +1278,12 @@ impl Renderer {
                 let l = view.lin32;
                 let n = w;
                 let (rx, fw, up) = (&mut sc.rx[..n], &mut sc.fwd[..n], &mut sc.up[..n]);
-                let lens_row = self
-                    .lens
-                    .as_ref()
-                    .and_then(|t| t.get((v + 1) * (w + 2) + 1..(v + 1) * (w + 2) + 1 + w));
-                match lens_row {
-                    Some(row) => {
+                match &self.lens {
+                    Some(lens) => {
+                        let (la, lb) = (&mut sc.wx[..n], &mut sc.wy[..n]);
+                        lens.row(v, la, lb);
                         for i in 0..n {
-                            let [a, b] = row[i];
-                            (rx[i], fw[i], up[i]) = Self::general_ray(&l, a, b);
+                            (rx[i], fw[i], up[i]) = Self::general_ray(&l, la[i], lb[i]);
                         }
                     }
                     None => {
@@ -1255,7 +1314,7 @@ impl Renderer {
         for (((((((&kind, &x), &y), &z), &li), (&cover, &refl)), val), k) in
             hits.zip(floor).zip(sc.val.iter_mut()).zip(kinds.iter_mut())
         {
-            (*val, *k) = self.shade_one(view, kind, [x, y, z], li, [cover, refl], &mut hint);
+            (*val, *k) = self.shade_one(kind, [x, y, z], li, [cover, refl], &mut hint);
         }
         // 4. Exposure, noise and quantisation, vectorised: the row's noise is one or two contiguous
         // stretches of the frame's noise in pixel order.
@@ -1286,7 +1345,6 @@ impl Renderer {
     #[inline(always)]
     fn shade_one(
         &self,
-        view: &View,
         kind: u32,
         hit: [f32; 3],
         li: u32,
@@ -1303,43 +1361,19 @@ impl Renderer {
         };
         let light = self.light.get(li as usize).copied().unwrap_or(1.0);
         let h = &mut hint[usize::from(kind == HitKind::RightWall)];
-        self.shade_hit(view, kind, hit, light, floor, h)
+        self.shade_hit(kind, hit, light, floor, h)
     }
 
     /// The grey level and material code of ray `i` of the scratch after [`Renderer::cast_row`] (and
     /// [`Renderer::floor_clutter_row`] when there is floor clutter); `hint` holds each wall's span.
     #[inline(always)]
-    fn shade_scratch(
-        &self,
-        view: &View,
-        sc: &RowScratch,
-        i: usize,
-        hint: &mut [usize; 2],
-    ) -> (f32, u8) {
-        let (Some(&kind), Some(&x), Some(&y), Some(&z), Some(&li)) = (
-            sc.kind.get(i),
-            sc.hx.get(i),
-            sc.hy.get(i),
-            sc.hz.get(i),
-            sc.light.get(i),
-        ) else {
+    fn shade_scratch(&self, sc: &RowScratch, i: usize, hint: &mut [usize; 2]) -> (f32, u8) {
+        let at = |b: &[f32]| b.get(i).copied().unwrap_or(0.0);
+        let (Some(&kind), Some(&li)) = (sc.kind.get(i), sc.light.get(i)) else {
             return (0.0, 0);
         };
-        let kind = match kind {
-            1 => HitKind::Floor,
-            2 => HitKind::Ceiling,
-            3 => HitKind::LeftWall,
-            4 => HitKind::RightWall,
-            6 => HitKind::EndWall,
-            _ => HitKind::Nothing,
-        };
-        let light = self.light.get(li as usize).copied().unwrap_or(1.0);
-        let h = &mut hint[usize::from(kind == HitKind::RightWall)];
-        let floor = [
-            sc.cover.get(i).copied().unwrap_or(0.0),
-            sc.refl.get(i).copied().unwrap_or(0.0),
-        ];
-        self.shade_hit(view, kind, [x, y, z], light, floor, h)
+        let hit = [at(&sc.hx), at(&sc.hy), at(&sc.hz)];
+        self.shade_one(kind, hit, li, [at(&sc.cover), at(&sc.refl)], hint)
     }
 
     /// The floor clutter of every ray of a row (as if each hit the floor), in loops that vectorise:
@@ -1469,26 +1503,7 @@ impl Renderer {
             ),
             Rays::General => {
                 let (a, b) = match &self.lens {
-                    Some(t) => {
-                        let w = self.col_rx.len() + 2;
-                        let h = self.row_ry.len() + 2;
-                        // The lens table has a one-pixel border: entry (u + 1, v + 1) is pixel (u, v).
-                        let (x, y) = (
-                            (u + 1.0).clamp(0.0, (w - 1) as f64),
-                            (v + 1.0).clamp(0.0, (h - 1) as f64),
-                        );
-                        let (x0, y0) = ((x as usize).min(w - 2), (y as usize).min(h - 2));
-                        let (fx, fy) = (x - x0 as f64, y - y0 as f64);
-                        let at = |i: usize, j: usize, c: usize| {
-                            t.get(j * w + i).map_or(0.0, |e| f64::from(e[c]))
-                        };
-                        let lerp = |c: usize| {
-                            let top = at(x0, y0, c) * (1.0 - fx) + at(x0 + 1, y0, c) * fx;
-                            let bot = at(x0, y0 + 1, c) * (1.0 - fx) + at(x0 + 1, y0 + 1, c) * fx;
-                            top * (1.0 - fy) + bot * fy
-                        };
-                        (lerp(0), lerp(1))
-                    }
+                    Some(lens) => lens.at(u, v),
                     None => (u - pp.x, v - pp.y),
                 };
                 let l = &view.lin;
@@ -1558,7 +1573,7 @@ impl Renderer {
         for (j, &u) in marked.iter().enumerate() {
             let mut acc = 0.0f32;
             for s in 0..4 {
-                acc += self.shade_scratch(view, sc, 4 * j + s, &mut hint).0;
+                acc += self.shade_scratch(sc, 4 * j + s, &mut hint).0;
             }
             if let Some(px) = out.get_mut(u) {
                 *px = to_u8(acc * 0.25 * view.gain + self.noise(view, v * w + u));
@@ -1655,7 +1670,7 @@ impl Renderer {
     /// a distorting lens, (u, v) are coordinates in the rendered, distorted image (as
     /// [`Renderer::render`] draws it); the pinhole point is [`CameraModel::undistort_r`] of them.
     pub fn hit_at(&self, pose: &RobotPose, u: f64, v: f64) -> Result<Hit, VisionError> {
-        self.hit_in_view(pose, &self.view(pose, 0, Jitter::default())?, u, v)
+        self.hit_in_view(&self.view(pose, 0, Jitter::default())?, u, v)
     }
 
     /// [`Renderer::hit_at`] for frame `noise_key`: with the camera disturbed by its
@@ -1668,16 +1683,10 @@ impl Renderer {
         v: f64,
     ) -> Result<Hit, VisionError> {
         let view = self.view(pose, noise_key, self.camera_jitter(pose, noise_key))?;
-        self.hit_in_view(pose, &view, u, v)
+        self.hit_in_view(&view, u, v)
     }
 
-    fn hit_in_view(
-        &self,
-        _pose: &RobotPose,
-        view: &View,
-        u: f64,
-        v: f64,
-    ) -> Result<Hit, VisionError> {
+    fn hit_in_view(&self, view: &View, u: f64, v: f64) -> Result<Hit, VisionError> {
         let d = match (&self.lens, &view.rays) {
             // A pinhole camera without roll: exactly the old pinhole ray.
             (None, Rays::Rows(_)) => {
@@ -1787,14 +1796,15 @@ impl Renderer {
                     );
                 }
                 Rays::General => {
-                    for u in 0..w {
-                        let (a, b) = match &self.lens {
-                            Some(t) => {
-                                let e = t[(v + 1) * (w + 2) + u + 1];
-                                (e[0], e[1])
-                            }
-                            None => (self.col_rx[u], self.row_ry[v]),
-                        };
+                    let (mut la, mut lb) = (vec![0.0; w], vec![0.0; w]);
+                    match &self.lens {
+                        Some(lens) => lens.row(v, &mut la, &mut lb),
+                        None => {
+                            la.copy_from_slice(&self.col_rx);
+                            lb.fill(self.row_ry[v]);
+                        }
+                    }
+                    for (&a, &b) in la.iter().zip(&lb) {
                         let (rx, fwd, up) = Self::general_ray(&view.lin32, a, b);
                         out.push(self.cast(&view.p, rx, fwd, up).1 * f);
                     }
@@ -1832,6 +1842,40 @@ mod tests {
 
     fn renderer(scene: &CorridorScene) -> Renderer {
         Renderer::new(scene, &CameraParams::default()).unwrap()
+    }
+
+    #[test]
+    fn the_lens_grid_is_the_lens_to_a_fiftieth_of_a_pixel() {
+        let cam = CameraModel::new(&CameraParams {
+            k1: -0.3,
+            k2: 0.1,
+            p1: 0.002,
+            p2: -0.001,
+            ..CameraParams::default()
+        })
+        .unwrap();
+        let grid = LensGrid::new(&cam);
+        let (w, h) = cam.image_size();
+        let (mut ra, mut rb) = (vec![0.0; w], vec![0.0; w]);
+        let mut worst = 0.0f64;
+        for v in (0..h).step_by(3) {
+            grid.row(v, &mut ra, &mut rb);
+            for u in (0..w).step_by(3) {
+                let exact = cam
+                    .undistort_r(cam.r_from_pixel(u as f64, v as f64))
+                    .unwrap();
+                let (a, b) = grid.at(u as f64 + 0.25, v as f64 - 0.25);
+                let sub = cam
+                    .undistort_r(cam.r_from_pixel(u as f64 + 0.25, v as f64 - 0.25))
+                    .unwrap();
+                worst = worst
+                    .max((f64::from(ra[u]) - exact.x).abs())
+                    .max((f64::from(rb[u]) - exact.y).abs())
+                    .max((a - sub.x).abs())
+                    .max((b - sub.y).abs());
+            }
+        }
+        assert!(worst < 0.02, "{worst} px");
     }
 
     #[test]
