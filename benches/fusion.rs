@@ -23,12 +23,15 @@ fn inputs(k: u64) -> TickInputs {
         now: Time::from_millis(200 * k),
         sonar: stamp(
             Time::from_millis(200 * k),
-            Some(PostureMeasurement { x, theta: 0.01 }),
+            Some(PostureMeasurement {
+                x: Some(x),
+                theta: 0.01,
+            }),
         ),
         vision: stamp(
             Time::from_millis(200 * k),
             Some(PostureMeasurement {
-                x: x + 0.003,
+                x: Some(x + 0.003),
                 theta: 0.008,
             }),
         ),
@@ -72,11 +75,11 @@ fn bench(c: &mut Criterion) {
 
     let mut s1 = StateFusion::new(&FusionParams::default()).expect("default parameters are valid");
     let sonar = Some(PostureMeasurement {
-        x: 0.02,
+        x: Some(0.02),
         theta: 0.01,
     });
     let vision = Some(PostureMeasurement {
-        x: 0.021,
+        x: Some(0.021),
         theta: 0.008,
     });
     c.bench_function("stage1_state_fusion_step", |b| {

@@ -122,25 +122,62 @@ impl Feed {
     }
 }
 
+/// The plain OpenCV pipeline the issue compares against: GFTT + LK in the two windows (features
+/// detected anew every frame) and Canny + HoughLinesP on the image below the configured horizon.
+struct Baseline {
+    tracker: FlowTracker,
+    top: i32,
+    edges: opencv::core::Mat,
+    segs: opencv::core::Vector<opencv::core::Vec4i>,
+}
+
+impl Baseline {
+    fn new(model: &CameraModel) -> Baseline {
+        let fp = FlowParams {
+            redetect_every_frame: true,
+            ..FlowParams::default()
+        };
+        let (_, h) = model.image_size();
+        Baseline {
+            tracker: FlowTracker::new(&fp, model).expect("flow"),
+            top: (model.principal_point().y + model.horizon_ry_px()).clamp(0.0, h as f64 - 10.0)
+                as i32,
+            edges: opencv::core::Mat::default(),
+            segs: opencv::core::Vector::new(),
+        }
+    }
+
+    fn process(&mut self, f: &Frame) -> (usize, bool) {
+        let (w, h) = (f.image.width() as i32, f.image.height() as i32);
+        let mat = f.image.as_mat().expect("mat");
+        let roi =
+            opencv::core::Mat::roi(&mat, opencv::core::Rect::new(0, self.top, w, h - self.top))
+                .expect("roi");
+        opencv::imgproc::canny(&roi, &mut self.edges, 60.0, 150.0, 3, false).expect("canny");
+        opencv::imgproc::hough_lines_p(
+            &self.edges,
+            &mut self.segs,
+            1.0,
+            1f64.to_radians(),
+            30,
+            0.05 * f64::from(w),
+            0.01 * f64::from(w),
+        )
+        .expect("hough");
+        (self.segs.len(), self.tracker.process(f).valid())
+    }
+}
+
 fn bench_resolution<M: Measurement>(c: &mut Criterion<M>, prefix: &str, cam: CameraParams) {
     let res = format!("{}x{}", cam.image_width_px, cam.image_height_px);
     let model = CameraModel::new(&cam).expect("camera");
     let imgs = load(&res);
     let mut g = c.benchmark_group(format!("{prefix}_{res}"));
-    let lines_base = LineParams {
-        track: false,
-        roi_below_horizon: false,
-        hough_max_width_px: 8192,
-        ..LineParams::default()
-    };
     let lines_acq = LineParams {
         track: false,
         ..LineParams::default()
     };
-    let flow_base = FlowParams {
-        redetect_every_frame: true,
-        ..FlowParams::default()
-    };
+    let vp = VanishingParams::default();
     let feed = || Feed {
         imgs: imgs.clone(),
         k: 0,
@@ -148,33 +185,31 @@ fn bench_resolution<M: Measurement>(c: &mut Criterion<M>, prefix: &str, cam: Cam
     for (name, lp) in [
         ("lines", LineParams::default()),
         ("lines_acquire", lines_acq),
-        ("baseline_lines", lines_base.clone()),
     ] {
-        let mut det = LineDetector::new(&lp, &model).expect("lines");
+        let mut det = LineDetector::new(&lp, &vp, &model).expect("lines");
         let mut f = feed();
         g.bench_function(name, |b| b.iter(|| det.process(&f.next())));
     }
-    for (name, fp) in [
-        ("flow", FlowParams::default()),
-        ("baseline_flow", flow_base.clone()),
-    ] {
-        let mut tr = FlowTracker::new(&fp, &model).expect("flow");
+    {
+        let mut tr = FlowTracker::new(&FlowParams::default(), &model).expect("flow");
         let mut f = feed();
-        g.bench_function(name, |b| b.iter(|| tr.process(&f.next())));
+        g.bench_function("flow", |b| b.iter(|| tr.process(&f.next())));
     }
-    for (name, lp, fp) in [
-        ("vision", LineParams::default(), FlowParams::default()),
-        ("baseline_vision", lines_base, flow_base),
-    ] {
-        let mut det = LineDetector::new(&lp, &model).expect("lines");
-        let mut tr = FlowTracker::new(&fp, &model).expect("flow");
+    {
+        let mut det = LineDetector::new(&LineParams::default(), &vp, &model).expect("lines");
+        let mut tr = FlowTracker::new(&FlowParams::default(), &model).expect("flow");
         let mut f = feed();
-        g.bench_function(name, |b| {
+        g.bench_function("vision", |b| {
             b.iter(|| {
                 let fr = f.next();
                 (det.process(&fr), tr.process(&fr))
             })
         });
+    }
+    {
+        let mut base = Baseline::new(&model);
+        let mut f = feed();
+        g.bench_function("baseline_vision", |b| b.iter(|| base.process(&f.next())));
     }
     // The synthetic camera itself (the simulator renders 5 frames per simulated second).
     let renderer = Renderer::new(&CorridorScene::paper_experiment(40.0), &cam).expect("renderer");
@@ -233,9 +268,8 @@ fn bench_photos<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
             finder.find(&imgs[k % imgs.len()]).status
         })
     });
-    // The whole per-frame vision as it will run (the consensus, the line stage, the flow stage),
-    // against the plain OpenCV pipeline: GFTT + LK in the two windows (features detected anew every
-    // frame), Canny + HoughLinesP on the image below the configured horizon.
+    // The whole per-frame vision as it runs (the line stage with its consensus, the flow stage),
+    // against the plain OpenCV pipeline.
     let frames: Vec<Frame> = imgs
         .iter()
         .enumerate()
@@ -246,53 +280,30 @@ fn bench_photos<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
         })
         .collect();
     {
-        let mut det = LineDetector::new(&LineParams::default(), &model).expect("lines");
+        let mut det =
+            LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model)
+                .expect("lines");
         let mut tr = FlowTracker::new(&FlowParams::default(), &model).expect("flow");
-        let mut finder =
-            VanishingPointFinder::new(&VanishingParams::default(), &model).expect("finder");
         let mut k = 0usize;
-        g.bench_function("vision_with_consensus", |b| {
+        g.bench_function("vision", |b| {
             b.iter(|| {
                 k += 1;
                 let f = &frames[k % frames.len()];
-                (finder.find(&f.image).status, det.process(f), tr.process(f))
+                (det.process(f), tr.process(f))
             })
         });
     }
     {
-        let fp = FlowParams {
-            redetect_every_frame: true,
-            ..FlowParams::default()
-        };
-        let mut tr = FlowTracker::new(&fp, &model).expect("flow");
-        let top = (model.principal_point().y + model.horizon_ry_px()).clamp(0.0, 470.0) as i32;
-        let mut edges = opencv::core::Mat::default();
-        let mut segs = opencv::core::Vector::<opencv::core::Vec4i>::new();
+        let mut base = Baseline::new(&model);
         let mut k = 0usize;
         g.bench_function("baseline_vision", |b| {
             b.iter(|| {
                 k += 1;
-                let f = &frames[k % frames.len()];
-                let mat = f.image.as_mat().expect("mat");
-                let roi =
-                    opencv::core::Mat::roi(&mat, opencv::core::Rect::new(0, top, 640, 480 - top))
-                        .expect("roi");
-                opencv::imgproc::canny(&roi, &mut edges, 60.0, 150.0, 3, false).expect("canny");
-                opencv::imgproc::hough_lines_p(
-                    &edges,
-                    &mut segs,
-                    1.0,
-                    1f64.to_radians(),
-                    30,
-                    32.0,
-                    6.4,
-                )
-                .expect("hough");
-                (segs.len(), tr.process(f))
+                base.process(&frames[k % frames.len()])
             })
         });
     }
-    // The segment detector alone, on the photos at the finder's working size (320×240).
+    // The segment detector alone, on the photos at the finder's working size (640×480).
     let smalls: Vec<opencv::core::Mat> = imgs
         .iter()
         .map(|i| {

@@ -38,7 +38,7 @@ static GLOBAL: Counting = Counting;
 fn a_tick_allocates_nothing() {
     let mut c = ControlLoop::new(&ControllerParams::default(), &FusionParams::default()).unwrap();
     let p = Some(PostureMeasurement {
-        x: 0.05,
+        x: Some(0.05),
         theta: 0.01,
     });
     let f = Some(FlowMeasurement {

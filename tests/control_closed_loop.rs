@@ -137,11 +137,11 @@ impl Run {
         let s = self.plant.state();
         let nz = self.noise;
         let sonar = Some(PostureMeasurement {
-            x: s.x + self.n(nz.sonar_x),
+            x: Some(s.x + self.n(nz.sonar_x)),
             theta: s.theta + self.n(nz.sonar_theta),
         });
         let vision = Some(PostureMeasurement {
-            x: s.x + self.n(nz.vision_x),
+            x: Some(s.x + self.n(nz.vision_x)),
             theta: s.theta + self.n(nz.vision_theta),
         });
         let flow = corridor_flow(&s, V, HALF_WIDTH, WINDOW_R, FOCAL).map(|mut f| {
@@ -224,11 +224,11 @@ fn run_with_outages(
         let s = r.plant.state();
         let nz = r.noise;
         let sonar = (!blind).then(|| PostureMeasurement {
-            x: s.x + r.n(nz.sonar_x),
+            x: Some(s.x + r.n(nz.sonar_x)),
             theta: s.theta + r.n(nz.sonar_theta),
         });
         let vision = (!blind).then(|| PostureMeasurement {
-            x: s.x + r.n(nz.vision_x),
+            x: Some(s.x + r.n(nz.vision_x)),
             theta: s.theta + r.n(nz.vision_theta),
         });
         let flow = corridor_flow(&s, V, HALF_WIDTH, WINDOW_R, FOCAL)

@@ -29,7 +29,7 @@ fn current<T>(value: T) -> Option<Stamped<T>> {
 }
 
 fn posture(x: f64, theta: f64) -> Option<Stamped<PostureMeasurement>> {
-    current(PostureMeasurement { x, theta })
+    current(PostureMeasurement { x: Some(x), theta })
 }
 
 /// A flow with ω_f = 0 and imbalance 0 at ω = 0 (robot on the centreline, straight).

@@ -34,6 +34,7 @@ impl FrameEstimator<PostureSample> for NoLines {
             seq: f.seq,
             posture: None,
             quality: 0.0,
+            pitch_rad: None,
         }
     }
 }
@@ -55,6 +56,7 @@ impl RobotPort for Robot {
                 seq: self.seq,
                 posture: None,
                 quality: 0.0,
+                pitch_rad: None,
             };
             ev.push(LinkEvent::Sample(RobotSample {
                 stamp: now,

@@ -45,10 +45,11 @@ fn sample(seq: u64, at: Time, salt: u64, ax: f64, at_: f64) -> PostureSample {
         stamp: at,
         seq,
         posture: Some(PostureMeasurement {
-            x: X + noise(seq * 7 + salt, ax),
+            x: Some(X + noise(seq * 7 + salt, ax)),
             theta: theta_at(at) + noise(seq * 7 + salt + 3, at_),
         }),
         quality: 1.0,
+        pitch_rad: None,
     }
 }
 
@@ -115,6 +116,7 @@ fn run(fps: f64) -> (usize, usize, f64, f64) {
                     seq: 0,
                     posture: None,
                     quality: 0.0,
+                    pitch_rad: None,
                 },
             };
             let r = RobotSample {
@@ -160,7 +162,10 @@ fn run(fps: f64) -> (usize, usize, f64, f64) {
         }
         let forward = |s: &PostureSample| {
             let m = s.posture.unwrap();
-            [m.x, m.theta + OMEGA * (now - s.stamp).as_secs_f64()]
+            [
+                m.x.unwrap_or(f64::NAN),
+                m.theta + OMEGA * (now - s.stamp).as_secs_f64(),
+            ]
         };
         if let Some(r) = robot.filter(|r| r.sonar.posture.is_some())
             && fused_sonar.insert(r.sonar.seq)

@@ -5,7 +5,7 @@
 use agvd::fusion::{FusionParams, PostureMeasurement, StateFusion};
 
 fn m(x: f64, theta: f64) -> Option<PostureMeasurement> {
-    Some(PostureMeasurement { x, theta })
+    Some(PostureMeasurement { x: Some(x), theta })
 }
 
 /// A filter that has seen `n` ticks of both sensors reading (x, θ) with a small alternating noise.
@@ -138,4 +138,48 @@ fn equals_a_hand_computed_kalman_filter() {
         }
         assert!(o.covariance[(0, 1)].abs() < 1e-15);
     }
+}
+
+/// A vision heading without a lateral offset (a vanishing point but no floor–wall lines) is fused as a
+/// scalar observation of θ (H = [0 1]): θ̂ moves as the one-dimensional information filter says, x̂
+/// and its variance do not move, and the vision's lateral weight is 0.
+#[test]
+fn a_heading_alone_updates_the_heading_only() {
+    let p = FusionParams::default();
+    let mut f = StateFusion::new(&p).unwrap();
+    let z = 0.05;
+    // dt = 0: no prediction noise, so the prior is the initial diag(σx², σθ²) at 0.
+    let o = f.step(
+        0.0,
+        0.0,
+        0.0,
+        None,
+        Some(PostureMeasurement { x: None, theta: z }),
+    );
+    assert!(o.vision.used && o.vision.heading_only && !o.vision.rejected);
+    let r = o.vision.variance[1] + p.vision_floor_theta;
+    let p0 = p.initial_std_theta.powi(2);
+    let want = (z / r) / (1.0 / p0 + 1.0 / r);
+    assert!(
+        (o.state[1] - want).abs() < 1e-12,
+        "{} vs {want}",
+        o.state[1]
+    );
+    assert!((o.covariance[(1, 1)] - 1.0 / (1.0 / p0 + 1.0 / r)).abs() < 1e-12);
+    assert_eq!(o.state[0], 0.0);
+    assert!((o.covariance[(0, 0)] - p.initial_std_x.powi(2)).abs() < 1e-12);
+    assert_eq!(o.vision.weight[0], 0.0);
+    assert!(o.vision.weight[1] > 0.0);
+    // A non-finite heading alone is refused like any non-finite measurement.
+    let o = f.step(
+        0.2,
+        0.0,
+        0.0,
+        None,
+        Some(PostureMeasurement {
+            x: None,
+            theta: f64::NAN,
+        }),
+    );
+    assert!(o.vision.rejected && !o.vision.used);
 }

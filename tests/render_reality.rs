@@ -1104,13 +1104,23 @@ fn the_pipeline_undistorts_before_the_line_stage() {
             image: Arc::new(r.render(&pose, k).unwrap()),
         };
         let truth = pose.x - scene.width_m / 2.0;
-        if let Some(m) = knows.process(&frame).lines.measurement {
-            err_knows = err_knows.max((m.lateral_offset_m - truth).abs());
+        if let Some(x) = knows
+            .process(&frame)
+            .lines
+            .measurement
+            .and_then(|m| m.lateral_offset_m())
+        {
+            err_knows = err_knows.max((x - truth).abs());
         } else {
             panic!("frame {k}: no lines through the lens");
         }
-        if let Some(m) = ignores.process(&frame).lines.measurement {
-            err_ignores = err_ignores.max((m.lateral_offset_m - truth).abs());
+        if let Some(x) = ignores
+            .process(&frame)
+            .lines
+            .measurement
+            .and_then(|m| m.lateral_offset_m())
+        {
+            err_ignores = err_ignores.max((x - truth).abs());
         }
     }
     // Undistorted, the lines give the offset as on a pinhole camera (to 2 cm, as pipeline.rs's own

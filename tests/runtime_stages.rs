@@ -154,8 +154,9 @@ impl FrameEstimator<PostureSample> for FakeLines {
         PostureSample {
             stamp: frame.stamp,
             seq: frame.seq,
-            posture: Some(PostureMeasurement { x, theta }),
+            posture: Some(PostureMeasurement { x: Some(x), theta }),
             quality: 1.0,
+            pitch_rad: None,
         }
     }
 }
@@ -200,8 +201,9 @@ impl RobotPort for FakeRobot {
             let sonar = PostureSample {
                 stamp,
                 seq: self.seq,
-                posture: Some(PostureMeasurement { x, theta }),
+                posture: Some(PostureMeasurement { x: Some(x), theta }),
                 quality: 1.0,
+                pitch_rad: None,
             };
             events.push(LinkEvent::Sample(RobotSample {
                 stamp,
@@ -247,15 +249,15 @@ impl Controller for FakeController {
         }
         let vision = inputs.vision.and_then(|v| v.posture);
         let sonar = inputs.robot.and_then(|r| r.sonar.posture);
-        row.vision_lateral_m = vision.map(|p| p.x);
-        row.sonar_lateral_m = sonar.map(|p| p.x);
+        row.vision_lateral_m = vision.and_then(|p| p.x);
+        row.sonar_lateral_m = sonar.and_then(|p| p.x);
         let Some(p) = vision.or(sonar) else {
             row.stop = true;
             row.speed_cmd_m_s = Some(0.0);
             row.omega_cmd_rad_s = Some(0.0);
             return Command::stop(inputs.now);
         };
-        let omega = -p.x - 2.0 * p.theta;
+        let omega = -p.x.unwrap_or(0.0) - 2.0 * p.theta;
         row.omega_cmd_rad_s = Some(omega);
         row.speed_cmd_m_s = Some(0.2);
         Command {

@@ -11,6 +11,7 @@ use agvd::clock::Time;
 use agvd::vision::fixtures::{read_truth, record_fixtures};
 use agvd::vision::{
     CameraModel, CameraParams, FlowParams, FlowTracker, Frame, GrayImage, LineDetector, LineParams,
+    VanishingParams,
 };
 
 const FRAMES: u32 = 16;
@@ -99,14 +100,22 @@ fn fixtures_show_what_they_claim() {
         let model = CameraModel::new(&cam).unwrap();
         let res = format!("{}x{}", cam.image_width_px, cam.image_height_px);
         for stretch in ["textured", "textureless", "door"] {
-            let mut lines = LineDetector::new(&LineParams::default(), &model).unwrap();
+            let mut lines =
+                LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model)
+                    .unwrap();
             let mut flow = FlowTracker::new(&FlowParams::default(), &model).unwrap();
             let (mut accurate, mut wrong, mut flow_valid) = (0, 0, 0);
             let seq = frames(&root().join(&res).join(stretch));
             for (f, truth) in &seq {
                 if let Some(m) = lines.process(f).measurement {
-                    let ok = (m.heading_rad - truth.pose.theta).abs().to_degrees() < 0.5
-                        && (m.lateral_offset_m - truth.x_tilde_m).abs() < 0.02;
+                    // A heading alone counts as neither accurate nor wrong unless the heading is wrong.
+                    let heading_ok = (m.heading_rad - truth.pose.theta).abs().to_degrees() < 0.5;
+                    let ok = heading_ok
+                        && m.lateral_offset_m()
+                            .is_some_and(|x| (x - truth.x_tilde_m).abs() < 0.02);
+                    if heading_ok && !ok && m.lines.is_none() {
+                        continue;
+                    }
                     if ok {
                         accurate += 1;
                     } else {

@@ -20,9 +20,8 @@ fn york_photo_with_its_intrinsics() {
     let dir = temp_dir("inspect-york");
     let img = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/york-urban/P1040811.jpg");
     let out = dir.join("annotated.png");
-    // A hand-held photograph: pitch unknown, so a wide horizon tolerance (see tests/vision_lines.rs).
-    let mut params = VisionParams::default();
-    params.lines.vp_row_tolerance_deg = 6.0;
+    // A hand-held photograph with the default configuration: the −5° pitch is only a prior.
+    let params = VisionParams::default();
     let r = inspect(
         &img,
         None,
@@ -34,17 +33,26 @@ fn york_photo_with_its_intrinsics() {
     .unwrap();
     let json = serde_json::to_value(&r).unwrap();
     println!("{json}");
-    assert_eq!(json["valid"], true);
+    assert_eq!(json["heading_valid"], true);
+    assert_eq!(json["vanishing_status"], "valid");
     let vp = &json["vanishing_point_px"];
     let (x, y) = (vp[0].as_f64().unwrap(), vp[1].as_f64().unwrap());
     assert!((x - 201.3).hypot(y - 222.2) < 10.0, "({x}, {y})");
-    assert!(json["heading_rad"].is_f64() && json["lateral_offset_m"].is_f64());
-    assert!(json["lines"]["left"]["m"].as_f64().unwrap() < 0.0);
-    assert!(json["lines"]["right"]["m"].as_f64().unwrap() > 0.0);
+    // The truth's row gives the pitch atan((222.2 − 251.45) / 674.92) = −2.48°; 10 px is 0.85°.
+    let pitch = json["pitch_deg"].as_f64().unwrap();
+    assert!((pitch + 2.48).abs() < 0.85, "{pitch}");
+    assert!(json["heading_rad"].is_f64());
+    if json["valid"] == true {
+        assert!(json["lateral_offset_m"].is_f64());
+        assert!(json["lines"]["left"]["m"].as_f64().unwrap() < 0.0);
+        assert!(json["lines"]["right"]["m"].as_f64().unwrap() > 0.0);
+    } else {
+        assert!(json["lateral_offset_m"].is_null() && json["lines"].is_null());
+    }
     assert!(json.get("flow").is_none());
     assert_eq!(json["camera"]["focal_px"], 674.92);
-    // The consensus vanishing point, with the default configuration (no horizon gate involved):
-    // valid and within 10 px of the database's truth (201.3, 222.2).
+    // The consensus vanishing point the lines were looked for at: valid and within 10 px of the
+    // database's truth (201.3, 222.2).
     let c = &json["consensus"];
     assert_eq!(c["status"], "valid", "{c}");
     let (cx, cy) = (

@@ -9,7 +9,7 @@ use agvd::vision::render::SplitMix64;
 use agvd::vision::scene::{Door, Side, Surface, WallSection};
 use agvd::vision::{
     CameraModel, CameraParams, CorridorScene, Frame, GrayImage, LineDetector, LineParams,
-    LineStatus, Renderer, RobotPose,
+    LineStatus, Renderer, RobotPose, VanishingParams,
 };
 
 fn frame(img: GrayImage, seq: u64) -> Frame {
@@ -20,29 +20,53 @@ fn frame(img: GrayImage, seq: u64) -> Frame {
     }
 }
 
-/// Outcome counts over a set of poses: accurate (|Δθ| < 0.5°, |Δx̃| < 2 cm), invalid, wrong (valid but not
-/// accurate).
+/// Outcome counts over a set of poses: accurate (|Δθ| < 0.5°, |Δx̃| < 2 cm, the pitch within 0.3° of the
+/// rendering camera's), heading only (the heading accurate, no lateral offset), invalid, wrong (anything
+/// reported but not accurate).
 #[derive(Debug, Default)]
 struct Tally {
     n: u32,
     accurate: u32,
+    heading_only: u32,
     invalid: u32,
     wrong: u32,
     max_dtheta_deg: f64,
     max_dx_m: f64,
+    max_dpitch_deg: f64,
 }
 
 impl Tally {
     fn add(&mut self, pose: &RobotPose, width: f64, est: &agvd::vision::LineEstimate) {
+        self.add_pitched(pose, width, CameraParams::default().gamma_deg, est);
+    }
+
+    fn add_pitched(
+        &mut self,
+        pose: &RobotPose,
+        width: f64,
+        gamma_deg: f64,
+        est: &agvd::vision::LineEstimate,
+    ) {
         self.n += 1;
         match est.measurement {
             None => self.invalid += 1,
             Some(m) => {
                 let dth = (m.heading_rad - pose.theta).to_degrees().abs();
-                let dx = (m.lateral_offset_m - (pose.x - width / 2.0)).abs();
+                let dpitch = (m.pitch_rad.to_degrees() - gamma_deg).abs();
                 self.max_dtheta_deg = self.max_dtheta_deg.max(dth);
+                self.max_dpitch_deg = self.max_dpitch_deg.max(dpitch);
+                let Some(x) = m.lateral_offset_m() else {
+                    if dth < 0.5 && dpitch < 0.3 {
+                        self.heading_only += 1;
+                    } else {
+                        self.wrong += 1;
+                        eprintln!("wrong heading: {pose:?} → {m:?}");
+                    }
+                    return;
+                };
+                let dx = (x - (pose.x - width / 2.0)).abs();
                 self.max_dx_m = self.max_dx_m.max(dx);
-                if dth < 0.5 && dx < 0.02 {
+                if dth < 0.5 && dx < 0.02 && dpitch < 0.3 {
                     self.accurate += 1;
                 } else {
                     self.wrong += 1;
@@ -88,7 +112,8 @@ fn pose_jumps_between_frames_never_give_wrong_numbers() {
     let cam = CameraParams::default();
     let r = Renderer::new(&scene, &cam).unwrap();
     let model = CameraModel::new(&cam).unwrap();
-    let mut det = LineDetector::new(&LineParams::default(), &model).unwrap();
+    let mut det =
+        LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model).unwrap();
     let mut t = Tally::default();
     for (k, pose) in sweep_poses().iter().enumerate() {
         let e = det.process(&frame(r.render(pose, k as u64).unwrap(), k as u64));
@@ -103,7 +128,8 @@ fn sweep(cam: &CameraParams) -> Tally {
     let scene = CorridorScene::default();
     let r = Renderer::new(&scene, cam).unwrap();
     let model = CameraModel::new(cam).unwrap();
-    let mut det = LineDetector::new(&LineParams::default(), &model).unwrap();
+    let mut det =
+        LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model).unwrap();
     let mut t = Tally::default();
     for (k, pose) in sweep_poses().iter().enumerate() {
         let img = r.render(pose, k as u64).unwrap();
@@ -111,11 +137,11 @@ fn sweep(cam: &CameraParams) -> Tally {
         let e = det.process(&frame(img, k as u64));
         assert_eq!(e.seq, k as u64);
         assert_eq!(e.valid(), e.status == LineStatus::Valid);
-        if let Some(m) = e.measurement {
+        if let Some(l) = e.measurement.and_then(|m| m.lines) {
             // The paper's metric sensor coordinates: pixels ÷ α (square pixels here).
             let a = cam.alpha_y_px_per_m;
-            assert!((m.sensor_lines[0].b * a - m.left.b).abs() < 1e-9);
-            assert!((m.sensor_lines[1].m - m.right.m).abs() < 1e-12);
+            assert!((l.sensor_lines[0].b * a - l.left.b).abs() < 1e-9);
+            assert!((l.sensor_lines[1].m - l.right.m).abs() < 1e-12);
         }
         t.add(pose, scene.width_m, &e);
     }
@@ -146,7 +172,8 @@ fn tracking_along_a_corridor_with_doors() {
     let cam = CameraParams::default();
     let r = Renderer::new(&scene, &cam).unwrap();
     let model = CameraModel::new(&cam).unwrap();
-    let mut det = LineDetector::new(&LineParams::default(), &model).unwrap();
+    let mut det =
+        LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model).unwrap();
     let mut t = Tally::default();
     let mut tracked = 0;
     for k in 0..120u64 {
@@ -185,7 +212,8 @@ fn doors_do_not_bias_the_lines() {
     let cam = CameraParams::default();
     let r = Renderer::new(&scene, &cam).unwrap();
     let model = CameraModel::new(&cam).unwrap();
-    let mut det = LineDetector::new(&LineParams::default(), &model).unwrap();
+    let mut det =
+        LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model).unwrap();
     let mut t = Tally::default();
     for k in 0..30u64 {
         let pose = RobotPose {
@@ -209,7 +237,8 @@ fn doors_do_not_bias_the_lines() {
 fn invalid_where_the_lines_are_not_visible() {
     let cam = CameraParams::default();
     let model = CameraModel::new(&cam).unwrap();
-    let mut det = LineDetector::new(&LineParams::default(), &model).unwrap();
+    let mut det =
+        LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model).unwrap();
     // A blank (lens cap) or black frame.
     for g in [0u8, 128] {
         let e = det.process(&frame(GrayImage::filled(640, 480, g), 0));
@@ -263,9 +292,10 @@ fn invalid_where_the_lines_are_not_visible() {
     assert_eq!(t.invalid, 4, "{t:?}");
 }
 
-/// The York Urban photographs with their intrinsics (focal length and principal point; the pitch is the
-/// default −5°, as `agvd inspect --focal --center` would use, with a wider horizon tolerance): the
-/// vanishing point within 10 px.
+/// The York Urban photographs with their intrinsics (focal length and principal point; the default −5°
+/// pitch is only a prior): whatever heading the line stage reports comes from a vanishing point within
+/// 20 px of the truth (the issue's bound for a confident answer), on every photograph; and the three
+/// fixture photographs, whose forward point is in the frame, give one within 10 px.
 #[test]
 fn york_urban_vanishing_points() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/york-urban");
@@ -285,35 +315,35 @@ fn york_urban_vanishing_points() {
         ..CameraParams::default()
     };
     let model = CameraModel::new(&cam).unwrap();
-    // Hand-held photographs: the pitch is unknown (the truth's vanishing points lie 0°–4.7° below the
-    // −5° pitch's horizon), so the vanishing point's row is allowed 6° from it instead of the robot's 2.5°.
-    let params = LineParams {
-        vp_row_tolerance_deg: 6.0,
-        ..LineParams::default()
-    };
-    let mut det = LineDetector::new(&params, &model).unwrap();
-    let images: Vec<&toml::Value> = gt["image"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|im| {
-            ["P1040811.jpg", "P1040826.jpg", "P1020839.jpg"].contains(&im["file"].as_str().unwrap())
-        })
-        .collect();
-    assert_eq!(images.len(), 3);
-    for im in images {
+    let mut det =
+        LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model).unwrap();
+    let (mut reported, mut near) = (0, 0);
+    for im in gt["image"].as_array().unwrap() {
         let file = im["file"].as_str().unwrap();
         let vp = im["forward_vanishing_point"].as_array().unwrap();
         let (gx, gy) = (vp[0].as_float().unwrap(), vp[1].as_float().unwrap());
         let img = GrayImage::load(&dir.join(file)).unwrap();
-        let m = det
-            .measure_once(&img)
-            .unwrap_or_else(|s| panic!("{file}: {s:?}"));
+        let (vs, ls, m) = det.measure_once(&img);
+        let fixture = ["P1040811.jpg", "P1040826.jpg", "P1020839.jpg"].contains(&file);
+        let Some(m) = m else {
+            assert!(!fixture, "{file}: {vs:?} {ls:?}");
+            continue;
+        };
+        reported += 1;
         let (x, y) = (m.vanishing_point.x + cx, m.vanishing_point.y + cy);
         let err = (x - gx).hypot(y - gy);
-        println!("{file}: vanishing point ({x:.1}, {y:.1}), truth ({gx}, {gy}), error {err:.1} px");
-        assert!(err < 10.0, "{file}: error {err:.1} px");
+        println!(
+            "{file}: {ls:?}, vanishing point ({x:.1}, {y:.1}), truth ({gx}, {gy}), error {err:.1} px"
+        );
+        assert!(err <= 20.0, "{file}: a confident answer {err:.1} px off");
+        if err <= 10.0 {
+            near += 1;
+        }
+        if fixture {
+            assert!(err < 10.0, "{file}: error {err:.1} px");
+        }
     }
+    println!("York: {reported} headings reported, {near} within 10 px");
 }
 
 /// A glossy floor: below each floor–wall boundary the floor mirrors the wall above it (reflections of the
@@ -325,7 +355,8 @@ fn floor_reflections_are_not_taken_for_lines() {
     let r = Renderer::new(&scene, &cam).unwrap();
     let model = CameraModel::new(&cam).unwrap();
     let pp = model.principal_point();
-    let mut det = LineDetector::new(&LineParams::default(), &model).unwrap();
+    let mut det =
+        LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model).unwrap();
     let mut t = Tally::default();
     for k in 0..20u64 {
         let pose = RobotPose {
@@ -359,6 +390,11 @@ fn floor_reflections_are_not_taken_for_lines() {
         t.add(&pose, scene.width_m, &det.process(&frame(img, k)));
     }
     println!("reflections: {t:?}");
+    // Mirrored in the image about each boundary line (not about the floor plane, as a real floor
+    // would), every structure below the boundaries doubles into a second corridor whose own
+    // vanishing point lies below the horizon. Two competing vanishing points must be refused, never
+    // answered wrongly (issue 13, item 3): nothing reported is wrong. Where the real corridor's
+    // upper half outweighs the mirror, it still measures: at least half the frames give the heading.
     assert_eq!(t.wrong, 0, "{t:?}");
-    assert!(t.accurate_fraction() >= 0.9, "{t:?}");
+    assert!(2 * (t.accurate + t.heading_only) >= t.n, "{t:?}");
 }

@@ -295,7 +295,7 @@ impl ControlLoop {
             Some((dtheta, dx)) => {
                 self.counters.predicted_forward += 1;
                 PostureMeasurement {
-                    x: p.x + dx,
+                    x: p.x.map(|x| x + dx),
                     theta: p.theta + dtheta,
                 }
             }

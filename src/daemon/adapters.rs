@@ -146,7 +146,7 @@ impl Controller for ControlStage {
             mode: self.mode,
             forward_speed: if blind { 0.0 } else { self.speed },
         });
-        let put = |m: Option<PostureMeasurement>| (m.map(|p| p.x), m.map(|p| p.theta));
+        let put = |m: Option<PostureMeasurement>| (m.and_then(|p| p.x), m.map(|p| p.theta));
         (row.sonar_lateral_m, row.sonar_heading_rad) = put(sonar);
         (row.vision_lateral_m, row.vision_heading_rad) = put(vision);
         // The running variances as they stand, whenever the source is valid (a tick that brought no
@@ -155,8 +155,11 @@ impl Controller for ControlStage {
             row.sonar_lateral_var_m2 = Some(out.state.sonar.variance[0]);
             row.sonar_heading_var_rad2 = Some(out.state.sonar.variance[1]);
         }
+        row.vision_pitch_rad = inputs.vision.and_then(|v| v.pitch_rad);
         if vision.is_some() && self.mode != ControlMode::SonarPosture {
-            row.vision_lateral_var_m2 = Some(out.state.vision.variance[0]);
+            row.vision_lateral_var_m2 = vision
+                .and_then(|v| v.x)
+                .map(|_| out.state.vision.variance[0]);
             row.vision_heading_var_rad2 = Some(out.state.vision.variance[1]);
         }
         if let Some(f) = flow {
@@ -243,10 +246,11 @@ impl FrameEstimator<PostureSample> for LinesStage {
             stamp: e.stamp,
             seq: e.seq,
             posture: m.map(|m| PostureMeasurement {
-                x: m.lateral_offset_m,
+                x: m.lateral_offset_m(),
                 theta: m.heading_rad,
             }),
             quality: m.map_or(0.0, |m| m.quality),
+            pitch_rad: m.map(|m| m.pitch_rad),
         }
     }
 }

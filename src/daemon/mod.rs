@@ -344,7 +344,7 @@ pub fn assemble(
         (cam, _) => cam,
     };
 
-    let lines = LineDetector::new(&cfg.vision.lines, &camera_model)
+    let lines = LineDetector::new(&cfg.vision.lines, &cfg.vision.vanishing, &camera_model)
         .map_err(|e| format!("vision.lines: {e}"))?;
     let flow = FlowTracker::new(&cfg.vision.flow, &camera_model)
         .map_err(|e| format!("vision.flow: {e}"))?;

@@ -291,10 +291,11 @@ impl RobotPort for LinkPort {
                                 stamp: estimate.map_or(u.at, |p| p.at),
                                 seq: self.sonar_seq,
                                 posture: estimate.map(|p| PostureMeasurement {
-                                    x: p.x_tilde_m,
+                                    x: Some(p.x_tilde_m),
                                     theta: p.theta_rad,
                                 }),
                                 quality: f64::from(u8::from(estimate.is_some())),
+                                pitch_rad: None,
                             },
                             omega_rad_s: u.state.omega_paper_rad_s,
                             speed_m_s: u.state.v_mm_s / 1000.0,

@@ -18,7 +18,7 @@
 //! with neither, the state is only predicted, its covariance grows and [`StateFusionOutput`] counts the
 //! ticks without a fresh measurement.
 
-use nalgebra::{Matrix2, Vector2};
+use nalgebra::{Matrix1, Matrix2, RowVector2, Vector1, Vector2};
 use serde::{Deserialize, Serialize};
 
 use crate::config::Checker;
@@ -132,16 +132,17 @@ impl FusionParams {
 /// One sensor's posture estimate.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct PostureMeasurement {
-    /// Lateral offset x̃, m, positive right of the centreline.
-    pub x: f64,
+    /// Lateral offset x̃, m, positive right of the centreline; `None` when the source measured the
+    /// heading alone (a vanishing point without floor–wall lines).
+    pub x: Option<f64>,
     /// Heading θ, rad, positive toward the right wall.
     pub theta: f64,
 }
 
 impl PostureMeasurement {
-    /// Both components finite.
+    /// Both components (the heading alone, when that is all) finite.
     pub fn is_finite(&self) -> bool {
-        self.x.is_finite() && self.theta.is_finite()
+        self.x.is_none_or(f64::is_finite) && self.theta.is_finite()
     }
 }
 
@@ -154,6 +155,8 @@ pub struct SourceReport {
     pub rejected: bool,
     /// It was fused.
     pub used: bool,
+    /// It was fused as a heading alone (the source had no lateral offset this tick).
+    pub heading_only: bool,
     /// Running variance of (x̃, θ) from section III.C, m² and rad² (without the floor).
     pub variance: Vector2<f64>,
     /// The weight of this source in the fused (x̃, θ): the diagonal of `P(k) R⁻¹` (0 when not used).
@@ -302,18 +305,42 @@ impl StateFusion {
                 if !m.is_finite() {
                     rep.rejected = true;
                     self.rejected += 1;
-                } else if let (Ok(vx), Ok(vt)) = (vars[0].update(m.x), vars[1].update(m.theta)) {
+                } else if let Some(x) = m.x
+                    && let (Ok(vx), Ok(vt)) = (vars[0].update(x), vars[1].update(m.theta))
+                {
                     let r = Matrix2::new(vx + floors[idx].0, 0.0, 0.0, vt + floors[idx].1);
                     let obs = Observation::<2, 2> {
                         h: Matrix2::identity(),
                         r,
-                        z: Vector2::new(m.x, m.theta),
+                        z: Vector2::new(x, m.theta),
                     };
                     match obs.local_update(&prior) {
                         Ok(l) => {
                             locals[idx] = Some(l);
                             rep.used = true;
                             r_inv[idx] = Matrix2::new(1.0 / r[(0, 0)], 0.0, 0.0, 1.0 / r[(1, 1)]);
+                        }
+                        Err(e) => {
+                            error = Some(e);
+                            self.errors += 1;
+                        }
+                    }
+                } else if m.x.is_none()
+                    && let Ok(vt) = vars[1].update(m.theta)
+                {
+                    // The heading alone: H = [0 1], a scalar observation of θ.
+                    let r = vt + floors[idx].1;
+                    let obs = Observation::<2, 1> {
+                        h: RowVector2::new(0.0, 1.0),
+                        r: Matrix1::new(r),
+                        z: Vector1::new(m.theta),
+                    };
+                    match obs.local_update(&prior) {
+                        Ok(l) => {
+                            locals[idx] = Some(l);
+                            rep.used = true;
+                            rep.heading_only = true;
+                            r_inv[idx] = Matrix2::new(0.0, 0.0, 0.0, 1.0 / r);
                         }
                         Err(e) => {
                             error = Some(e);

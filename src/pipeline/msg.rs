@@ -20,6 +20,9 @@ pub struct PostureSample {
     pub posture: Option<PostureMeasurement>,
     /// The source's own quality in [0, 1] (1: best); informational, the fusion uses running variances.
     pub quality: f64,
+    /// The camera's pitch that the vision measured (radians, negative down), for telemetry; `None` for
+    /// the sonar and when not measured.
+    pub pitch_rad: Option<f64>,
 }
 
 impl Stamped for PostureSample {

@@ -97,10 +97,12 @@ telemetry_row! {
     vision_lateral_m: Option<f64> => "vision_lateral_m",
     /// Vision heading estimate θ₂, rad.
     vision_heading_rad: Option<f64> => "vision_heading_rad",
-    /// Running variance of x̃₂, m².
+    /// Running variance of x̃₂, m² (empty when the frame gave the heading alone).
     vision_lateral_var_m2: Option<f64> => "vision_lateral_var_m2",
     /// Running variance of θ₂, rad².
     vision_heading_var_rad2: Option<f64> => "vision_heading_var_rad2",
+    /// The camera's pitch γ̂ from the newest frame's vanishing point, rad (negative down).
+    vision_pitch_rad: Option<f64> => "vision_pitch_rad",
     /// Flow in window 1, sensor m/s.
     flow_left_m_s: Option<f64> => "flow_left_m_s",
     /// Flow in window 2, sensor m/s.

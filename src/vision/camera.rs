@@ -230,6 +230,23 @@ impl CameraModel {
         })
     }
 
+    /// The same camera pitched by `gamma_rad` (radians, negative down) instead of its configured γ:
+    /// the frame's own pitch, as its vanishing point's row gives it. `None` unless |γ| < 45°.
+    pub fn with_pitch(&self, gamma_rad: f64) -> Option<CameraModel> {
+        (gamma_rad.is_finite() && gamma_rad.abs() < 45f64.to_radians()).then(|| {
+            let mut c = self.clone();
+            c.params.gamma_deg = gamma_rad.to_degrees();
+            (c.sin_g, c.cos_g) = gamma_rad.sin_cos();
+            c
+        })
+    }
+
+    /// The pitch γ (radians, negative down) that puts the horizon at image row `v` (pixels from the
+    /// top): atan(r_y / α_y λ), the inverse of [`CameraModel::horizon_ry_px`].
+    pub fn pitch_of_row(&self, v: f64) -> f64 {
+        ((v - self.params.principal_y_px) / self.fy).atan()
+    }
+
     /// The parameters this model was built from.
     pub fn params(&self) -> &CameraParams {
         &self.params

@@ -20,7 +20,7 @@ use crate::vision::camera::{CameraModel, CameraParams, ImageLine};
 use crate::vision::flow::{FlowStatus, FlowTracker};
 use crate::vision::image::write_png;
 use crate::vision::lines::{LineDetector, LineStatus};
-use crate::vision::vanishing::{VanishingPointFinder, VanishingStatus};
+use crate::vision::vanishing::VanishingStatus;
 use crate::vision::{Frame, GrayImage, VisionError, VisionParams};
 
 /// A chosen floor–wall line in the report.
@@ -99,15 +99,24 @@ pub struct ReportFlow {
 pub struct InspectReport {
     /// The image analysed.
     pub image: String,
-    /// Whether the line stage gave a valid measurement.
+    /// Whether the line stage gave the whole posture (heading and lateral offset).
     pub valid: bool,
-    /// The line stage's status.
+    /// Whether it gave at least the heading (a valid vanishing point).
+    pub heading_valid: bool,
+    /// The floor–wall lines' status.
     pub status: LineStatus,
-    /// Vanishing point [x, y], pixels, origin top-left, x right, y down (`null` when invalid).
+    /// The consensus vanishing point's status.
+    pub vanishing_status: VanishingStatus,
+    /// Vanishing point [x, y], pixels, origin top-left, x right, y down (`null` unless the heading is
+    /// valid): the lines' intersection when they were found, else the consensus point.
     pub vanishing_point_px: Option<[f64; 2]>,
-    /// θ₂, radians, positive toward the right wall (`null` when invalid).
+    /// The camera's pitch γ̂ from the vanishing point's row, degrees, negative down (`null` unless the
+    /// heading is valid).
+    pub pitch_deg: Option<f64>,
+    /// θ₂, radians, positive toward the right wall (`null` unless valid).
     pub heading_rad: Option<f64>,
-    /// x̃₂, metres, positive right of the centreline, with the config's camera height and pitch.
+    /// x̃₂, metres, positive right of the centreline, with the config's camera height and the frame's
+    /// pitch (`null` without lines).
     pub lateral_offset_m: Option<f64>,
     /// δ_x, pixels.
     pub delta_x_px: Option<f64>,
@@ -115,8 +124,8 @@ pub struct InspectReport {
     pub quality: Option<f64>,
     /// The two chosen lines (`null` when invalid).
     pub lines: Option<ReportLines>,
-    /// The consensus vanishing point of the whole frame (`src/vision/vanishing.rs`), independent of
-    /// the line stage's horizon gate.
+    /// The consensus vanishing point of the whole frame (`src/vision/vanishing.rs`) that the lines were
+    /// looked for at.
     pub consensus: ReportConsensus,
     /// The camera used.
     pub camera: ReportCamera,
@@ -193,22 +202,21 @@ pub fn inspect(
     let img = Arc::new(GrayImage::load_limited(image, params.max_image_pixels)?);
     let (w, h) = (img.width(), img.height());
     let cam = camera_for(&params.camera, w, h, focal_px, center_px)?;
-    let mut det = LineDetector::new(&params.lines, &cam)?;
+    let mut det = LineDetector::new(&params.lines, &params.vanishing, &cam)?;
     let frame = Frame {
         seq: 0,
         stamp: Time::ZERO,
         image: img.clone(),
     };
     let est = det.process(&frame);
-    let mut finder = VanishingPointFinder::new(&params.vanishing, &cam)?;
-    let found = finder.find(&img);
+    let found = det.consensus().clone();
     let consensus = ReportConsensus {
         status: found.status,
         point_px: found.point.map(|p| [p.pixel.x, p.pixel.y]),
         sigma_px: found.point.map(|p| p.sigma_px()),
         pitch_deg: found
             .point
-            .map(|p| finder.pitch_of_row(p.pixel.y).to_degrees()),
+            .map(|p| cam.pitch_of_row(p.pixel.y).to_degrees()),
         lines: found.point.map(|p| p.forward_lines),
     };
     let pp = cam.principal_point();
@@ -226,9 +234,9 @@ pub fn inspect(
     };
     let m = est.measurement;
     let vp = m.map(|m| [m.vanishing_point.x + pp.x, m.vanishing_point.y + pp.y]);
-    let lines = m.zip(vp).map(|(m, vp)| ReportLines {
-        left: line(m.left, vp, true, m.inliers[0], m.rms_px[0]),
-        right: line(m.right, vp, false, m.inliers[1], m.rms_px[1]),
+    let lines = m.and_then(|m| m.lines).zip(vp).map(|(l, vp)| ReportLines {
+        left: line(l.left, vp, true, l.inliers[0], l.rms_px[0]),
+        right: line(l.right, vp, false, l.inliers[1], l.rms_px[1]),
     });
     let mut tracker = None;
     let flow = match image2 {
@@ -272,11 +280,14 @@ pub fn inspect(
     let report = InspectReport {
         image: image.display().to_string(),
         valid: est.valid(),
+        heading_valid: est.heading_valid(),
         status: est.status,
+        vanishing_status: est.vanishing,
         vanishing_point_px: vp,
+        pitch_deg: m.map(|m| m.pitch_rad.to_degrees()),
         heading_rad: m.map(|m| m.heading_rad),
-        lateral_offset_m: m.map(|m| m.lateral_offset_m),
-        delta_x_px: m.map(|m| m.delta_x_px),
+        lateral_offset_m: m.and_then(|m| m.lateral_offset_m()),
+        delta_x_px: m.and_then(|m| m.lines).map(|l| l.delta_x_px),
         quality: m.map(|m| m.quality),
         lines,
         consensus,

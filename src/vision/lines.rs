@@ -1,68 +1,69 @@
-//! Perspective lines (paper sections II.D and III.B): the two floor–wall boundary lines below the horizon,
-//! their vanishing point, and the posture measurement (θ₂, x̃₂) of eqs. (20)–(21) as restated in method.md.
+//! Perspective lines (paper sections II.D and III.B) on the frame's consensus vanishing point: the camera's
+//! pitch from the point's row, the heading θ₂ from its column, and the two floor–wall boundary lines below
+//! it, which give the lateral offset x̃₂ (eqs. 13–21 as restated in method.md).
 //!
 //! Per frame, [`LineDetector::process`]:
-//! 1. **Tracking** (when the previous frame gave valid lines and a re-acquisition is not due): each line is
-//!    re-fitted from the previous one by a sub-pixel search of the image gradient across it.
-//! 2. **Acquisition** (otherwise, or when tracking fails): Canny edges and a probabilistic Hough transform on
-//!    the rows below the horizon; segments are filtered by slope (the left line has m < 0, the right m > 0 in
-//!    image coordinates with r_y down; near-vertical door frames and near-horizontal skirting are rejected),
-//!    grouped into lines, and the left/right pair is chosen whose intersection lies on the horizon row
-//!    within a tolerance, with the most edge support and closest to the previous frame's vanishing point.
-//!    Ceiling lines are above the horizon and never enter.
-//! 3. **Refinement**: along each chosen line, the gradient extremum of the line's polarity is located to
+//! 1. **Consensus** ([`VanishingPointFinder`]): every segment of the frame votes for the corridor's
+//!    vanishing point. Without a candidate (too few segments, a rival direction, a scene that is not a
+//!    corridor) the frame gives nothing: no line is looked for where nothing agrees on the direction.
+//! 2. **Tracking** (when the previous frame gave lines and a re-acquisition is not due): each line is
+//!    re-fitted from the previous one by a sub-pixel search of the image gradient across it. The tracked
+//!    pair must meet at this frame's consensus point, so a wrong lock cannot persist.
+//! 3. **Acquisition** (otherwise, or when tracking fails): the frame's segments that point at the consensus
+//!    point from below it vote, by length, for rays from the point; the strongest rays on the left (image
+//!    slope m < 0) and on the right (m > 0) are refined and the pair with the most edge support whose
+//!    intersection agrees with the consensus point is chosen. Ceiling lines are above the point and never
+//!    enter; near-vertical door frames and near-horizontal skirting fail the slope bounds.
+//! 4. **Refinement**: along each chosen line, the gradient extremum of the line's polarity is located to
 //!    sub-pixel precision across it; a least-squares line is fitted with iterative rejection of outliers
 //!    (door gaps, reflections, texture).
-//! 4. **Checks**: both lines with enough inliers and a small residual, plausible slopes, the vanishing
-//!    point on the horizon row, |θ₂| and |x̃₂| within their limits; otherwise the estimate is invalid and
-//!    carries no numbers.
+//! 5. **Checks and derivation**: enough inliers, a small residual, plausible slopes, the lines'
+//!    intersection within `vp_agreement_deg` (or 2.5 σ) of the consensus point. The pitch γ̂ comes from
+//!    the intersection's row and replaces the configured γ in K₁, K₂, K₃; |θ₂| and |x̃₂| within limits.
+//!
+//! Heading and lateral offset have their own validity: a valid consensus point without floor–wall lines
+//! (an open-plan hall, a door on both sides) still gives θ₂ and γ̂ ([`LineMeasurement::lines`] is `None`);
+//! the fusion then uses the heading alone.
 //!
 //! Lines are reported as r_y = m r_x + b with r in pixels from the principal point (r_x right, r_y down):
 //! the paper's image coordinates times α (divide b by α for metres on the sensor; m is dimensionless).
 
 use nalgebra::Vector2;
-use opencv::core::{Mat, Rect, Vec4i, Vector};
-use opencv::imgproc;
 use serde::{Deserialize, Serialize};
 
 use crate::clock::Time;
 use crate::config::Checker;
 use crate::vision::camera::{CameraModel, ImageLine};
+use crate::vision::vanishing::{
+    VanishingParams, VanishingPointFinder, VanishingResult, VanishingStatus,
+};
 use crate::vision::{Frame, GrayImage, VisionError};
 
 /// Parameters of the perspective-line stage (config section `[vision.lines]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LineParams {
-    /// Canny low threshold (Sobel 3×3 gradient units), in (0, canny_high].
-    pub canny_low: f64,
-    /// Canny high threshold (Sobel 3×3 gradient units), in [canny_low, 2000].
-    pub canny_high: f64,
-    /// Hough angle resolution, degrees, in (0, 5].
-    pub hough_theta_deg: f64,
-    /// Hough accumulator votes for a segment, in [5, 1000].
-    pub hough_votes: u32,
-    /// Edges and Hough run on the image halved until it is at most this wide, pixels, in [32, 8192] (the
-    /// lines are then refined at full resolution).
-    pub hough_max_width_px: u32,
-    /// Shortest Hough segment, as a fraction of the image width, in (0, 1).
-    pub hough_min_length_frac: f64,
-    /// Largest gap bridged inside a Hough segment, as a fraction of the image width, in [0, 0.2].
-    pub hough_max_gap_frac: f64,
-    /// Rows above the horizon also searched, degrees of elevation, in [0, 20].
-    pub roi_margin_deg: f64,
     /// Smallest |slope| of a floor–wall line, in (0, max_abs_slope).
     pub min_abs_slope: f64,
     /// Largest |slope| of a floor–wall line (steeper ones are door frames), in (min_abs_slope, 100].
     pub max_abs_slope: f64,
-    /// Largest angular distance of the vanishing point from the horizon row, degrees, in (0, 20].
-    pub vp_row_tolerance_deg: f64,
+    /// A segment votes for a ray from the consensus point when its direction is within this of the
+    /// ray's, degrees, in (0, 10].
+    pub ray_angle_deg: f64,
+    /// Rays closer than this are one candidate line, degrees, in (0, 5].
+    pub ray_merge_deg: f64,
+    /// The lines' intersection must lie within this angle of the consensus point (or within 2.5 of the
+    /// point's σ, whichever is larger), degrees, in (0, 10].
+    pub vp_agreement_deg: f64,
+    /// Fewest distinct lines through a consensus point for its heading to be reported without the
+    /// floor–wall lines, in [2, 100]. Two lines always meet, anywhere: only a third tests the point
+    /// (a mirrored floor's two edges met, confidently, 100 px below a rendered corridor's horizon).
+    /// With the floor–wall lines found and verified, two suffice.
+    pub heading_only_min_lines: u32,
     /// Largest heading |θ₂| reported, degrees, in (0, 60].
     pub max_heading_deg: f64,
     /// Largest lateral offset |x̃₂| reported, metres (> 0).
     pub max_offset_m: f64,
-    /// Distance within which two Hough segments belong to one line, pixels at 640 px width, in (0, 20].
-    pub merge_distance_px: f64,
     /// Half-width of the gradient search across a freshly acquired line, pixels at 640 px width, in [1, 30].
     pub acquire_search_px: f64,
     /// Half-width of the gradient search across a line tracked from the previous frame, pixels at 640 px
@@ -84,31 +85,23 @@ pub struct LineParams {
     pub max_rms_px: f64,
     /// Weight of the previous frame's vanishing point in choosing a pair: score loss per pixel of distance, ≥ 0.
     pub prior_weight: f64,
-    /// Run the Hough acquisition at least every this many frames even while tracking, in [1, 1000].
+    /// Acquire afresh at least every this many frames even while tracking, in [1, 1000].
     pub reacquire_every: u32,
-    /// Track the lines from frame to frame (false: the Hough acquisition on every frame).
+    /// Track the lines from frame to frame (false: acquire on every frame).
     pub track: bool,
-    /// Run edges and Hough only on the rows below the horizon (false: on the whole frame, the baseline).
-    pub roi_below_horizon: bool,
 }
 
 impl Default for LineParams {
     fn default() -> Self {
         LineParams {
-            canny_low: 60.0,
-            canny_high: 150.0,
-            hough_theta_deg: 1.0,
-            hough_votes: 30,
-            hough_max_width_px: 320,
-            hough_min_length_frac: 0.05,
-            hough_max_gap_frac: 0.01,
-            roi_margin_deg: 2.0,
             min_abs_slope: 0.04,
             max_abs_slope: 8.0,
-            vp_row_tolerance_deg: 2.5,
+            ray_angle_deg: 2.0,
+            ray_merge_deg: 0.75,
+            vp_agreement_deg: 1.0,
+            heading_only_min_lines: 3,
             max_heading_deg: 30.0,
             max_offset_m: 3.0,
-            merge_distance_px: 4.0,
             acquire_search_px: 4.0,
             track_search_px: 8.0,
             sample_step_px: 2.0,
@@ -121,7 +114,6 @@ impl Default for LineParams {
             prior_weight: 0.5,
             reacquire_every: 25,
             track: true,
-            roi_below_horizon: true,
         }
     }
 }
@@ -130,34 +122,6 @@ impl LineParams {
     /// Pushes a violation for every field out of its range or relation (keys `{prefix}.field`).
     pub fn check(&self, prefix: &str, c: &mut Checker) {
         let k = |f: &str| format!("{prefix}.{f}");
-        c.check(
-            self.canny_low.is_finite() && self.canny_low > 0.0 && self.canny_low <= self.canny_high,
-            &k("canny_low"),
-            self.canny_low,
-            "must be > 0 and <= canny_high",
-        );
-        c.within(&k("canny_high"), self.canny_high, 1e-9, 2000.0);
-        c.check(
-            self.hough_theta_deg > 0.0 && self.hough_theta_deg <= 5.0,
-            &k("hough_theta_deg"),
-            self.hough_theta_deg,
-            "must be within (0, 5]",
-        );
-        c.within_u64(&k("hough_votes"), u64::from(self.hough_votes), 5, 1000);
-        c.within_u64(
-            &k("hough_max_width_px"),
-            u64::from(self.hough_max_width_px),
-            32,
-            8192,
-        );
-        c.check(
-            self.hough_min_length_frac > 0.0 && self.hough_min_length_frac < 1.0,
-            &k("hough_min_length_frac"),
-            self.hough_min_length_frac,
-            "must be within (0, 1)",
-        );
-        c.within(&k("hough_max_gap_frac"), self.hough_max_gap_frac, 0.0, 0.2);
-        c.within(&k("roi_margin_deg"), self.roi_margin_deg, 0.0, 20.0);
         c.check(
             self.min_abs_slope > 0.0 && self.min_abs_slope < self.max_abs_slope,
             &k("min_abs_slope"),
@@ -173,10 +137,17 @@ impl LineParams {
                 &format!("must be within (0, {hi}]"),
             );
         };
-        open(c, "vp_row_tolerance_deg", self.vp_row_tolerance_deg, 20.0);
+        open(c, "ray_angle_deg", self.ray_angle_deg, 10.0);
+        open(c, "ray_merge_deg", self.ray_merge_deg, 5.0);
+        open(c, "vp_agreement_deg", self.vp_agreement_deg, 10.0);
+        c.within_u64(
+            &k("heading_only_min_lines"),
+            u64::from(self.heading_only_min_lines),
+            2,
+            100,
+        );
         open(c, "max_heading_deg", self.max_heading_deg, 60.0);
         c.positive(&k("max_offset_m"), self.max_offset_m);
-        open(c, "merge_distance_px", self.merge_distance_px, 20.0);
         c.within(&k("acquire_search_px"), self.acquire_search_px, 1.0, 30.0);
         c.within(&k("track_search_px"), self.track_search_px, 1.0, 60.0);
         c.within(&k("sample_step_px"), self.sample_step_px, 1.0, 20.0);
@@ -196,7 +167,7 @@ impl LineParams {
     }
 }
 
-/// Why a frame gave no line measurement (or that it gave one).
+/// What became of the floor–wall lines in a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LineStatus {
@@ -204,23 +175,23 @@ pub enum LineStatus {
     Valid,
     /// The frame's size differs from the camera's.
     WrongSize,
-    /// The horizon is not inside the image (no rows below it to search).
+    /// The consensus gave no vanishing point to look for lines at (see the vanishing status).
+    NoVanishingPoint,
+    /// The vanishing point leaves no rows below it to search.
     NoHorizon,
-    /// No left/right pair of candidate lines meeting on the horizon.
+    /// No left/right pair of candidate lines through the vanishing point.
     NoPair,
     /// A line had too few inliers or too large a residual after refinement.
     PoorFit,
-    /// The refined lines do not meet on the horizon row, or their slopes are implausible.
+    /// The refined lines do not meet at the consensus point, or their slopes are implausible.
     Inconsistent,
     /// θ₂ or x̃₂ is beyond its configured limit.
     OutOfRange,
-    /// OpenCV failed on this frame (logged).
-    Failed,
 }
 
-/// The posture measurement of one frame: valid by construction.
+/// The floor–wall lines of one frame and the lateral offset they give.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LineMeasurement {
+pub struct FloorLines {
     /// Left floor–wall line (m₁ < 0, b₁), pixels from the principal point.
     pub left: ImageLine,
     /// Right floor–wall line (m₂ > 0, b₂), pixels from the principal point.
@@ -228,46 +199,76 @@ pub struct LineMeasurement {
     /// The left and right lines in the paper's metric sensor coordinates (r = pixels ÷ α, metres):
     /// slope m α_x / α_y, intercept b / α_y.
     pub sensor_lines: [ImageLine; 2],
-    /// Vanishing point (x_v, y_v), pixels from the principal point (r_x right, r_y down).
-    pub vanishing_point: Vector2<f64>,
     /// δ_x = −½ (b₁/m₁ + b₂/m₂), pixels.
     pub delta_x_px: f64,
-    /// Heading θ₂ = atan(x_v / K₁) (eq. 20), radians, positive toward the right wall.
-    pub heading_rad: f64,
-    /// Lateral offset x̃₂ = cos θ₂ (δ_x − K₃ tan θ₂) / K₂ (eq. 21), metres, positive right of centre.
+    /// Lateral offset x̃₂ = cos θ₂ (δ_x − K₃ tan θ₂) / K₂ (eq. 21, with the frame's pitch), metres,
+    /// positive right of centre.
     pub lateral_offset_m: f64,
-    /// Quality in (0, 1]: the smaller inlier fraction of the two lines times the closeness of the vanishing
-    /// point to the horizon row (1 on it, 0 at the tolerance).
-    pub quality: f64,
     /// Inlier samples on the left and right lines.
     pub inliers: [u32; 2],
     /// RMS residual of the left and right fits, pixels.
     pub rms_px: [f64; 2],
-    /// Whether the lines were tracked from the previous frame (false: acquired by the Hough transform).
+}
+
+/// The posture measurement of one frame: the heading always, the lateral offset when the lines were found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LineMeasurement {
+    /// Vanishing point (x_v, y_v), pixels from the principal point (r_x right, r_y down): the lines'
+    /// intersection when they were found, else the consensus point.
+    pub vanishing_point: Vector2<f64>,
+    /// The consensus point's standard deviation along its worse axis, pixels.
+    pub vanishing_sigma_px: f64,
+    /// The camera's pitch γ̂ relative to the corridor axis, from the vanishing point's row, radians
+    /// (negative down).
+    pub pitch_rad: f64,
+    /// Heading θ₂ = atan(x_v / K₁) (eq. 20, K₁ with γ̂), radians, positive toward the right wall.
+    pub heading_rad: f64,
+    /// The floor–wall lines and x̃₂, when both were found and checked.
+    pub lines: Option<FloorLines>,
+    /// Quality in (0, 1]: with lines, the smaller inlier fraction of the two times the lines'
+    /// agreement with the consensus point (1 on it, 0 at the tolerance); without, 1 − σ / the largest
+    /// σ accepted.
+    pub quality: f64,
+    /// Whether the lines were tracked from the previous frame.
     pub tracked: bool,
 }
 
-/// The line stage's output for one frame: stamped, and carrying numbers only when valid.
+impl LineMeasurement {
+    /// x̃₂, metres, when the lines were found.
+    pub fn lateral_offset_m(&self) -> Option<f64> {
+        self.lines.map(|l| l.lateral_offset_m)
+    }
+}
+
+/// The line stage's output for one frame: stamped, and carrying numbers only for what is valid.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LineEstimate {
     /// Capture time of the frame.
     pub stamp: Time,
     /// Sequence number of the frame.
     pub seq: u64,
-    /// Outcome.
+    /// The consensus vanishing point's outcome.
+    pub vanishing: VanishingStatus,
+    /// The floor–wall lines' outcome.
     pub status: LineStatus,
-    /// The measurement; `Some` exactly when `status` is `Valid`.
+    /// The measurement: `Some` when the heading is valid; its `lines` are `Some` exactly when
+    /// `status` is `Valid`.
     pub measurement: Option<LineMeasurement>,
 }
 
 impl LineEstimate {
-    /// Whether the frame gave a valid measurement.
+    /// Whether the frame gave the whole posture (heading and lateral offset).
     pub fn valid(&self) -> bool {
+        self.measurement.is_some_and(|m| m.lines.is_some())
+    }
+
+    /// Whether the frame gave at least the heading.
+    pub fn heading_valid(&self) -> bool {
         self.measurement.is_some()
     }
 }
 
-/// A line v = m u + c in pixel coordinates (u column, v row), with its edge polarity.
+/// A line v = m u + c in pixel coordinates (u column, v row).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct PixLine {
     m: f64,
@@ -284,20 +285,26 @@ impl PixLine {
 #[derive(Debug, Clone, Copy)]
 struct Fit {
     line: PixLine,
+    /// Distance from the vanishing point (pixels along the line) where the samples start: the
+    /// nearest end of the evidence (a corridor's end wall cuts its floor–wall lines short).
+    start: f64,
     sign: f64,
     inliers: u32,
     fraction: f64,
     rms: f64,
 }
 
-/// A group of collinear Hough segments.
+/// A ray from the consensus point voted for by segments: its angle (radians, atan2 of image v, u) and
+/// the segments' total length.
 #[derive(Debug, Clone, Copy)]
-struct Cluster {
-    line: PixLine,
+struct Ray {
+    phi: f64,
     support: f64,
+    /// The nearest segment end's distance from the point, pixels.
+    near: f64,
 }
 
-/// Hough candidates refined per side during acquisition.
+/// Candidate rays refined per side during acquisition.
 const CANDIDATES: usize = 5;
 
 /// State carried between frames.
@@ -309,18 +316,32 @@ struct Prior {
     since_acquire: u32,
 }
 
-/// The perspective-line detector; keeps its buffers and the previous frame's lines.
+/// The consensus point a frame's lines are looked for at.
+#[derive(Debug, Clone, Copy)]
+struct Seed {
+    pixel: Vector2<f64>,
+    sigma: f64,
+    /// The consensus was valid (not only a candidate) and has enough lines to give the heading on
+    /// its own.
+    valid: bool,
+}
+
+/// The perspective-line detector; keeps the consensus finder, its buffers and the previous frame's lines.
 pub struct LineDetector {
     params: LineParams,
     camera: CameraModel,
+    finder: VanishingPointFinder,
+    /// The last frame's consensus.
+    found: VanishingResult,
+    /// Largest σ of a valid consensus point, pixels.
+    max_sigma_px: f64,
     /// Pixel-size parameters scaled from 640 px width to this image.
     scale: f64,
-    edges: Mat,
-    small: Mat,
-    small2: Mat,
-    segments: Vector<Vec4i>,
-    left: Vec<Cluster>,
-    right: Vec<Cluster>,
+    /// This frame's vanishing-point row (pixels): the search stays below it.
+    hz: f64,
+    /// This frame's vanishing point and its agreement tolerance, pixels.
+    seed: Option<(Seed, f64)>,
+    rays: [Vec<Ray>; 2],
     left_fits: Vec<Fit>,
     right_fits: Vec<Fit>,
     pts: Vec<(f64, f64)>,
@@ -337,8 +358,13 @@ impl std::fmt::Debug for LineDetector {
 }
 
 impl LineDetector {
-    /// A detector for frames of `camera`; fails on parameters out of range.
-    pub fn new(params: &LineParams, camera: &CameraModel) -> Result<LineDetector, VisionError> {
+    /// A detector for frames of `camera`, finding each frame's vanishing point by consensus with
+    /// `vanishing`; fails on parameters out of range.
+    pub fn new(
+        params: &LineParams,
+        vanishing: &VanishingParams,
+        camera: &CameraModel,
+    ) -> Result<LineDetector, VisionError> {
         let mut c = Checker::default();
         params.check("lines", &mut c);
         if let Some(v) = c.violations.first() {
@@ -351,13 +377,18 @@ impl LineDetector {
         Ok(LineDetector {
             params: params.clone(),
             camera: camera.clone(),
+            finder: VanishingPointFinder::new(vanishing, camera)?,
+            found: VanishingResult {
+                status: VanishingStatus::FewSegments,
+                point: None,
+                candidate: None,
+                rival: None,
+            },
+            max_sigma_px: vanishing.max_sigma_px,
             scale: w as f64 / 640.0,
-            edges: Mat::default(),
-            small: Mat::default(),
-            small2: Mat::default(),
-            segments: Vector::new(),
-            left: Vec::with_capacity(64),
-            right: Vec::with_capacity(64),
+            hz: 0.0,
+            seed: None,
+            rays: [Vec::with_capacity(256), Vec::with_capacity(256)],
             left_fits: Vec::with_capacity(CANDIDATES),
             right_fits: Vec::with_capacity(CANDIDATES),
             pts: Vec::with_capacity(1024),
@@ -370,48 +401,121 @@ impl LineDetector {
         &self.camera
     }
 
+    /// The consensus finder (its last frame's segments, for drawing).
+    pub fn finder(&self) -> &VanishingPointFinder {
+        &self.finder
+    }
+
+    /// The last frame's consensus vanishing point (its candidate even when refused).
+    pub fn consensus(&self) -> &VanishingResult {
+        &self.found
+    }
+
     /// Forgets the previous frame (the next frame is acquired from scratch).
     pub fn reset(&mut self) {
         self.prior = None;
+        self.finder.reset();
     }
 
     /// Measures one frame.
     pub fn process(&mut self, frame: &Frame) -> LineEstimate {
-        let (status, measurement) = match self.measure(&frame.image) {
-            Ok(m) => (LineStatus::Valid, Some(m)),
-            Err(s) => (s, None),
-        };
+        let (vanishing, status, measurement) = self.measure(&frame.image);
         LineEstimate {
             stamp: frame.stamp,
             seq: frame.seq,
+            vanishing,
             status,
             measurement,
         }
     }
 
-    /// Measures one image, acquiring from scratch (no tracking, no prior; the prior is left untouched).
-    pub fn measure_once(&mut self, img: &GrayImage) -> Result<LineMeasurement, LineStatus> {
+    /// Measures one image from scratch (no tracking, no prior; the priors are left untouched).
+    pub fn measure_once(
+        &mut self,
+        img: &GrayImage,
+    ) -> (VanishingStatus, LineStatus, Option<LineMeasurement>) {
         let saved = self.prior.take();
+        self.finder.reset();
         let r = self.measure(img);
         self.prior = saved;
         r
     }
 
-    fn horizon_v(&self) -> f64 {
-        self.camera.principal_point().y + self.camera.horizon_ry_px()
-    }
-
-    fn measure(&mut self, img: &GrayImage) -> Result<LineMeasurement, LineStatus> {
+    fn measure(
+        &mut self,
+        img: &GrayImage,
+    ) -> (VanishingStatus, LineStatus, Option<LineMeasurement>) {
         let (w, h) = self.camera.image_size();
         if (img.width(), img.height()) != (w, h) {
             self.prior = None;
-            return Err(LineStatus::WrongSize);
+            return (VanishingStatus::Failed, LineStatus::WrongSize, None);
         }
-        let hz = self.horizon_v();
-        if !(hz > -(h as f64) && hz < h as f64 - 8.0) {
-            self.prior = None;
-            return Err(LineStatus::NoHorizon);
+        let found = self.finder.find(img);
+        self.found = found.clone();
+        let seed = match found.status {
+            VanishingStatus::Valid | VanishingStatus::IllConditioned => {
+                found.candidate.map(|c| Seed {
+                    pixel: c.pixel,
+                    sigma: c.sigma_px(),
+                    valid: found.status == VanishingStatus::Valid
+                        && c.forward_lines >= self.params.heading_only_min_lines,
+                })
+            }
+            _ => None,
+        };
+        let Some(seed) = seed else {
+            // Nothing agrees on a direction: no lines are looked for (the prior is kept, but it will
+            // only be used again where a consensus confirms it).
+            self.seed = None;
+            return (found.status, LineStatus::NoVanishingPoint, None);
+        };
+        let f = self.camera.focal_px();
+        let tol = (f * self.params.vp_agreement_deg.to_radians().tan()).max(2.5 * seed.sigma);
+        self.seed = Some((seed, tol));
+        self.hz = seed.pixel.y;
+        let lines = if seed.pixel.y < h as f64 - 8.0 {
+            self.lines(img, seed)
+        } else {
+            Err(LineStatus::NoHorizon)
+        };
+        match lines {
+            Ok(m) => (found.status, LineStatus::Valid, Some(m)),
+            Err(status) => {
+                if status != LineStatus::NoHorizon {
+                    self.prior = None;
+                }
+                let heading = if seed.valid {
+                    self.heading_only(&seed)
+                } else {
+                    None
+                };
+                (found.status, status, heading)
+            }
         }
+    }
+
+    /// The measurement from a valid consensus point alone (no lines): θ₂ and γ̂.
+    fn heading_only(&self, seed: &Seed) -> Option<LineMeasurement> {
+        let pitch = self.camera.pitch_of_row(seed.pixel.y);
+        let cam = self.camera.with_pitch(pitch)?;
+        let vp = self.camera.r_from_pixel(seed.pixel.x, seed.pixel.y);
+        let heading = cam.heading_from_vanishing_x(vp.x);
+        if !(heading.is_finite() && heading.abs() <= self.params.max_heading_deg.to_radians()) {
+            return None;
+        }
+        Some(LineMeasurement {
+            vanishing_point: vp,
+            vanishing_sigma_px: seed.sigma,
+            pitch_rad: pitch,
+            heading_rad: heading,
+            lines: None,
+            quality: (1.0 - seed.sigma / self.max_sigma_px).clamp(1e-6, 1.0),
+            tracked: false,
+        })
+    }
+
+    /// Tracks the previous lines if due, else acquires; either must meet at the seed.
+    fn lines(&mut self, img: &GrayImage, seed: Seed) -> Result<LineMeasurement, LineStatus> {
         if let Some(p) = self.prior
             && self.params.track
             && p.since_acquire + 1 < self.params.reacquire_every
@@ -424,51 +528,109 @@ impl LineDetector {
                 return Ok(m);
             }
         }
-        let r = self.acquire(img);
-        if r.is_err() {
-            self.prior = None;
-        }
-        r
+        self.acquire(img, seed)
     }
 
-    /// Hough acquisition, pair choice and refinement.
-    fn acquire(&mut self, img: &GrayImage) -> Result<LineMeasurement, LineStatus> {
-        let h = self.camera.image_size().1;
-        let f = self.camera.focal_px();
-        let hz = self.horizon_v();
-        let margin = f * self.params.roi_margin_deg.to_radians().tan();
-        let top = if self.params.roi_below_horizon {
-            (hz - margin).floor().clamp(0.0, h as f64 - 8.0) as i32
-        } else {
-            0
-        };
-        if let Err(e) = self.hough(img, top) {
-            tracing::warn!("line stage: {e}");
-            return Err(LineStatus::Failed);
+    /// Votes the segments below the seed into rays from it, per side, merged and sorted by support.
+    fn vote_rays(&mut self, seed: Vector2<f64>) {
+        let p = &self.params;
+        let sin_max = p.ray_angle_deg.to_radians().sin();
+        let excl = p.vp_exclusion_px * self.scale;
+        let above = 2.0 * self.scale;
+        for r in self.rays.iter_mut() {
+            r.clear();
         }
-        self.cluster(hz);
+        for s in self.finder.segments() {
+            let (qa, qb) = (s.a - seed, s.b - seed);
+            // Below the point (with a pixel's slack), wholly on one side, not at the point itself.
+            if qa.y.min(qb.y) < -above || qa.x * qb.x <= 0.0 {
+                continue;
+            }
+            let far = if qa.norm_squared() > qb.norm_squared() {
+                qa
+            } else {
+                qb
+            };
+            let len = (s.b - s.a).norm();
+            if far.norm() < excl || len < 1e-6 {
+                continue;
+            }
+            // The segment's direction must point at the seed.
+            let d = (s.b - s.a) / len;
+            let q = far / far.norm();
+            if (d.x * q.y - d.y * q.x).abs() > sin_max {
+                continue;
+            }
+            let m = q.y / q.x;
+            if !(m.abs() >= p.min_abs_slope && m.abs() <= p.max_abs_slope) {
+                continue;
+            }
+            let side = usize::from(q.x > 0.0);
+            if self.rays[side].len() < self.rays[side].capacity() {
+                self.rays[side].push(Ray {
+                    phi: q.y.atan2(q.x),
+                    support: len,
+                    near: qa.norm().min(qb.norm()),
+                });
+            }
+        }
+        let merge = p.ray_merge_deg.to_radians();
+        for rays in self.rays.iter_mut() {
+            rays.sort_by(|a, b| a.phi.total_cmp(&b.phi));
+            // Greedy merge in angle order: a cluster spans at most `merge` from its first ray; its
+            // angle is the support-weighted mean.
+            let mut out = 0;
+            let mut i = 0;
+            while i < rays.len() {
+                let first = rays[i].phi;
+                let (mut sum, mut wphi, mut near) = (0.0, 0.0, f64::INFINITY);
+                while i < rays.len() && rays[i].phi - first <= merge {
+                    sum += rays[i].support;
+                    wphi += rays[i].support * rays[i].phi;
+                    near = near.min(rays[i].near);
+                    i += 1;
+                }
+                rays[out] = Ray {
+                    phi: wphi / sum,
+                    support: sum,
+                    near,
+                };
+                out += 1;
+            }
+            rays.truncate(out);
+            rays.sort_by(|a, b| b.support.total_cmp(&a.support));
+        }
+    }
+
+    /// Rays from the seed voted by segments, refinement of the strongest per side, the pair choice.
+    fn acquire(&mut self, img: &GrayImage, seed: Seed) -> Result<LineMeasurement, LineStatus> {
+        self.vote_rays(seed.pixel);
         let search = self.params.acquire_search_px * self.scale;
-        let unknown = |line| Fit {
+        // Samples start a little before the evidence does (the segment detector stops short of a
+        // line's blurred end).
+        let lead = 2.0 * self.params.vp_exclusion_px * self.scale;
+        let unknown = |line, near: f64| Fit {
             line,
+            start: (near - lead).max(0.0),
             sign: 0.0,
             inliers: 0,
             fraction: 0.0,
             rms: 0.0,
         };
-        // Refine the strongest candidates of each side on their own; the edge evidence then decides.
         self.left_fits.clear();
         self.right_fits.clear();
-        for is_left in [true, false] {
-            let n = if is_left {
-                self.left.len()
-            } else {
-                self.right.len()
-            };
-            for i in 0..n.min(CANDIDATES) {
-                let cl = if is_left { self.left[i] } else { self.right[i] };
-                let vp_u = (hz - cl.line.c) / cl.line.m;
-                if let Ok(fit) = self.refine(img, unknown(cl.line), vp_u, search, is_left) {
-                    if is_left {
+        for side in 0..2 {
+            for i in 0..self.rays[side].len().min(CANDIDATES) {
+                let (phi, near) = (self.rays[side][i].phi, self.rays[side][i].near);
+                let m = phi.tan();
+                let line = PixLine {
+                    m,
+                    c: seed.pixel.y - m * seed.pixel.x,
+                };
+                if let Ok(fit) =
+                    self.refine(img, unknown(line, near), seed.pixel.x, search, side == 0)
+                {
+                    if side == 0 {
                         self.left_fits.push(fit);
                     } else {
                         self.right_fits.push(fit);
@@ -478,147 +640,36 @@ impl LineDetector {
         }
         let prior_u = self.prior.map(|p| p.vp_u);
         let cx = self.camera.principal_point().x;
-        let mut best: Option<(f64, LineMeasurement, Fit, Fit)> = None;
+        let mut best: Option<(f64, Fit, Fit)> = None;
+        let mut any_pair = false;
         for l in &self.left_fits {
             for r in &self.right_fits {
+                any_pair = true;
                 let Ok(m) = self.derive(l, r, false) else {
                     continue;
                 };
-                // Edge support, discounted by the vanishing point's distance from the horizon row.
+                // Edge support, discounted by the distance from the consensus point.
                 let (a, b) = (f64::from(l.inliers), f64::from(r.inliers));
                 let mut score = (a.min(b) + 0.25 * (a + b)) * m.quality.sqrt();
                 if let Some(pu) = prior_u {
                     score -= self.params.prior_weight * (m.vanishing_point.x + cx - pu).abs();
                 }
                 if best.as_ref().is_none_or(|(s, ..)| score > *s) {
-                    best = Some((score, m, *l, *r));
+                    best = Some((score, *l, *r));
                 }
             }
         }
-        let Some((_, m, l, r)) = best else {
-            return Err(if self.left_fits.is_empty() || self.right_fits.is_empty() {
+        let Some((_, l, r)) = best else {
+            return Err(if any_pair {
+                LineStatus::Inconsistent
+            } else if self.left_fits.is_empty() && self.right_fits.is_empty() {
                 LineStatus::NoPair
             } else {
-                LineStatus::Inconsistent
+                LineStatus::PoorFit
             });
         };
         // Final pass over the pair's own extent (samples limited by their common vanishing point).
-        match self.fit_pair(img, l, r, search, false) {
-            Ok(m2) => Ok(m2),
-            Err(_) => {
-                self.prior = Some(Prior {
-                    left: l,
-                    right: r,
-                    vp_u: m.vanishing_point.x + cx,
-                    since_acquire: 0,
-                });
-                Ok(m)
-            }
-        }
-    }
-
-    /// Canny and HoughLinesP on the rows from `top` down, halving the image while it is wider than
-    /// `hough_max_width_px`; the segments are returned in full-image pixels.
-    fn hough(&mut self, img: &GrayImage, top: i32) -> Result<(), VisionError> {
-        let (w, h) = self.camera.image_size();
-        let mat = img.as_mat()?;
-        let roi = Mat::roi(&mat, Rect::new(0, top, w as i32, h as i32 - top))
-            .map_err(VisionError::cv("line stage: region below the horizon"))?;
-        let mut factor = 1i32;
-        let mut width = w;
-        let max_w = self.params.hough_max_width_px as usize;
-        if width > max_w {
-            pyr_down(&roi, &mut self.small)?;
-            factor = 2;
-            width = width.div_ceil(2);
-        }
-        while width > max_w && width >= 32 {
-            pyr_down(&self.small, &mut self.small2)?;
-            std::mem::swap(&mut self.small, &mut self.small2);
-            factor *= 2;
-            width = width.div_ceil(2);
-        }
-        let (lo, hi) = (self.params.canny_low, self.params.canny_high);
-        if factor == 1 {
-            imgproc::canny(&roi, &mut self.edges, lo, hi, 3, false)
-        } else {
-            imgproc::canny(&self.small, &mut self.edges, lo, hi, 3, false)
-        }
-        .map_err(VisionError::cv("line stage: Canny"))?;
-        imgproc::hough_lines_p(
-            &self.edges,
-            &mut self.segments,
-            1.0,
-            self.params.hough_theta_deg.to_radians(),
-            self.params.hough_votes as i32,
-            self.params.hough_min_length_frac * width as f64,
-            self.params.hough_max_gap_frac * width as f64,
-        )
-        .map_err(VisionError::cv("line stage: HoughLinesP"))?;
-        // Back to full-image pixels.
-        for i in 0..self.segments.len() {
-            if let Ok(mut s) = self.segments.get(i) {
-                s[0] *= factor;
-                s[2] *= factor;
-                s[1] = s[1] * factor + top;
-                s[3] = s[3] * factor + top;
-                let _ = self.segments.set(i, s);
-            }
-        }
-        Ok(())
-    }
-
-    /// Groups the Hough segments by side into collinear clusters sorted by support (total length).
-    fn cluster(&mut self, hz: f64) {
-        self.left.clear();
-        self.right.clear();
-        let p = &self.params;
-        let merge = p.merge_distance_px * self.scale;
-        for s in self.segments.iter() {
-            let (u1, v1, u2, v2) = (
-                f64::from(s[0]),
-                f64::from(s[1]),
-                f64::from(s[2]),
-                f64::from(s[3]),
-            );
-            let du = u2 - u1;
-            if du.abs() < 1.0 {
-                continue;
-            }
-            let m = (v2 - v1) / du;
-            if !(m.abs() >= p.min_abs_slope && m.abs() <= p.max_abs_slope) {
-                continue;
-            }
-            // Both ends below the horizon (ceiling lines and their reflections above it never qualify).
-            if v1.min(v2) < hz - merge {
-                continue;
-            }
-            let line = PixLine { m, c: v1 - m * u1 };
-            let len = du.hypot(v2 - v1);
-            let list = if m < 0.0 {
-                &mut self.left
-            } else {
-                &mut self.right
-            };
-            let norm = (1.0 + m * m).sqrt();
-            let near = |cl: &Cluster| {
-                let n = (1.0 + cl.line.m * cl.line.m).sqrt();
-                let d1 = (cl.line.v_at(u1) - v1).abs() / n;
-                let d2 = (cl.line.v_at(u2) - v2).abs() / n;
-                d1.max(d2) <= merge && ((cl.line.m - m) / (n * norm)).abs() < 0.05
-            };
-            match list.iter_mut().find(|cl| near(cl)) {
-                Some(cl) => cl.support += len,
-                None => {
-                    if list.len() < list.capacity() {
-                        list.push(Cluster { line, support: len });
-                    }
-                }
-            }
-        }
-        let by_support = |a: &Cluster, b: &Cluster| b.support.total_cmp(&a.support);
-        self.left.sort_by(by_support);
-        self.right.sort_by(by_support);
+        self.fit_pair(img, l, r, search, false)
     }
 
     /// Refines both lines, checks them and derives the measurement; stores the prior on success.
@@ -679,12 +730,14 @@ impl LineDetector {
         is_left: bool,
     ) -> Result<Fit, LineStatus> {
         let sign = if guess.sign == 0.0 {
-            let (_, sum) = self.collect(img, guess.line, 0.0, vp_u, search, is_left)?;
+            let (_, sum) =
+                self.collect(img, guess.line, guess.start, 0.0, vp_u, search, is_left)?;
             if sum >= 0.0 { 1.0 } else { -1.0 }
         } else {
             guess.sign
         };
-        let (sampled, _) = self.collect(img, guess.line, sign, vp_u, search, is_left)?;
+        let (sampled, _) =
+            self.collect(img, guess.line, guess.start, sign, vp_u, search, is_left)?;
         let p = &self.params;
         let max_res = p.max_residual_px * self.scale;
         let steep = guess.line.m.abs() > 1.0;
@@ -715,6 +768,7 @@ impl LineDetector {
         };
         Ok(Fit {
             line,
+            start: guess.start,
             sign,
             inliers,
             fraction,
@@ -723,12 +777,14 @@ impl LineDetector {
     }
 
     /// Collects sub-pixel edge points of polarity `sign` (0: either) across `line` into `self.pts`, as
-    /// (u, v) for shallow lines and (v, u) for steep ones; returns the samples tried and the sum of the
-    /// found edges' signs.
+    /// (u, v) for shallow lines and (v, u) for steep ones, from `start` pixels (along the line) beyond
+    /// the vanishing point; returns the samples tried and the sum of the found edges' signs.
+    #[allow(clippy::too_many_arguments)]
     fn collect(
         &mut self,
         img: &GrayImage,
         line: PixLine,
+        start: f64,
         sign: f64,
         vp_u: f64,
         search: f64,
@@ -736,12 +792,15 @@ impl LineDetector {
     ) -> Result<(u32, f64), LineStatus> {
         let p = &self.params;
         let (w, h) = (img.width(), img.height());
-        let hz = self.horizon_v();
+        let hz = self.hz;
         let step = (p.sample_step_px * self.scale).max(1.0);
-        let excl = p.vp_exclusion_px * self.scale;
-        let half = search.ceil().max(1.0) as isize;
         let m = line.m;
         let steep = m.abs() > 1.0;
+        // The exclusion along the walking axis: |sin φ| of the distance for steep lines, |cos φ|
+        // for shallow ones.
+        let axis = if steep { m.abs() } else { 1.0 } / (1.0 + m * m).sqrt();
+        let excl = (p.vp_exclusion_px * self.scale).max(start * axis);
+        let half = search.ceil().max(1.0) as isize;
         self.pts.clear();
         let mut sampled = 0u32;
         let mut sign_sum = 0.0;
@@ -826,9 +885,12 @@ impl LineDetector {
         Ok((sampled, sign_sum))
     }
 
-    /// Checks the refined pair and computes the vanishing point, δ_x, θ₂ and x̃₂.
+    /// Checks the refined pair against the seed and computes the vanishing point, γ̂, δ_x, θ₂ and x̃₂.
     fn derive(&self, l: &Fit, r: &Fit, tracked: bool) -> Result<LineMeasurement, LineStatus> {
         let p = &self.params;
+        let Some((seed, tol)) = self.seed else {
+            return Err(LineStatus::NoVanishingPoint);
+        };
         let pp = self.camera.principal_point();
         let to_r = |pl: PixLine| ImageLine {
             m: pl.m,
@@ -840,15 +902,18 @@ impl LineDetector {
             return Err(LineStatus::Inconsistent);
         }
         let vp = left.intersect(&right).ok_or(LineStatus::Inconsistent)?;
-        let f = self.camera.focal_px();
-        let tol = f * p.vp_row_tolerance_deg.to_radians().tan();
-        let dev = (vp.y - self.camera.horizon_ry_px()).abs();
-        if dev > tol {
+        let dev = (self.camera.pixel_from_r(vp) - seed.pixel).norm();
+        if dev.is_nan() || dev > tol {
             return Err(LineStatus::Inconsistent);
         }
+        let pitch = self.camera.pitch_of_row(vp.y + pp.y);
+        let cam = self
+            .camera
+            .with_pitch(pitch)
+            .ok_or(LineStatus::OutOfRange)?;
         let delta_x = -0.5 * (left.b / left.m + right.b / right.m);
-        let heading = self.camera.heading_from_vanishing_x(vp.x);
-        let offset = self.camera.offset_from_delta(delta_x, heading);
+        let heading = cam.heading_from_vanishing_x(vp.x);
+        let offset = cam.offset_from_delta(delta_x, heading);
         if !(heading.is_finite()
             && offset.is_finite()
             && heading.abs() <= p.max_heading_deg.to_radians()
@@ -866,30 +931,23 @@ impl LineDetector {
             b: l.b / ay,
         };
         Ok(LineMeasurement {
-            left,
-            right,
-            sensor_lines: [metric(left), metric(right)],
             vanishing_point: vp,
-            delta_x_px: delta_x,
+            vanishing_sigma_px: seed.sigma,
+            pitch_rad: pitch,
             heading_rad: heading,
-            lateral_offset_m: offset,
+            lines: Some(FloorLines {
+                left,
+                right,
+                sensor_lines: [metric(left), metric(right)],
+                delta_x_px: delta_x,
+                lateral_offset_m: offset,
+                inliers: [l.inliers, r.inliers],
+                rms_px: [l.rms, r.rms],
+            }),
             quality,
-            inliers: [l.inliers, r.inliers],
-            rms_px: [l.rms, r.rms],
             tracked,
         })
     }
-}
-
-/// Halves an image with OpenCV's Gaussian pyramid step.
-fn pyr_down(src: &impl opencv::core::ToInputArray, dst: &mut Mat) -> Result<(), VisionError> {
-    imgproc::pyr_down(
-        src,
-        dst,
-        opencv::core::Size::default(),
-        opencv::core::BORDER_DEFAULT,
-    )
-    .map_err(VisionError::cv("line stage: pyrDown"))
 }
 
 /// Least-squares line y = a x + b through `pts` with iterative rejection of residuals beyond
@@ -1008,12 +1066,15 @@ mod tests {
         LineParams::default().check("vision.lines", &mut c);
         assert!(c.violations.is_empty(), "{:?}", c.violations);
         let bad = LineParams {
-            canny_low: 300.0,
+            ray_angle_deg: 30.0,
             min_inliers: 1,
             ..LineParams::default()
         };
         bad.check("vision.lines", &mut c);
         let keys: Vec<&str> = c.violations.iter().map(|v| v.key.as_str()).collect();
-        assert_eq!(keys, ["vision.lines.canny_low", "vision.lines.min_inliers"]);
+        assert_eq!(
+            keys,
+            ["vision.lines.ray_angle_deg", "vision.lines.min_inliers"]
+        );
     }
 }

@@ -40,7 +40,7 @@ pub use fixtures::record_fixtures;
 pub use flow::{FlowEstimate, FlowParams, FlowStatus, FlowTracker, WindowFlow};
 pub use image::{DEFAULT_MAX_IMAGE_PIXELS, Frame, GrayImage};
 pub use inspect::{InspectReport, inspect};
-pub use lines::{LineDetector, LineEstimate, LineMeasurement, LineParams, LineStatus};
+pub use lines::{FloorLines, LineDetector, LineEstimate, LineMeasurement, LineParams, LineStatus};
 pub use params::VisionParams;
 pub use pipeline::{VisionEstimate, VisionPipeline};
 pub use render::Renderer;
@@ -50,3 +50,4 @@ pub use source::{
     SupervisedSource, V4l2Camera, VideoFile, open_source,
 };
 pub use undistort::Undistorter;
+pub use vanishing::{VanishingParams, VanishingPointFinder, VanishingResult, VanishingStatus};

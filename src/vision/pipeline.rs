@@ -30,7 +30,7 @@ impl VisionPipeline {
     pub fn new(params: &VisionParams) -> Result<VisionPipeline, VisionError> {
         let camera = CameraModel::new(&params.camera)?;
         Ok(VisionPipeline {
-            lines: LineDetector::new(&params.lines, &camera)?,
+            lines: LineDetector::new(&params.lines, &params.vanishing, &camera)?,
             flow: FlowTracker::new(&params.flow, &camera)?,
             undistort: Undistorter::new(&camera),
         })
@@ -95,7 +95,7 @@ mod tests {
             assert_eq!((e.lines.seq, e.flow.seq), (k, k));
             let m = e.lines.measurement.unwrap();
             assert!((m.heading_rad - 0.03).abs() < 0.5f64.to_radians());
-            assert!((m.lateral_offset_m + 0.1).abs() < 0.02);
+            assert!((m.lateral_offset_m().unwrap() + 0.1).abs() < 0.02);
             assert_eq!(e.flow.valid(), k > 0);
         }
         let mut bad = VisionParams::default();

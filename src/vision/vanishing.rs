@@ -95,8 +95,9 @@ pub struct VanishingParams {
     pub min_distinct_lines: u32,
     /// Fewest distinct lines through the forward point itself, in [2, 100]. Two lines always meet:
     /// a corridor's two floor–wall lines are then judged by the frame around them (support,
-    /// runner-up, the pitch prior) and the a-priori line model; with more, their residuals also
-    /// count, widened for their few degrees of freedom.
+    /// runner-up) and the a-priori line model; with more, their residuals also count, widened for
+    /// their few degrees of freedom. (The line stage reports a heading from such a point only with
+    /// the floor–wall lines verified; see `vision.lines.heading_only_min_lines`.)
     pub min_forward_lines: u32,
     /// Smallest fraction of the frame's segment length that the three directions explain, in [0, 1].
     pub min_support_fraction: f64,
@@ -468,12 +469,6 @@ impl VanishingPointFinder {
             .filter(|vt| angle_to(vt, &h, min_dist).is_some_and(|a| a < limit))
             .map(|vt| vt.seg)
             .collect()
-    }
-
-    /// The pitch γ (radians, negative down) that puts the horizon at image row `v` (pixels).
-    pub fn pitch_of_row(&self, v: f64) -> f64 {
-        let r = self.camera.r_from_pixel(0.0, v);
-        (r.y / self.camera.focal_y_px()).atan()
     }
 
     fn limits(&self) -> (f64, f64) {
@@ -1014,7 +1009,7 @@ impl VanishingPointFinder {
             return false;
         }
         let (sg, cg) = self.camera.tilt_sin_cos();
-        (self.pitch_of_row(v.y) - sg.atan2(cg)).abs()
+        (self.camera.pitch_of_row(v.y) - sg.atan2(cg)).abs()
             <= self.params.max_pitch_deviation_deg.to_radians()
     }
 
