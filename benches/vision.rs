@@ -186,7 +186,7 @@ fn bench_resolution<M: Measurement>(c: &mut Criterion<M>, prefix: &str, cam: Cam
         ("lines", LineParams::default()),
         ("lines_acquire", lines_acq),
     ] {
-        let mut det = LineDetector::new(&lp, &vp, &model).expect("lines");
+        let mut det = LineDetector::new(&lp, &vp, &model, 2.0).expect("lines");
         let mut f = feed();
         g.bench_function(name, |b| b.iter(|| det.process(&f.next())));
     }
@@ -196,7 +196,7 @@ fn bench_resolution<M: Measurement>(c: &mut Criterion<M>, prefix: &str, cam: Cam
         g.bench_function("flow", |b| b.iter(|| tr.process(&f.next())));
     }
     {
-        let mut det = LineDetector::new(&LineParams::default(), &vp, &model).expect("lines");
+        let mut det = LineDetector::new(&LineParams::default(), &vp, &model, 2.0).expect("lines");
         let mut tr = FlowTracker::new(&FlowParams::default(), &model).expect("flow");
         let mut f = feed();
         g.bench_function("vision", |b| {
@@ -280,9 +280,13 @@ fn bench_photos<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
         })
         .collect();
     {
-        let mut det =
-            LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model)
-                .expect("lines");
+        let mut det = LineDetector::new(
+            &LineParams::default(),
+            &VanishingParams::default(),
+            &model,
+            2.0,
+        )
+        .expect("lines");
         let mut tr = FlowTracker::new(&FlowParams::default(), &model).expect("flow");
         let mut k = 0usize;
         g.bench_function("vision", |b| {

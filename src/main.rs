@@ -607,6 +607,7 @@ fn main() -> ExitCode {
                 &image,
                 image2.as_deref(),
                 &cfg.vision,
+                cfg.sonar.corridor_width_m,
                 focal,
                 center,
                 out.as_deref(),

@@ -96,18 +96,21 @@ fn the_paper_experiment() {
     assert!(fused.stopped_s < 1.0, "{fused:?}");
 
     // The second door (left wall, y = 11 m): the sonar's running variance rises as the robot passes
-    // it, and the fused state stays with vision rather than sonar. Beside the door the sonar estimate
-    // falls back to the one wall it sees: x̃ from one pair instead of the mean of both, (x_L − x_R)/2,
-    // which doubles the variance of the range noise; the running variance (λ = 0.1) climbs toward it
-    // over the door's 5 s, from a level that also holds the robot's own lateral motion. The claim is
-    // the rise (the paper's Fig. 10), and what it is for: the fused state follows vision there.
+    // it, and the fused state is not dragged along by the sonar's error there. Beside the door the
+    // sonar estimate falls back to the one wall it sees: x̃ from one pair instead of the mean of both,
+    // (x_L − x_R)/2, which doubles the variance of the range noise; the running variance (λ = 0.1)
+    // climbs toward it over the door's 5 s, from a level that also holds the robot's own lateral
+    // motion. The claim is the rise (the paper's Fig. 10), and what it is for: against the
+    // simulator's truth, the fused state is closer than the sonar is. (Closer than the vision too
+    // while the camera is steady; with the experiment's 0.1° RMS camera roll the vision's x̃ has
+    // about 6 mm of noise, the sonar's 4–6 mm.)
     let t = TelemetryTable::read(&dir.join("fused-seed1.csv")).unwrap();
     let col = |n: &str| t.column(n).unwrap().unwrap();
-    let (y, fu, so, vi, sv) = (
+    let (y, fu, so, tr, sv) = (
         col("true_along_m"),
         col("fused_lateral_m"),
         col("sonar_lateral_m"),
-        col("vision_lateral_m"),
+        col("true_lateral_m"),
         col("sonar_lateral_var_m2"),
     );
     let idx = |lo: f64, hi: f64| -> Vec<usize> {
@@ -123,17 +126,17 @@ fn the_paper_experiment() {
         var_door > var_before,
         "sonar variance {var_before} before the door, {var_door} at it"
     );
-    let mean_gap = |a: &[Option<f64>], b: &[Option<f64>]| {
+    let rms_error = |a: &[Option<f64>]| {
         let v: Vec<f64> = at_door
             .iter()
-            .filter_map(|&i| Some((a[i]? - b[i]?).abs()))
+            .filter_map(|&i| Some((a[i]? - tr[i]?).powi(2)))
             .collect();
-        v.iter().sum::<f64>() / v.len() as f64
+        (v.iter().sum::<f64>() / v.len() as f64).sqrt()
     };
-    let (to_vision, to_sonar) = (mean_gap(&fu, &vi), mean_gap(&fu, &so));
+    let (fused_err, sonar_err) = (rms_error(&fu), rms_error(&so));
     assert!(
-        to_vision < to_sonar,
-        "fused is {to_vision} m from vision and {to_sonar} m from sonar at the door"
+        fused_err < sonar_err,
+        "at the door the fused x̃ is {fused_err} m RMS from the truth, the sonar's {sonar_err} m"
     );
 }
 

@@ -1085,8 +1085,8 @@ fn the_pipeline_undistorts_before_the_line_stage() {
     let r = renderer(&scene, &params.camera);
     let pinhole_view = VisionParams::default();
     let (mut knows, mut ignores) = (
-        VisionPipeline::new(&params).unwrap(),
-        VisionPipeline::new(&pinhole_view).unwrap(),
+        VisionPipeline::new(&params, scene.width_m).unwrap(),
+        VisionPipeline::new(&pinhole_view, scene.width_m).unwrap(),
     );
     let (mut err_knows, mut err_ignores) = (0.0f64, 0.0f64);
     // Heading 0.12 rad puts the vanishing point 120 px left of the principal point: the floor–wall

@@ -15,6 +15,8 @@ use agvd::vision::{
 };
 
 const FRAMES: u32 = 16;
+/// The recorded corridor's width, metres.
+const WIDTH_M: f64 = 2.0;
 const INTERVAL_S: f64 = 0.2;
 
 fn root() -> PathBuf {
@@ -100,9 +102,13 @@ fn fixtures_show_what_they_claim() {
         let model = CameraModel::new(&cam).unwrap();
         let res = format!("{}x{}", cam.image_width_px, cam.image_height_px);
         for stretch in ["textured", "textureless", "door"] {
-            let mut lines =
-                LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model)
-                    .unwrap();
+            let mut lines = LineDetector::new(
+                &LineParams::default(),
+                &VanishingParams::default(),
+                &model,
+                WIDTH_M,
+            )
+            .unwrap();
             let mut flow = FlowTracker::new(&FlowParams::default(), &model).unwrap();
             let (mut accurate, mut wrong, mut flow_valid) = (0, 0, 0);
             let seq = frames(&root().join(&res).join(stretch));

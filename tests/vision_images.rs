@@ -424,7 +424,7 @@ fn the_configured_limit_reaches_the_image_directory_the_replay_and_inspect() {
         max_image_pixels: 1000,
         ..VisionParams::default()
     };
-    let e = inspect(&dir.join("f000.png"), None, &params, None, None, None).unwrap_err();
+    let e = inspect(&dir.join("f000.png"), None, &params, 2.0, None, None, None).unwrap_err();
     assert!(
         matches!(e, VisionError::TooLarge { limit: 1000, .. }),
         "{e:?}"

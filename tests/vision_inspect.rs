@@ -26,6 +26,7 @@ fn york_photo_with_its_intrinsics() {
         &img,
         None,
         &params,
+        2.0,
         Some(674.92),
         Some([307.55, 251.45]),
         Some(&out),
@@ -90,6 +91,7 @@ fn rendered_pair_reports_lines_and_flow() {
         &a,
         Some(&b),
         &VisionParams::default(),
+        2.0,
         None,
         None,
         Some(&out),
@@ -125,7 +127,16 @@ fn blank_image_is_invalid_and_bad_input_is_an_error() {
     let dir = temp_dir("inspect-bad");
     let blank = dir.join("blank.png");
     GrayImage::filled(320, 240, 120).save_png(&blank).unwrap();
-    let rep = inspect(&blank, None, &VisionParams::default(), None, None, None).unwrap();
+    let rep = inspect(
+        &blank,
+        None,
+        &VisionParams::default(),
+        2.0,
+        None,
+        None,
+        None,
+    )
+    .unwrap();
     let json = serde_json::to_value(&rep).unwrap();
     assert_eq!(json["valid"], false);
     assert!(json["vanishing_point_px"].is_null() && json["heading_rad"].is_null());
@@ -137,6 +148,7 @@ fn blank_image_is_invalid_and_bad_input_is_an_error() {
             &dir.join("missing.png"),
             None,
             &VisionParams::default(),
+            2.0,
             None,
             None,
             None
@@ -150,6 +162,7 @@ fn blank_image_is_invalid_and_bad_input_is_an_error() {
             &blank,
             Some(&other),
             &VisionParams::default(),
+            2.0,
             None,
             None,
             None
@@ -161,6 +174,7 @@ fn blank_image_is_invalid_and_bad_input_is_an_error() {
             &blank,
             None,
             &VisionParams::default(),
+            2.0,
             Some(-3.0),
             None,
             None

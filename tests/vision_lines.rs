@@ -12,6 +12,9 @@ use agvd::vision::{
     LineStatus, Renderer, RobotPose, VanishingParams,
 };
 
+/// The rendered corridors' width (`CorridorScene`'s default and the paper's), metres.
+const WIDTH_M: f64 = 2.0;
+
 fn frame(img: GrayImage, seq: u64) -> Frame {
     Frame {
         seq,
@@ -33,6 +36,7 @@ struct Tally {
     max_dtheta_deg: f64,
     max_dx_m: f64,
     max_dpitch_deg: f64,
+    max_dwidth_m: f64,
 }
 
 impl Tally {
@@ -65,6 +69,9 @@ impl Tally {
                     return;
                 };
                 let dx = (x - (pose.x - width / 2.0)).abs();
+                if let Some(l) = m.lines {
+                    self.max_dwidth_m = self.max_dwidth_m.max((l.width_m - width).abs());
+                }
                 self.max_dx_m = self.max_dx_m.max(dx);
                 if dth < 0.5 && dx < 0.02 && dpitch < 0.3 {
                     self.accurate += 1;
@@ -112,8 +119,13 @@ fn pose_jumps_between_frames_never_give_wrong_numbers() {
     let cam = CameraParams::default();
     let r = Renderer::new(&scene, &cam).unwrap();
     let model = CameraModel::new(&cam).unwrap();
-    let mut det =
-        LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model).unwrap();
+    let mut det = LineDetector::new(
+        &LineParams::default(),
+        &VanishingParams::default(),
+        &model,
+        WIDTH_M,
+    )
+    .unwrap();
     let mut t = Tally::default();
     for (k, pose) in sweep_poses().iter().enumerate() {
         let e = det.process(&frame(r.render(pose, k as u64).unwrap(), k as u64));
@@ -128,8 +140,13 @@ fn sweep(cam: &CameraParams) -> Tally {
     let scene = CorridorScene::default();
     let r = Renderer::new(&scene, cam).unwrap();
     let model = CameraModel::new(cam).unwrap();
-    let mut det =
-        LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model).unwrap();
+    let mut det = LineDetector::new(
+        &LineParams::default(),
+        &VanishingParams::default(),
+        &model,
+        WIDTH_M,
+    )
+    .unwrap();
     let mut t = Tally::default();
     for (k, pose) in sweep_poses().iter().enumerate() {
         let img = r.render(pose, k as u64).unwrap();
@@ -172,8 +189,13 @@ fn tracking_along_a_corridor_with_doors() {
     let cam = CameraParams::default();
     let r = Renderer::new(&scene, &cam).unwrap();
     let model = CameraModel::new(&cam).unwrap();
-    let mut det =
-        LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model).unwrap();
+    let mut det = LineDetector::new(
+        &LineParams::default(),
+        &VanishingParams::default(),
+        &model,
+        WIDTH_M,
+    )
+    .unwrap();
     let mut t = Tally::default();
     let mut tracked = 0;
     for k in 0..120u64 {
@@ -212,8 +234,13 @@ fn doors_do_not_bias_the_lines() {
     let cam = CameraParams::default();
     let r = Renderer::new(&scene, &cam).unwrap();
     let model = CameraModel::new(&cam).unwrap();
-    let mut det =
-        LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model).unwrap();
+    let mut det = LineDetector::new(
+        &LineParams::default(),
+        &VanishingParams::default(),
+        &model,
+        WIDTH_M,
+    )
+    .unwrap();
     let mut t = Tally::default();
     for k in 0..30u64 {
         let pose = RobotPose {
@@ -237,8 +264,13 @@ fn doors_do_not_bias_the_lines() {
 fn invalid_where_the_lines_are_not_visible() {
     let cam = CameraParams::default();
     let model = CameraModel::new(&cam).unwrap();
-    let mut det =
-        LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model).unwrap();
+    let mut det = LineDetector::new(
+        &LineParams::default(),
+        &VanishingParams::default(),
+        &model,
+        WIDTH_M,
+    )
+    .unwrap();
     // A blank (lens cap) or black frame.
     for g in [0u8, 128] {
         let e = det.process(&frame(GrayImage::filled(640, 480, g), 0));
@@ -315,8 +347,13 @@ fn york_urban_vanishing_points() {
         ..CameraParams::default()
     };
     let model = CameraModel::new(&cam).unwrap();
-    let mut det =
-        LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model).unwrap();
+    let mut det = LineDetector::new(
+        &LineParams::default(),
+        &VanishingParams::default(),
+        &model,
+        WIDTH_M,
+    )
+    .unwrap();
     let (mut reported, mut near) = (0, 0);
     for im in gt["image"].as_array().unwrap() {
         let file = im["file"].as_str().unwrap();
@@ -355,8 +392,13 @@ fn floor_reflections_are_not_taken_for_lines() {
     let r = Renderer::new(&scene, &cam).unwrap();
     let model = CameraModel::new(&cam).unwrap();
     let pp = model.principal_point();
-    let mut det =
-        LineDetector::new(&LineParams::default(), &VanishingParams::default(), &model).unwrap();
+    let mut det = LineDetector::new(
+        &LineParams::default(),
+        &VanishingParams::default(),
+        &model,
+        WIDTH_M,
+    )
+    .unwrap();
     let mut t = Tally::default();
     for k in 0..20u64 {
         let pose = RobotPose {
@@ -397,4 +439,40 @@ fn floor_reflections_are_not_taken_for_lines() {
     // upper half outweighs the mirror, it still measures: at least half the frames give the heading.
     assert_eq!(t.wrong, 0, "{t:?}");
     assert!(2 * (t.accurate + t.heading_only) >= t.n, "{t:?}");
+}
+
+/// Floor tiles and a skirting board: grout lines every 0.6 m (one on the centreline) and the board's
+/// top edge 8 cm up the walls all run to the vanishing point, below it, left and right, as the
+/// floor–wall lines do. Taken for a floor–wall line, a grout line 0.4 m inside the wall makes the
+/// floor 1.6 m wide instead of 2 m (and the skirting's top, read as a floor line, 35 % wider), so the
+/// width check refuses them: the sweep stays accurate, and nothing wrong is reported.
+#[test]
+fn tiles_and_skirting_are_not_taken_for_floor_wall_lines() {
+    let mut scene = CorridorScene::default();
+    scene.clutter.tiles.enabled = true;
+    scene.clutter.skirting.enabled = true;
+    let cam = CameraParams::default();
+    let r = Renderer::new(&scene, &cam).unwrap();
+    let model = CameraModel::new(&cam).unwrap();
+    let mut det = LineDetector::new(
+        &LineParams::default(),
+        &VanishingParams::default(),
+        &model,
+        WIDTH_M,
+    )
+    .unwrap();
+    let mut t = Tally::default();
+    let mut worst_width = 0.0f64;
+    for (k, pose) in sweep_poses().iter().enumerate() {
+        det.reset();
+        let img = r.render(pose, k as u64).unwrap();
+        let e = det.process(&frame(img, k as u64));
+        if let Some(l) = e.measurement.and_then(|m| m.lines) {
+            worst_width = worst_width.max((l.width_m - WIDTH_M).abs());
+        }
+        t.add(pose, scene.width_m, &e);
+    }
+    println!("tiles and skirting: {t:?}, worst width error {worst_width:.3} m");
+    assert_eq!(t.wrong, 0, "{t:?}");
+    assert!(t.accurate_fraction() >= 0.9, "{t:?}");
 }

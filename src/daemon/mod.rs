@@ -344,8 +344,13 @@ pub fn assemble(
         (cam, _) => cam,
     };
 
-    let lines = LineDetector::new(&cfg.vision.lines, &cfg.vision.vanishing, &camera_model)
-        .map_err(|e| format!("vision.lines: {e}"))?;
+    let lines = LineDetector::new(
+        &cfg.vision.lines,
+        &cfg.vision.vanishing,
+        &camera_model,
+        cfg.sonar.corridor_width_m,
+    )
+    .map_err(|e| format!("vision.lines: {e}"))?;
     let flow = FlowTracker::new(&cfg.vision.flow, &camera_model)
         .map_err(|e| format!("vision.flow: {e}"))?;
     let ctl = ControlLoop::new(&cfg.controllers, &cfg.fusion).map_err(|e| e.to_string())?;

@@ -187,14 +187,15 @@ pub(crate) fn camera_for(
     CameraModel::new(&c)
 }
 
-/// Runs the line stage on `image` (and the flow stage from `image` to `image2`), writes the annotated PNG
-/// to `out` when given, and returns the report. Errors: unreadable, truncated, corrupt or oversized
+/// Runs the line stage on `image` for a corridor `corridor_width_m` wide (and the flow stage from
+/// `image` to `image2`), writes the annotated PNG to `out` when given, and returns the report. Errors: unreadable, truncated, corrupt or oversized
 /// images (over `params.max_image_pixels`; see [`GrayImage::decode`]), images of different sizes,
 /// parameters out of range, an unwritable output.
 pub fn inspect(
     image: &Path,
     image2: Option<&Path>,
     params: &VisionParams,
+    corridor_width_m: f64,
     focal_px: Option<f64>,
     center_px: Option<[f64; 2]>,
     out: Option<&Path>,
@@ -202,7 +203,7 @@ pub fn inspect(
     let img = Arc::new(GrayImage::load_limited(image, params.max_image_pixels)?);
     let (w, h) = (img.width(), img.height());
     let cam = camera_for(&params.camera, w, h, focal_px, center_px)?;
-    let mut det = LineDetector::new(&params.lines, &params.vanishing, &cam)?;
+    let mut det = LineDetector::new(&params.lines, &params.vanishing, &cam, corridor_width_m)?;
     let frame = Frame {
         seq: 0,
         stamp: Time::ZERO,

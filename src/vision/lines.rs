@@ -64,6 +64,13 @@ pub struct LineParams {
     pub max_heading_deg: f64,
     /// Largest lateral offset |x̃₂| reported, metres (> 0).
     pub max_offset_m: f64,
+    /// Largest difference between the corridor width the two lines imply (on the floor plane, with the
+    /// frame's pitch) and the known width (`sonar.corridor_width_m`), metres, > 0. Right pairs on
+    /// rendered frames are within 6 cm (`tests/vision_lines.rs`); a grout line or a floor marking
+    /// taken for a floor–wall line changes it by its distance from the wall, the top of a skirting
+    /// board (above the floor, so read as a floor line 35 % farther out at 8 cm on a 31 cm mount) by
+    /// more than 0.1 m unless the wall is within 0.29 m of the camera.
+    pub width_tolerance_m: f64,
     /// Half-width of the gradient search across a freshly acquired line, pixels at 640 px width, in [1, 30].
     pub acquire_search_px: f64,
     /// Half-width of the gradient search across a line tracked from the previous frame, pixels at 640 px
@@ -77,6 +84,15 @@ pub struct LineParams {
     pub min_edge_gradient: f64,
     /// Residual beyond which a sample is an outlier, pixels at 640 px width, in (0, 10].
     pub max_residual_px: f64,
+    /// Distance from an edge sample at which the grey step across it is read, pixels at 640 px width,
+    /// in [2, 40]. Beyond a grout line's width: 8 mm seen from the nearest visible floor (0.85 m
+    /// for the paper's camera) is 8 px.
+    pub step_reach_px: f64,
+    /// Smallest ratio of the grey step across a line (at `step_reach_px` on each side) to its edge
+    /// gradient, averaged over its samples, in [0, 2]. A boundary between two surfaces keeps the step
+    /// (ratio about 1 and more for a blurred edge); a grout line or a painted stripe on one surface
+    /// has the same grey on both sides (about 0).
+    pub min_step_ratio: f64,
     /// Fewest inlier samples per line, in [3, 10000].
     pub min_inliers: u32,
     /// Smallest fraction of a line's samples that must be inliers, in (0, 1].
@@ -102,12 +118,15 @@ impl Default for LineParams {
             heading_only_min_lines: 3,
             max_heading_deg: 30.0,
             max_offset_m: 3.0,
+            width_tolerance_m: 0.1,
             acquire_search_px: 4.0,
             track_search_px: 8.0,
             sample_step_px: 2.0,
             vp_exclusion_px: 20.0,
             min_edge_gradient: 16.0,
             max_residual_px: 1.5,
+            step_reach_px: 10.0,
+            min_step_ratio: 0.5,
             min_inliers: 12,
             min_inlier_fraction: 0.4,
             max_rms_px: 0.8,
@@ -148,12 +167,15 @@ impl LineParams {
         );
         open(c, "max_heading_deg", self.max_heading_deg, 60.0);
         c.positive(&k("max_offset_m"), self.max_offset_m);
+        c.positive(&k("width_tolerance_m"), self.width_tolerance_m);
         c.within(&k("acquire_search_px"), self.acquire_search_px, 1.0, 30.0);
         c.within(&k("track_search_px"), self.track_search_px, 1.0, 60.0);
         c.within(&k("sample_step_px"), self.sample_step_px, 1.0, 20.0);
         c.within(&k("vp_exclusion_px"), self.vp_exclusion_px, 0.0, 200.0);
         open(c, "min_edge_gradient", self.min_edge_gradient, 255.0);
         open(c, "max_residual_px", self.max_residual_px, 10.0);
+        c.within(&k("step_reach_px"), self.step_reach_px, 2.0, 40.0);
+        c.within(&k("min_step_ratio"), self.min_step_ratio, 0.0, 2.0);
         c.within_u64(&k("min_inliers"), u64::from(self.min_inliers), 3, 10_000);
         open(c, "min_inlier_fraction", self.min_inlier_fraction, 1.0);
         open(c, "max_rms_px", self.max_rms_px, 10.0);
@@ -181,12 +203,16 @@ pub enum LineStatus {
     NoHorizon,
     /// No left/right pair of candidate lines through the vanishing point.
     NoPair,
-    /// A line had too few inliers or too large a residual after refinement.
+    /// A line had too few inliers or too large a residual after refinement, or was a thin line (the
+    /// same grey on both sides) rather than a boundary between two surfaces.
     PoorFit,
     /// The refined lines do not meet at the consensus point, or their slopes are implausible.
     Inconsistent,
     /// θ₂ or x̃₂ is beyond its configured limit.
     OutOfRange,
+    /// The lines bound a floor of another width than the corridor's (a floor marking or a skirting
+    /// board taken for a floor–wall line).
+    WrongWidth,
 }
 
 /// The floor–wall lines of one frame and the lateral offset they give.
@@ -201,6 +227,9 @@ pub struct FloorLines {
     pub sensor_lines: [ImageLine; 2],
     /// δ_x = −½ (b₁/m₁ + b₂/m₂), pixels.
     pub delta_x_px: f64,
+    /// The corridor width the two lines imply, cos θ₂ (b₁/m₁ − b₂/m₂) / K₂, metres (checked against
+    /// the known width).
+    pub width_m: f64,
     /// Lateral offset x̃₂ = cos θ₂ (δ_x − K₃ tan θ₂) / K₂ (eq. 21, with the frame's pitch), metres,
     /// positive right of centre.
     pub lateral_offset_m: f64,
@@ -335,8 +364,12 @@ pub struct LineDetector {
     found: VanishingResult,
     /// Largest σ of a valid consensus point, pixels.
     max_sigma_px: f64,
+    /// The corridor's known width, metres.
+    corridor_width_m: f64,
     /// Pixel-size parameters scaled from 640 px width to this image.
     scale: f64,
+    /// The last `collect`'s step ratio.
+    step_ratio: f64,
     /// This frame's vanishing-point row (pixels): the search stays below it.
     hz: f64,
     /// This frame's vanishing point and its agreement tolerance, pixels.
@@ -358,13 +391,20 @@ impl std::fmt::Debug for LineDetector {
 }
 
 impl LineDetector {
-    /// A detector for frames of `camera`, finding each frame's vanishing point by consensus with
-    /// `vanishing`; fails on parameters out of range.
+    /// A detector for frames of `camera` in a corridor `corridor_width_m` wide, finding each frame's
+    /// vanishing point by consensus with `vanishing`; fails on parameters out of range.
     pub fn new(
         params: &LineParams,
         vanishing: &VanishingParams,
         camera: &CameraModel,
+        corridor_width_m: f64,
     ) -> Result<LineDetector, VisionError> {
+        if !(corridor_width_m.is_finite() && corridor_width_m > params.width_tolerance_m) {
+            return Err(VisionError::Invalid(format!(
+                "corridor width {corridor_width_m} m: must be finite and above the lines' width tolerance ({} m)",
+                params.width_tolerance_m
+            )));
+        }
         let mut c = Checker::default();
         params.check("lines", &mut c);
         if let Some(v) = c.violations.first() {
@@ -385,7 +425,9 @@ impl LineDetector {
                 rival: None,
             },
             max_sigma_px: vanishing.max_sigma_px,
+            corridor_width_m,
             scale: w as f64 / 640.0,
+            step_ratio: 0.0,
             hz: 0.0,
             seed: None,
             rays: [Vec::with_capacity(256), Vec::with_capacity(256)],
@@ -478,6 +520,21 @@ impl LineDetector {
         } else {
             Err(LineStatus::NoHorizon)
         };
+        if let Ok(m) = &lines
+            && let Some(l) = m.lines
+        {
+            tracing::trace!(
+                tracked = m.tracked,
+                left_m = l.left.m,
+                left_b = l.left.b,
+                right_m = l.right.m,
+                right_b = l.right.b,
+                width_m = l.width_m,
+                x_m = l.lateral_offset_m,
+                pitch_deg = m.pitch_rad.to_degrees(),
+                "floor-wall lines"
+            );
+        }
         match lines {
             Ok(m) => (found.status, LineStatus::Valid, Some(m)),
             Err(status) => {
@@ -638,6 +695,7 @@ impl LineDetector {
                 }
             }
         }
+        self.separate(img, seed.pixel.x, search);
         let prior_u = self.prior.map(|p| p.vp_u);
         let cx = self.camera.principal_point().x;
         let mut best: Option<(f64, Fit, Fit)> = None;
@@ -739,6 +797,9 @@ impl LineDetector {
         let (sampled, _) =
             self.collect(img, guess.line, guess.start, sign, vp_u, search, is_left)?;
         let p = &self.params;
+        if self.step_ratio < p.min_step_ratio {
+            return Err(LineStatus::PoorFit);
+        }
         let max_res = p.max_residual_px * self.scale;
         let steep = guess.line.m.abs() > 1.0;
         let (slope, icpt, inliers, rms) =
@@ -778,7 +839,8 @@ impl LineDetector {
 
     /// Collects sub-pixel edge points of polarity `sign` (0: either) across `line` into `self.pts`, as
     /// (u, v) for shallow lines and (v, u) for steep ones, from `start` pixels (along the line) beyond
-    /// the vanishing point; returns the samples tried and the sum of the found edges' signs.
+    /// the vanishing point; returns the samples tried and the sum of the found edges' signs, and leaves
+    /// the found edges' step ratio in `self.step_ratio`.
     #[allow(clippy::too_many_arguments)]
     fn collect(
         &mut self,
@@ -804,6 +866,8 @@ impl LineDetector {
         self.pts.clear();
         let mut sampled = 0u32;
         let mut sign_sum = 0.0;
+        let (mut step_sum, mut grad_sum) = (0.0, 0.0);
+        let reach = (p.step_reach_px * self.scale).round().max(2.0) as isize;
         let data = img.data();
         let px = |u: isize, v: isize| -> f64 {
             if u < 0 || v < 0 || u as usize >= w || v as usize >= h {
@@ -874,15 +938,77 @@ impl LineDetector {
             } else {
                 0.0
             };
-            let off = (best_k as isize - half - 1) as f64 + frac;
+            let o_best = best_k as isize - half - 1;
+            let off = o_best as f64 + frac;
             sign_sum += b.signum();
+            // The grey step across the edge, a few pixels out on each side: a step edge keeps it, a
+            // thin line (grout, a painted stripe) has the same surface on both sides.
+            let step = if steep {
+                px(ui + o_best + reach, vi) - px(ui + o_best - reach, vi)
+            } else {
+                px(ui, vi + o_best + reach) - px(ui, vi + o_best - reach)
+            };
+            if step.is_finite() {
+                step_sum += b.signum() * step;
+                grad_sum += b.abs();
+            }
             if steep {
                 self.pts.push((v0, ui as f64 + off));
             } else {
                 self.pts.push((ui as f64, vi as f64 + off));
             }
         }
+        self.step_ratio = if grad_sum > 0.0 {
+            step_sum / grad_sum
+        } else {
+            0.0
+        };
         Ok((sampled, sign_sum))
+    }
+
+    /// Near the vanishing point two fitted lines of one side (a floor–wall line and the top of a
+    /// skirting board just above it) come within the gradient search of each other, and samples
+    /// there may take either edge. Each line that has a distinct neighbour (more than twice the
+    /// merge angle apart) is fitted again from where the two are two searches apart; if that fit
+    /// fails the first one stands.
+    fn separate(&mut self, img: &GrayImage, vp_u: f64, search: f64) {
+        let merge = self.params.ray_merge_deg.to_radians();
+        for side in 0..2 {
+            let n = if side == 0 {
+                self.left_fits.len()
+            } else {
+                self.right_fits.len()
+            };
+            for i in 0..n {
+                let fits = if side == 0 {
+                    &self.left_fits
+                } else {
+                    &self.right_fits
+                };
+                let fit = fits[i];
+                let phi = fit.line.m.atan();
+                let gap = fits
+                    .iter()
+                    .map(|f| (f.line.m.atan() - phi).abs())
+                    .filter(|&d| d > 2.0 * merge)
+                    .fold(std::f64::consts::FRAC_PI_2, f64::min);
+                let apart = 2.0 * search / gap.sin().max(1e-3);
+                if apart <= fit.start {
+                    continue;
+                }
+                let guess = Fit {
+                    start: apart,
+                    ..fit
+                };
+                if let Ok(f) = self.refine(img, guess, vp_u, search, side == 0) {
+                    if side == 0 {
+                        self.left_fits[i] = f;
+                    } else {
+                        self.right_fits[i] = f;
+                    }
+                }
+            }
+        }
     }
 
     /// Checks the refined pair against the seed and computes the vanishing point, γ̂, δ_x, θ₂ and x̃₂.
@@ -921,6 +1047,12 @@ impl LineDetector {
         {
             return Err(LineStatus::OutOfRange);
         }
+        // Each line's own lateral position is eq. 21 with its x-intercept in place of δ_x; their
+        // difference is the width of the floor between them.
+        let width = (heading.cos() * (left.b / left.m - right.b / right.m) / cam.k2()).abs();
+        if width.is_nan() || (width - self.corridor_width_m).abs() > p.width_tolerance_m {
+            return Err(LineStatus::WrongWidth);
+        }
         let quality = (l.fraction.min(r.fraction) * (1.0 - dev / tol)).clamp(1e-6, 1.0);
         let (ax, ay) = (
             self.camera.params().alpha_x_px_per_m,
@@ -940,6 +1072,7 @@ impl LineDetector {
                 right,
                 sensor_lines: [metric(left), metric(right)],
                 delta_x_px: delta_x,
+                width_m: width,
                 lateral_offset_m: offset,
                 inliers: [l.inliers, r.inliers],
                 rms_px: [l.rms, r.rms],

@@ -26,11 +26,15 @@ pub struct VisionPipeline {
 }
 
 impl VisionPipeline {
-    /// Builds both stages from the parameters (fails on any parameter out of range).
-    pub fn new(params: &VisionParams) -> Result<VisionPipeline, VisionError> {
+    /// Builds both stages from the parameters for a corridor `corridor_width_m` wide (fails on any
+    /// parameter out of range).
+    pub fn new(
+        params: &VisionParams,
+        corridor_width_m: f64,
+    ) -> Result<VisionPipeline, VisionError> {
         let camera = CameraModel::new(&params.camera)?;
         Ok(VisionPipeline {
-            lines: LineDetector::new(&params.lines, &params.vanishing, &camera)?,
+            lines: LineDetector::new(&params.lines, &params.vanishing, &camera, corridor_width_m)?,
             flow: FlowTracker::new(&params.flow, &camera)?,
             undistort: Undistorter::new(&camera),
         })
@@ -80,7 +84,7 @@ mod tests {
     fn both_stages_on_rendered_frames() {
         let params = VisionParams::default();
         let r = Renderer::new(&CorridorScene::default(), &params.camera).unwrap();
-        let mut p = VisionPipeline::new(&params).unwrap();
+        let mut p = VisionPipeline::new(&params, 2.0).unwrap();
         for k in 0..3u64 {
             let pose = RobotPose {
                 x: 0.9,
@@ -100,6 +104,6 @@ mod tests {
         }
         let mut bad = VisionParams::default();
         bad.flow.min_tracks = 0;
-        assert!(VisionPipeline::new(&bad).is_err());
+        assert!(VisionPipeline::new(&bad, 2.0).is_err());
     }
 }
