@@ -12,6 +12,9 @@ use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::{MockControl, MockTransport, Transport, mock_pair};
 use agvd::sonar::{SonarParams, estimate};
 
+mod p2os_wire;
+use p2os_wire as wire;
+
 /// How the robot side reacts when the link closes the mock: a serial robot does not notice (it stays
 /// open), a TCP simulator drops the client.
 #[derive(Clone, Copy, PartialEq)]
@@ -436,6 +439,59 @@ fn shutdown_stops_disables_and_closes() {
             .iter()
             .all(|(_, e)| !matches!(e, LinkEvent::Reconnected(_)))
     );
+}
+
+#[test]
+fn a_link_dropped_while_open_stops_disables_and_closes_the_robot() {
+    // A link's owner that unwinds (a panic) or forgets the shutdown drops the link: the drop itself
+    // stops the robot. Truth: the bytes the robot received, decoded by hand, and the robot's state.
+    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Serial);
+    rig.connect();
+    rig.link.command(0.2, -0.1, rig.t).unwrap();
+    rig.run_ms(300);
+    let s = rig.emu.status();
+    assert!(s.motors_enabled && s.target_v_mm_s > 0.0, "{s:?}");
+    let Rig {
+        link,
+        mut emu,
+        mut robot_end,
+        t,
+        ..
+    } = rig;
+    drop(link);
+    let mut buf = [0u8; 2048];
+    let n = robot_end.read(&mut buf, Duration::ZERO).unwrap();
+    let cmds = wire::decode(&buf[..n]);
+    let nums: Vec<(u8, Option<i32>)> = cmds.iter().map(|c| (c.num, c.arg)).collect();
+    assert_eq!(
+        nums,
+        [
+            (wire::VEL, Some(0)),
+            (wire::RVEL, Some(0)),
+            (wire::ENABLE, Some(0)),
+            (wire::CLOSE, None)
+        ]
+    );
+    let mut out = Vec::new();
+    emu.handle(t + Duration::from_millis(10), &buf[..n], &mut out);
+    let s = emu.status();
+    assert!(!s.open && !s.motors_enabled && s.target_v_mm_s == 0.0 && s.target_w_deg_s == 0.0);
+}
+
+#[test]
+fn a_link_dropped_before_it_is_open_sends_nothing() {
+    // Only an open robot is stopped: a link still syncing is not a P2OS peer that takes commands.
+    let (link_end, mut robot_end, _ctl) = mock_pair();
+    let link = Link::connect(
+        Box::new(link_end),
+        &RobotConfig::default(),
+        &params(),
+        Time::ZERO,
+    );
+    drop(link);
+    let mut buf = [0u8; 64];
+    let n = robot_end.read(&mut buf, Duration::ZERO).unwrap_or(0);
+    assert_eq!(n, 0, "{:?}", &buf[..n]);
 }
 
 #[test]

@@ -3,7 +3,7 @@
 
 use std::ops::Range;
 
-use toml_edit::{ImDocument, Item, Table, Value};
+use toml_edit::{Document, Item, Table, Value};
 
 /// 1-based (line, column) of byte offset `pos` in `text`.
 pub fn line_col(text: &str, pos: usize) -> (usize, usize) {
@@ -18,7 +18,7 @@ pub fn line_col(text: &str, pos: usize) -> (usize, usize) {
 }
 
 /// The byte span of the value (or, failing that, the key) at dotted `key` in `doc`.
-pub fn span_of(doc: &ImDocument<&str>, key: &str) -> Option<Range<usize>> {
+pub fn span_of(doc: &Document<&str>, key: &str) -> Option<Range<usize>> {
     enum Cur<'a> {
         Item(&'a Item),
         Table(&'a Table),
@@ -56,7 +56,7 @@ fn split_key(key: &str) -> impl Iterator<Item = (&str, Option<usize>)> {
 }
 
 /// The dotted key whose key or value span contains byte offset `pos`, the innermost one.
-pub fn key_at(doc: &ImDocument<&str>, pos: usize) -> Option<String> {
+pub fn key_at(doc: &Document<&str>, pos: usize) -> Option<String> {
     fn walk(t: &dyn toml_edit::TableLike, prefix: &str, pos: usize) -> Option<String> {
         for (name, item) in t.iter() {
             let path = if prefix.is_empty() {
@@ -149,7 +149,7 @@ mod tests {
 
     #[test]
     fn spans_and_keys_agree() {
-        let doc = ImDocument::parse(DOC).unwrap();
+        let doc = Document::parse(DOC).unwrap();
         let s = span_of(&doc, "control.posture.k_s1").unwrap();
         assert_eq!(&DOC[s.clone()], "-0.24");
         assert_eq!(line_col(DOC, s.start), (5, 8));

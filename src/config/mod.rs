@@ -10,7 +10,7 @@ pub mod locate;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
-use toml_edit::ImDocument;
+use toml_edit::Document;
 
 pub use error::{Checker, ConfigError, Origin, Violation};
 
@@ -458,7 +458,7 @@ pub fn from_text_ignoring(
         line,
         column,
     };
-    let orig = match ImDocument::parse(text) {
+    let orig = match Document::parse(text) {
         Ok(d) => d,
         Err(e) => {
             let (line, column) = e.span().map(|s| locate::line_col(text, s.start)).unzip();
@@ -490,7 +490,7 @@ pub fn from_text_ignoring(
     let config: Config = match toml::from_str(&merged) {
         Ok(c) => c,
         Err(e) => {
-            let merged_doc = ImDocument::parse(merged.as_str()).ok();
+            let merged_doc = Document::parse(merged.as_str()).ok();
             let key = e
                 .span()
                 .and_then(|s| merged_doc.as_ref().and_then(|d| locate::key_at(d, s.start)));

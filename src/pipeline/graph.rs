@@ -422,6 +422,47 @@ fn estimator_stage<T: Send + 'static>(
 /// How long the link waits for control's last command after a stop is requested.
 const STOP_GRACE: Duration = Duration::from_secs(1);
 
+/// The link stage's hold on the robot port: however the stage ends, the robot is stopped, its motors
+/// disabled and the link closed. On the way out of its loop the stage does it itself and calls
+/// [`PortGuard::done`]; a panic unwinding through the stage (in the port or in the stage's own code)
+/// does it in `drop`, with [`RobotPort::shutdown`]: one write, bounded by the transport's write
+/// timeout. A second panic in the port there is caught and reported, never an abort.
+struct PortGuard<'a> {
+    port: &'a mut dyn RobotPort,
+    ctx: &'a Ctx,
+    done: bool,
+}
+
+impl PortGuard<'_> {
+    /// The stage has stopped the robot and shut the port itself.
+    fn done(&mut self) {
+        self.done = true;
+        self.ctx.stop.confirm_robot_stopped();
+    }
+}
+
+impl Drop for PortGuard<'_> {
+    fn drop(&mut self) {
+        if self.done {
+            return;
+        }
+        let now = self.ctx.clock.now();
+        let port = &mut *self.port;
+        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| port.shutdown(now))) {
+            Ok(Ok(())) => tracing::error!(
+                "the link stage is unwinding: robot stopped, motors disabled and link closed"
+            ),
+            Ok(Err(e)) => {
+                tracing::error!(error = %e, "the link stage is unwinding: the final stop failed")
+            }
+            Err(_) => tracing::error!(
+                "the link stage is unwinding: the robot port panicked again on the final stop"
+            ),
+        }
+        self.ctx.stop.confirm_robot_stopped();
+    }
+}
+
 fn link_stage(
     ctx: &Ctx,
     s: &Settings,
@@ -430,6 +471,12 @@ fn link_stage(
     robot: Sender<RobotSample>,
     report: &std::sync::Mutex<LinkReport>,
 ) -> StageResult {
+    let mut guard = PortGuard {
+        port,
+        ctx,
+        done: false,
+    };
+    let port: &mut dyn RobotPort = &mut *guard.port;
     let clock = &ctx.clock;
     let lost = ctx.stats.counter("link.lost");
     let restored = ctx.stats.counter("link.restored");
@@ -484,6 +531,10 @@ fn link_stage(
         // Control's last command is a stop and then it hangs up (the `Err` above); a control stage that
         // does not hang up within the grace period is not waited for.
         if ctx.stop.is_requested() {
+            if ctx.stop.is_urgent() {
+                tracing::warn!("stopping the robot now (second signal)");
+                break;
+            }
             let seen = *stop_seen.get_or_insert(now);
             if now.saturating_since(seen) > STOP_GRACE {
                 tracing::warn!("control did not finish within the stop grace period");
@@ -539,6 +590,7 @@ fn link_stage(
     }
     report.lock().unwrap_or_else(|e| e.into_inner()).health = health;
     let shut = port.shutdown(now);
+    guard.done();
     tracing::info!(
         commands = report.lock().unwrap_or_else(|e| e.into_inner()).sent,
         "robot stopped, disabled and link closed"

@@ -5,7 +5,7 @@
 use std::any::Any;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -53,11 +53,16 @@ impl std::fmt::Display for StopReason {
     }
 }
 
-/// The run's stop request: set once, by the first reason; every stage polls it.
+/// The run's stop request: set once, by the first reason; every stage polls it. It also carries the
+/// last-resort path of a second signal: [`StopSignal::hurry`] asks the robot link's owner to stop the
+/// robot now, without waiting for control's last command, and [`StopSignal::wait_robot_stopped`] waits
+/// (bounded) until it says it has ([`StopSignal::confirm_robot_stopped`]).
 #[derive(Clone, Default)]
 pub struct StopSignal {
     flag: Arc<AtomicBool>,
     reason: Arc<Mutex<Option<StopReason>>>,
+    urgent: Arc<AtomicBool>,
+    robot_stopped: Arc<(Mutex<bool>, Condvar)>,
 }
 
 impl StopSignal {
@@ -92,6 +97,45 @@ impl StopSignal {
     /// The flag itself, for signal handlers (`signal_hook::flag::register`).
     pub fn flag(&self) -> Arc<AtomicBool> {
         self.flag.clone()
+    }
+
+    /// Raises the signal (with `reason` if it is the first) and asks the robot link's owner to stop
+    /// the robot at once: it skips the grace period it gives control for its last command.
+    pub fn hurry(&self, reason: StopReason) {
+        self.urgent.store(true, Ordering::Release);
+        self.request(reason);
+    }
+
+    /// Whether [`StopSignal::hurry`] was called.
+    pub fn is_urgent(&self) -> bool {
+        self.urgent.load(Ordering::Acquire)
+    }
+
+    /// The robot link's owner has commanded its final stop (or the run has no robot any more).
+    pub fn confirm_robot_stopped(&self) {
+        let (done, cond) = &*self.robot_stopped;
+        *done.lock().unwrap_or_else(|e| e.into_inner()) = true;
+        cond.notify_all();
+    }
+
+    /// Whether [`StopSignal::confirm_robot_stopped`] was called.
+    pub fn robot_stopped(&self) -> bool {
+        *self
+            .robot_stopped
+            .0
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Waits until the robot's final stop is confirmed, at most `timeout` of wall-clock time (a
+    /// signal handler's bound, not run time); returns whether it was.
+    pub fn wait_robot_stopped(&self, timeout: Duration) -> bool {
+        let (done, cond) = &*self.robot_stopped;
+        let guard = done.lock().unwrap_or_else(|e| e.into_inner());
+        let (guard, _) = cond
+            .wait_timeout_while(guard, timeout, |d| !*d)
+            .unwrap_or_else(|e| e.into_inner());
+        *guard
     }
 }
 

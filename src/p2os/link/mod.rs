@@ -804,6 +804,24 @@ impl Link {
     }
 }
 
+/// The last line of defence: a link dropped while the robot is open (its owner panicked, or forgot
+/// [`Link::shutdown`]) still stops the robot, disables its motors and closes the connection, in one
+/// write bounded by the transport's write timeout, so the robot is never left driving until its own
+/// watchdog fires.
+impl Drop for Link {
+    fn drop(&mut self) {
+        if self.phase == Phase::Running {
+            let at = self.last_tx;
+            let sent = self.shutdown(at);
+            tracing::warn!(
+                endpoint = self.transport.describe(),
+                stopped = sent.is_ok(),
+                "robot link dropped while open: robot stopped, motors disabled, link closed"
+            );
+        }
+    }
+}
+
 fn sync_command(step: u8) -> Command {
     match step {
         0 => Command::Sync0,
