@@ -103,8 +103,8 @@ enum Cmd {
         /// The scenario (default: the embedded config/sim.toml; the paper's is config/paper-experiment.toml).
         #[arg(long, short = 'c', value_name = "FILE")]
         config: Option<PathBuf>,
-        /// Seeds 1..=N.
-        #[arg(long, value_name = "N", default_value_t = 3)]
+        /// Seeds 1..=N (N ≥ 1).
+        #[arg(long, value_name = "N", default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..))]
         seeds: u64,
         /// Where the runs' telemetry goes.
         #[arg(long, value_name = "DIR", default_value = "experiment")]
@@ -427,7 +427,7 @@ fn experiment(a: &ExperimentArgs) -> ExitCode {
             config,
         });
     }
-    let seeds: Vec<u64> = (1..=a.seeds.max(1)).collect();
+    let seeds: Vec<u64> = (1..=a.seeds).collect();
     let results = match exp::run_points(&points, &modes, &seeds, a.out, a.jobs) {
         Ok(r) => r,
         Err(e) => {

@@ -131,3 +131,20 @@ fn help_and_version() {
     assert_eq!(code, 0);
     assert!(out.contains(env!("CARGO_PKG_VERSION")));
 }
+
+#[test]
+fn zero_seeds_is_an_error_exit_2() {
+    let (code, out, err) = agvd(&["experiment", "--seeds", "0"]);
+    assert_eq!(code, 2, "{out}{err}");
+    assert!(err.contains("--seeds"), "{err}");
+    assert!(err.contains("0 is not in 1.."), "{err}");
+    assert!(out.is_empty(), "nothing ran: {out}");
+}
+
+#[test]
+fn a_7_m_focal_length_exits_2_naming_the_key_and_the_range() {
+    let (code, _, err) = agvd(&["check", "--set", "vision.camera.lambda_m=7"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("vision.camera.lambda_m"), "{err}");
+    assert!(err.contains("[0.001, 0.05] m"), "{err}");
+}

@@ -165,3 +165,114 @@ fn resolved_config_round_trips_through_toml() {
     let again = load_text(&text, &[]).unwrap();
     assert_eq!(c, again);
 }
+
+#[test]
+fn a_7_m_focal_length_is_rejected_with_its_range_from_the_file_and_the_command_line() {
+    let e = single_error("[vision.camera]\nlambda_m = 7\n", &[]);
+    match &e {
+        ConfigError::Invalid {
+            key, value, rule, ..
+        } => {
+            assert_eq!(key, "vision.camera.lambda_m");
+            assert_eq!(value, "7");
+            assert!(rule.contains("[0.001, 0.05] m"), "{rule}");
+        }
+        other => panic!("expected Invalid, got {other:?}"),
+    }
+    assert!(e.to_string().starts_with("test.toml:2:12"), "{e}");
+    let e = single_error("", &["vision.camera.lambda_m=7"]);
+    assert_eq!(e.key(), Some("vision.camera.lambda_m"));
+    // The paper's 5.4 mm and the ends of the range pass.
+    for ok in ["0.0054", "0.001", "0.05"] {
+        load_text("", &[&format!("vision.camera.lambda_m={ok}")]).unwrap();
+    }
+}
+
+#[test]
+fn a_rotation_limit_that_would_clamp_every_command_to_0_is_rejected() {
+    // 0.001 rad/s (0.06 °/s) is positive, but RVEL rounds every command it allows to 0 °/s.
+    let e = single_error("", &["controllers.max_omega=0.001"]);
+    assert_eq!(e.key(), Some("controllers.max_omega"));
+    assert!(e.to_string().contains("10 °/s"), "{e}");
+    // Above the P2DX's ~300 °/s (5.236 rad/s) is not a Pioneer either.
+    let e = single_error("", &["controllers.max_omega=6"]);
+    assert_eq!(e.key(), Some("controllers.max_omega"));
+    load_text("", &["controllers.max_omega=0.2"]).unwrap();
+}
+
+#[test]
+fn implausible_pixel_density_height_gains_and_limits_are_each_named() {
+    for (set, key) in [
+        (
+            "vision.camera.alpha_x_px_per_m=166",
+            "vision.camera.alpha_x_px_per_m",
+        ),
+        (
+            "vision.camera.alpha_y_px_per_m=1e9",
+            "vision.camera.alpha_y_px_per_m",
+        ),
+        (
+            "vision.camera.mount_height_m=31",
+            "vision.camera.mount_height_m",
+        ),
+        ("controllers.posture.k_p=1e5", "controllers.posture.k_p"),
+        ("controllers.posture.k_s1=24", "controllers.posture.k_s1"),
+        ("controllers.flow.k_d=1e-4", "controllers.flow.k_d"),
+        (
+            "controllers.flow.nominal_half_width=100",
+            "controllers.flow.nominal_half_width",
+        ),
+        ("controllers.dynamics.k=45", "controllers.dynamics.k"),
+        ("controllers.dynamics.a=1e6", "controllers.dynamics.a"),
+        ("controllers.rate.max_age=500", "controllers.rate.max_age"),
+        ("robot.max_velocity_mm_s=15000", "robot.max_velocity_mm_s"),
+        (
+            "robot.max_rot_velocity_deg_s=5000",
+            "robot.max_rot_velocity_deg_s",
+        ),
+    ] {
+        let e = single_error("", &[set]);
+        assert_eq!(e.key(), Some(key), "{set}: {e}");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("must be within [") && msg.contains("]"),
+            "{set}: {msg}"
+        );
+    }
+}
+
+#[test]
+fn every_shipped_config_is_plausible() {
+    for name in [
+        "config/sim.toml",
+        "config/sim-small.toml",
+        "config/paper-experiment.toml",
+    ] {
+        config::load(Some(Path::new(name)), &[]).unwrap_or_else(|e| panic!("{name}: {e:?}"));
+    }
+    // The robot's config needs its serial device; everything else in it must pass.
+    let text = std::fs::read_to_string("config/corridor.toml").unwrap();
+    let errs = config::from_text(Path::new("config/corridor.toml"), &text, &[])
+        .err()
+        .unwrap_or_default();
+    assert!(
+        errs.iter().all(|e| e.key() == Some("link.serial_port")),
+        "{errs:?}"
+    );
+}
+
+#[test]
+fn a_long_run_of_quotes_in_an_override_loads_or_is_refused_without_a_panic() {
+    // The cargo-fuzz target config_loader's first crash: a backtick and 370 double quotes as an
+    // override value overflowed toml_write 0.1.2's quote counter (a u8) when the merged document
+    // was printed. Kept as the fuzzer found it (key `~-\x01`), and on a real string key.
+    let value = format!("`e{}", "\"".repeat(370));
+    let found = format!("~-\u{1}={value}");
+    let errs = load_text("", &[found.as_str()]).unwrap_err();
+    assert!(errs.iter().all(|e| !e.to_string().is_empty()), "{errs:?}");
+    let cfg = load_text("", &[&format!("link.tcp_address={value}")]).unwrap();
+    assert_eq!(cfg.link.tcp_address, value);
+    // Printed and loaded back, it is the same string.
+    let again = config::from_text(Path::new("printed.toml"), &cfg.to_toml(), &[]).unwrap();
+    assert_eq!(again.link.tcp_address, value);
+}

@@ -6,6 +6,7 @@
 
 mod error;
 pub mod locate;
+pub mod plausible;
 
 use std::path::{Path, PathBuf};
 
@@ -373,6 +374,7 @@ impl Config {
             "(section)",
             "faults are injected only into the simulated robot (link.kind = \"sim\")",
         );
+        plausible::check(self, &mut c);
         if l.kind == LinkKind::Sim {
             self.world.check("world", &mut c);
             c.check(
