@@ -48,6 +48,9 @@ enum Where {
     LinkPoll,
     /// The link stage, in the port's `command` (sending to the robot).
     LinkCommand,
+    /// The link stage, in `poll`, and the port panics again in the guard's final `shutdown`: the
+    /// P2OS link's own `Drop` must still stop the robot.
+    LinkTwice,
     /// A stage the caller adds (a replay source).
     Extra,
 }
@@ -158,7 +161,9 @@ impl RobotPort for PanickingPort {
         until: Time,
         events: &mut Vec<LinkEvent>,
     ) -> Result<(), String> {
-        if due(self.panic, Where::LinkPoll, clock.now()) {
+        if due(self.panic, Where::LinkPoll, clock.now())
+            || due(self.panic, Where::LinkTwice, clock.now())
+        {
             panic!("injected: the link stage panics reading the robot");
         }
         self.inner.poll(clock, until, events)
@@ -172,6 +177,9 @@ impl RobotPort for PanickingPort {
         self.inner.command(now, command)
     }
     fn shutdown(&mut self, now: Time) -> Result<(), String> {
+        if due(self.panic, Where::LinkTwice, now) {
+            panic!("injected: the link port panics again on the final stop");
+        }
         self.inner.shutdown(now)
     }
 }
@@ -365,4 +373,11 @@ fn a_panic_in_the_link_stage_sending_a_command_stops_the_robot() {
 #[test]
 fn a_panic_in_an_added_stage_stops_the_robot() {
     assert_stopped_after_panic(Where::Extra, "replay-source");
+}
+
+#[test]
+fn a_panic_in_the_link_stage_whose_final_stop_panics_too_still_stops_the_robot() {
+    // The guard's shutdown panics (caught, not an abort); the link, dropped as the stage unwinds,
+    // stops the robot itself.
+    assert_stopped_after_panic(Where::LinkTwice, "link");
 }
