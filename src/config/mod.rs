@@ -6,11 +6,12 @@
 
 mod error;
 pub mod locate;
+pub mod plausible;
 
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
-use toml_edit::ImDocument;
+use toml_edit::Document;
 
 pub use error::{Checker, ConfigError, Origin, Violation};
 
@@ -373,6 +374,7 @@ impl Config {
             "(section)",
             "faults are injected only into the simulated robot (link.kind = \"sim\")",
         );
+        plausible::check(self, &mut c);
         if l.kind == LinkKind::Sim {
             self.world.check("world", &mut c);
             c.check(
@@ -458,7 +460,7 @@ pub fn from_text_ignoring(
         line,
         column,
     };
-    let orig = match ImDocument::parse(text) {
+    let orig = match Document::parse(text) {
         Ok(d) => d,
         Err(e) => {
             let (line, column) = e.span().map(|s| locate::line_col(text, s.start)).unzip();
@@ -490,7 +492,7 @@ pub fn from_text_ignoring(
     let config: Config = match toml::from_str(&merged) {
         Ok(c) => c,
         Err(e) => {
-            let merged_doc = ImDocument::parse(merged.as_str()).ok();
+            let merged_doc = Document::parse(merged.as_str()).ok();
             let key = e
                 .span()
                 .and_then(|s| merged_doc.as_ref().and_then(|d| locate::key_at(d, s.start)));
