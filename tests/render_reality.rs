@@ -1039,38 +1039,30 @@ fn every_key_is_validated_under_its_name_and_unknown_keys_are_denied() {
     }
 }
 
+/// `config/paper-experiment.toml` as shipped draws every kind of clutter, lets the exposure drift,
+/// shakes the camera, mounts it off its configured pitch and renders through a lens (issue 13: the
+/// closed-loop targets hold with all of it, `tests/paper_experiment.rs`, `tests/experiment_sweep.rs`).
 #[test]
-fn the_commented_block_in_paper_experiment_toml_is_a_valid_config() {
+fn the_paper_experiment_turns_every_realism_on() {
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/paper-experiment.toml");
-    let text = std::fs::read_to_string(&path).unwrap();
-    let start = text
-        .find("# --- renderer realism")
-        .expect("the commented block");
-    let (head, block) = text.split_at(start);
-    // Uncomment the block's TOML lines (`#<space>key = …` and `#<space>[table]`), not its prose (`##`).
-    let uncommented: String = block
-        .lines()
-        .map(|l| match l.strip_prefix("# ") {
-            Some(rest)
-                if !l.starts_with("##") && (rest.starts_with('[') || rest.contains(" = ")) =>
-            {
-                rest.to_string()
-            }
-            _ => l.to_string(),
-        })
-        .collect::<Vec<_>>()
-        .join("\n");
-    let cfg = agvd::config::from_text(&path, &format!("{head}{uncommented}\n"), &[])
-        .unwrap_or_else(|e| panic!("{e:?}"));
+    let cfg = agvd::config::load(Some(&path), &[]).unwrap_or_else(|e| panic!("{e:?}"));
     let c = &cfg.world.corridor.clutter;
-    assert!(c.any() && c.tiles.enabled && c.skirting.enabled);
+    assert!(
+        c.door_frames.enabled
+            && c.posters.enabled
+            && c.skirting.enabled
+            && c.ceiling_lights.enabled
+            && c.tiles.enabled
+            && c.reflections.enabled
+    );
     assert!(cfg.world.corridor.exposure.drift_stops > 0.0 && cfg.world.vibration.any());
     assert!(cfg.vision.camera.k1 != 0.0);
-    // And the file as shipped (block commented out) is the plain scene.
-    let shipped = agvd::config::load(Some(&path), &[]).unwrap();
-    assert!(!shipped.world.corridor.clutter.any() && !shipped.world.vibration.any());
-    assert_eq!(shipped.vision.camera.k1, 0.0);
+    assert!(cfg.world.camera_pitch_offset_deg != 0.0);
+    // The default scenario stays the plain one.
+    let plain = agvd::config::load(None, &[]).unwrap();
+    assert!(!plain.world.corridor.clutter.any() && !plain.world.vibration.any());
+    assert_eq!(plain.vision.camera.k1, 0.0);
 }
 
 #[test]

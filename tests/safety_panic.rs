@@ -107,8 +107,12 @@ impl FrameEstimator<PostureSample> for StandInLines {
         PostureSample {
             stamp: frame.stamp,
             seq: frame.seq,
-            posture: Some(PostureMeasurement { x: 0.0, theta: 0.0 }),
+            posture: Some(PostureMeasurement {
+                x: Some(0.0),
+                theta: 0.0,
+            }),
             quality: 1.0,
+            pitch_rad: None,
         }
     }
 }
