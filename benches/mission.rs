@@ -4,9 +4,9 @@
 //! under the virtual clock through [`agvd::daemon::run`], as `agvd --config …` does, without the SVG
 //! figures (written after the run, not part of it), and prints one row per run: simulated seconds,
 //! wall-clock seconds, the real-time factor (simulated ÷ wall), and the run's true lateral RMS and
-//! vision validity. Each config is run plain (as shipped), `+clutter` (the six clutter kinds on) and
-//! `+everything` (clutter, exposure drift, vibration and lens distortion, undistorted by the
-//! pipeline).
+//! vision validity. `config/sim.toml` is run plain (as shipped), `+clutter` (the six clutter kinds
+//! on) and `+everything` (clutter, exposure drift, vibration and lens distortion, undistorted by the
+//! pipeline); `config/paper-experiment.toml` as shipped, which has all of it on.
 //!
 //! Extra arguments pick rows by name (`cargo bench --bench mission -- sim sim+clutter`); `--quick`
 //! runs each mission for 30 simulated seconds only; `--repeat N` runs each row N times and reports
@@ -72,21 +72,12 @@ fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let tmp = std::env::temp_dir().join(format!("agvd-bench-mission-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).expect("temporary directory");
-    let runs: [(&str, &str, &[&[&str]]); 6] = [
+    // The paper experiment as shipped already has every realism on.
+    let runs: [(&str, &str, &[&[&str]]); 4] = [
         ("sim", "config/sim.toml", &[]),
         ("sim+clutter", "config/sim.toml", &[CLUTTER]),
         ("sim+everything", "config/sim.toml", &[CLUTTER, REST]),
         ("paper-experiment", "config/paper-experiment.toml", &[]),
-        (
-            "paper-experiment+clutter",
-            "config/paper-experiment.toml",
-            &[CLUTTER],
-        ),
-        (
-            "paper-experiment+everything",
-            "config/paper-experiment.toml",
-            &[CLUTTER, REST],
-        ),
     ];
     println!(
         "{:<30} {:>10} {:>9} {:>10} {:>8} {:>9}",
