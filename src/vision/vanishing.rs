@@ -55,7 +55,9 @@ use crate::vision::{GrayImage, VisionError};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VanishingParams {
-    /// Width the image is resampled to for segment detection, pixels, in [64, 2048].
+    /// Width the image is resampled to for segment detection, pixels, in [64, 2048]. Default 480: on
+    /// the York development photos 640 gives the same result (20 of the 25 in-frame points within
+    /// 10 px, none wrong) for 1.8× the segment cost, 320 loses six of the 20.
     pub working_width_px: u32,
     /// Shortest segment, as a fraction of the working width, in (0, 1).
     pub min_segment_frac: f64,
@@ -118,7 +120,7 @@ pub struct VanishingParams {
 impl Default for VanishingParams {
     fn default() -> Self {
         VanishingParams {
-            working_width_px: 640,
+            working_width_px: 480,
             min_segment_frac: 0.05,
             max_segments: 200,
             vertical_segment_deg: 25.0,
