@@ -185,8 +185,7 @@ fn fused_is_no_worse_than_either_single_controller_over_twenty_seeds() {
         posture * 1e3,
         flow * 1e3
     );
-    // Measured (`agvd experiment --seeds 20`, the README's table): fused 1.9 mm, posture 2.0 mm, flow
-    // 7.0 mm, while moving; fused below posture on 8 of 20 seeds and equal to 0.1 mm on 8.
+    // Measured: the README's table (`agvd experiment --seeds 20`).
     assert!(
         results
             .iter()
