@@ -483,8 +483,26 @@ fn toml_string(s: &str) -> String {
     toml::Value::String(s.to_string()).to_string()
 }
 
+/// A command that only prints (not the daemon, not `replay`): a closed pipe on its standard output
+/// (`agvd check | head`) ends it quietly by SIGPIPE, as it does `grep`, instead of the Rust runtime's
+/// panic in `println!`. The daemon keeps SIGPIPE ignored, so that a write to a closed socket is an
+/// error it handles.
+fn default_sigpipe() {
+    // SAFETY: called once at the start of `main`, before any thread exists; restores the default
+    // disposition of one signal.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if matches!(
+        cli.command,
+        Some(Cmd::Check { .. } | Cmd::Inspect { .. } | Cmd::EvalVp { .. })
+    ) {
+        default_sigpipe();
+    }
     match cli.command {
         Some(Cmd::Check { config, sets }) => {
             let cfg = match config::load(config.as_deref(), &sets) {

@@ -148,3 +148,30 @@ fn a_7_m_focal_length_exits_2_naming_the_key_and_the_range() {
     assert!(err.contains("vision.camera.lambda_m"), "{err}");
     assert!(err.contains("[0.001, 0.05] m"), "{err}");
 }
+
+/// Standard output closed before `agvd check` writes (`agvd check | head -0`): the process ends by
+/// SIGPIPE, as `grep` does, never by the Rust runtime's panic in `println!` (exit 101, "failed
+/// printing to stdout"). The pipe's read end is closed before the process starts, so every write
+/// fails: no race.
+#[test]
+fn a_closed_stdout_ends_check_by_sigpipe_not_a_panic() {
+    use std::os::unix::process::ExitStatusExt;
+    let (reader, writer) = std::io::pipe().expect("a pipe");
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
+        .arg("check")
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("agvd runs")
+        .wait_with_output()
+        .expect("agvd ends");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(
+        out.status.signal(),
+        Some(libc::SIGPIPE),
+        "{:?} {stderr}",
+        out.status
+    );
+}
