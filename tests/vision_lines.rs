@@ -15,6 +15,17 @@ use agvd::vision::{
 /// The rendered corridors' width (`CorridorScene`'s default and the paper's), metres.
 const WIDTH_M: f64 = 2.0;
 
+/// The line stage with its default parameters, in the rendered corridor's width.
+fn detector(model: &CameraModel) -> LineDetector {
+    LineDetector::new(
+        &LineParams::default(),
+        &VanishingParams::default(),
+        model,
+        WIDTH_M,
+    )
+    .unwrap()
+}
+
 fn frame(img: GrayImage, seq: u64) -> Frame {
     Frame {
         seq,
@@ -119,13 +130,7 @@ fn pose_jumps_between_frames_never_give_wrong_numbers() {
     let cam = CameraParams::default();
     let r = Renderer::new(&scene, &cam).unwrap();
     let model = CameraModel::new(&cam).unwrap();
-    let mut det = LineDetector::new(
-        &LineParams::default(),
-        &VanishingParams::default(),
-        &model,
-        WIDTH_M,
-    )
-    .unwrap();
+    let mut det = detector(&model);
     let mut t = Tally::default();
     for (k, pose) in sweep_poses().iter().enumerate() {
         let e = det.process(&frame(r.render(pose, k as u64).unwrap(), k as u64));
@@ -140,13 +145,7 @@ fn sweep(cam: &CameraParams) -> Tally {
     let scene = CorridorScene::default();
     let r = Renderer::new(&scene, cam).unwrap();
     let model = CameraModel::new(cam).unwrap();
-    let mut det = LineDetector::new(
-        &LineParams::default(),
-        &VanishingParams::default(),
-        &model,
-        WIDTH_M,
-    )
-    .unwrap();
+    let mut det = detector(&model);
     let mut t = Tally::default();
     for (k, pose) in sweep_poses().iter().enumerate() {
         let img = r.render(pose, k as u64).unwrap();
@@ -189,13 +188,7 @@ fn tracking_along_a_corridor_with_doors() {
     let cam = CameraParams::default();
     let r = Renderer::new(&scene, &cam).unwrap();
     let model = CameraModel::new(&cam).unwrap();
-    let mut det = LineDetector::new(
-        &LineParams::default(),
-        &VanishingParams::default(),
-        &model,
-        WIDTH_M,
-    )
-    .unwrap();
+    let mut det = detector(&model);
     let mut t = Tally::default();
     let mut tracked = 0;
     for k in 0..120u64 {
@@ -234,13 +227,7 @@ fn doors_do_not_bias_the_lines() {
     let cam = CameraParams::default();
     let r = Renderer::new(&scene, &cam).unwrap();
     let model = CameraModel::new(&cam).unwrap();
-    let mut det = LineDetector::new(
-        &LineParams::default(),
-        &VanishingParams::default(),
-        &model,
-        WIDTH_M,
-    )
-    .unwrap();
+    let mut det = detector(&model);
     let mut t = Tally::default();
     for k in 0..30u64 {
         let pose = RobotPose {
@@ -264,13 +251,7 @@ fn doors_do_not_bias_the_lines() {
 fn invalid_where_the_lines_are_not_visible() {
     let cam = CameraParams::default();
     let model = CameraModel::new(&cam).unwrap();
-    let mut det = LineDetector::new(
-        &LineParams::default(),
-        &VanishingParams::default(),
-        &model,
-        WIDTH_M,
-    )
-    .unwrap();
+    let mut det = detector(&model);
     // A blank (lens cap) or black frame.
     for g in [0u8, 128] {
         let e = det.process(&frame(GrayImage::filled(640, 480, g), 0));
@@ -347,13 +328,7 @@ fn york_urban_vanishing_points() {
         ..CameraParams::default()
     };
     let model = CameraModel::new(&cam).unwrap();
-    let mut det = LineDetector::new(
-        &LineParams::default(),
-        &VanishingParams::default(),
-        &model,
-        WIDTH_M,
-    )
-    .unwrap();
+    let mut det = detector(&model);
     let (mut reported, mut near) = (0, 0);
     for im in gt["image"].as_array().unwrap() {
         let file = im["file"].as_str().unwrap();
@@ -392,13 +367,7 @@ fn floor_reflections_are_not_taken_for_lines() {
     let r = Renderer::new(&scene, &cam).unwrap();
     let model = CameraModel::new(&cam).unwrap();
     let pp = model.principal_point();
-    let mut det = LineDetector::new(
-        &LineParams::default(),
-        &VanishingParams::default(),
-        &model,
-        WIDTH_M,
-    )
-    .unwrap();
+    let mut det = detector(&model);
     let mut t = Tally::default();
     for k in 0..20u64 {
         let pose = RobotPose {
@@ -454,13 +423,7 @@ fn tiles_and_skirting_are_not_taken_for_floor_wall_lines() {
     let cam = CameraParams::default();
     let r = Renderer::new(&scene, &cam).unwrap();
     let model = CameraModel::new(&cam).unwrap();
-    let mut det = LineDetector::new(
-        &LineParams::default(),
-        &VanishingParams::default(),
-        &model,
-        WIDTH_M,
-    )
-    .unwrap();
+    let mut det = detector(&model);
     let mut t = Tally::default();
     let mut worst_width = 0.0f64;
     for (k, pose) in sweep_poses().iter().enumerate() {

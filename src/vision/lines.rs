@@ -375,8 +375,8 @@ pub struct LineDetector {
     /// This frame's vanishing point and its agreement tolerance, pixels.
     seed: Option<(Seed, f64)>,
     rays: [Vec<Ray>; 2],
-    left_fits: Vec<Fit>,
-    right_fits: Vec<Fit>,
+    /// Refined candidates, left and right.
+    fits: [Vec<Fit>; 2],
     pts: Vec<(f64, f64)>,
     prior: Option<Prior>,
 }
@@ -431,8 +431,10 @@ impl LineDetector {
             hz: 0.0,
             seed: None,
             rays: [Vec::with_capacity(256), Vec::with_capacity(256)],
-            left_fits: Vec::with_capacity(CANDIDATES),
-            right_fits: Vec::with_capacity(CANDIDATES),
+            fits: [
+                Vec::with_capacity(CANDIDATES),
+                Vec::with_capacity(CANDIDATES),
+            ],
             pts: Vec::with_capacity(1024),
             prior: None,
         })
@@ -674,8 +676,9 @@ impl LineDetector {
             fraction: 0.0,
             rms: 0.0,
         };
-        self.left_fits.clear();
-        self.right_fits.clear();
+        for f in self.fits.iter_mut() {
+            f.clear();
+        }
         for side in 0..2 {
             for i in 0..self.rays[side].len().min(CANDIDATES) {
                 let (phi, near) = (self.rays[side][i].phi, self.rays[side][i].near);
@@ -687,11 +690,7 @@ impl LineDetector {
                 if let Ok(fit) =
                     self.refine(img, unknown(line, near), seed.pixel.x, search, side == 0)
                 {
-                    if side == 0 {
-                        self.left_fits.push(fit);
-                    } else {
-                        self.right_fits.push(fit);
-                    }
+                    self.fits[side].push(fit);
                 }
             }
         }
@@ -700,8 +699,8 @@ impl LineDetector {
         let cx = self.camera.principal_point().x;
         let mut best: Option<(f64, Fit, Fit)> = None;
         let mut any_pair = false;
-        for l in &self.left_fits {
-            for r in &self.right_fits {
+        for l in &self.fits[0] {
+            for r in &self.fits[1] {
                 any_pair = true;
                 let Ok(m) = self.derive(l, r, false) else {
                     continue;
@@ -720,7 +719,7 @@ impl LineDetector {
         let Some((_, l, r)) = best else {
             return Err(if any_pair {
                 LineStatus::Inconsistent
-            } else if self.left_fits.is_empty() && self.right_fits.is_empty() {
+            } else if self.fits.iter().all(Vec::is_empty) {
                 LineStatus::NoPair
             } else {
                 LineStatus::PoorFit
@@ -974,17 +973,8 @@ impl LineDetector {
     fn separate(&mut self, img: &GrayImage, vp_u: f64, search: f64) {
         let merge = self.params.ray_merge_deg.to_radians();
         for side in 0..2 {
-            let n = if side == 0 {
-                self.left_fits.len()
-            } else {
-                self.right_fits.len()
-            };
-            for i in 0..n {
-                let fits = if side == 0 {
-                    &self.left_fits
-                } else {
-                    &self.right_fits
-                };
+            for i in 0..self.fits[side].len() {
+                let fits = &self.fits[side];
                 let fit = fits[i];
                 let phi = fit.line.m.atan();
                 let gap = fits
@@ -1001,11 +991,7 @@ impl LineDetector {
                     ..fit
                 };
                 if let Ok(f) = self.refine(img, guess, vp_u, search, side == 0) {
-                    if side == 0 {
-                        self.left_fits[i] = f;
-                    } else {
-                        self.right_fits[i] = f;
-                    }
+                    self.fits[side][i] = f;
                 }
             }
         }
