@@ -203,20 +203,6 @@ impl SegmentDetector {
         Ok(())
     }
 
-    /// The last image's edge pixels: (x, y), the unit level-line direction and the gradient
-    /// magnitude (grey levels per pixel).
-    pub fn edges(&self) -> impl Iterator<Item = ([f32; 2], [f32; 2], f32)> + '_ {
-        let w = self.width.max(1);
-        self.order.iter().map(move |&i| {
-            let i = i as usize;
-            (
-                [(i % w) as f32, (i / w) as f32],
-                self.dir.get(i).copied().unwrap_or([0.0; 2]),
-                self.mag.get(i).copied().unwrap_or(0.0),
-            )
-        })
-    }
-
     /// Grows the region of `seed` and turns it into a segment when it passes. A region that fails
     /// the density test (an edge merged with texture, or a curve) is grown again at half the angle
     /// tolerance, then cut to a shrinking radius around the seed, as LSD refines its rectangles;

@@ -441,22 +441,6 @@ impl VanishingPointFinder {
         &self.segments
     }
 
-    /// The last frame's edge pixels in full-image pixels: position, unit level-line direction and
-    /// gradient magnitude (at the working width).
-    pub fn edge_pixels(&self) -> impl Iterator<Item = (Vector2<f64>, Vector2<f64>, f64)> + '_ {
-        let f = self.work_scale;
-        self.detector.edges().map(move |(p, d, m)| {
-            (
-                Vector2::new(
-                    (f64::from(p[0]) + 0.5) * f - 0.5,
-                    (f64::from(p[1]) + 0.5) * f - 0.5,
-                ),
-                Vector2::new(f64::from(d[0]), f64::from(d[1])),
-                f64::from(m),
-            )
-        })
-    }
-
     /// The segments the last frame's forward point was fitted to (its candidate's, valid or not).
     pub fn forward_inliers(&self) -> &[Segment] {
         &self.forward_inliers
