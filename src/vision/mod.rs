@@ -28,6 +28,7 @@ pub mod lines;
 pub mod params;
 pub mod pipeline;
 pub mod render;
+pub mod resample;
 pub mod scene;
 pub mod segments;
 pub mod source;

@@ -1,21 +1,22 @@
 //! Line segments by gradient-orientation region growing: the core of the Line Segment Detector
 //! (von Gioi et al., PAMI 2010) without its a-contrario validation, in one pass over the image.
 //!
-//! The candidate pixels are Canny's edges (OpenCV, SIMD: Sobel derivatives, non-maximum
-//! suppression across the edge, hysteresis between `min_gradient` and `seed_gradient`), so regions
-//! are one-pixel chains and the pass over the image is OpenCV's. They are visited from the
-//! strongest gradient down; each unvisited one seeds a region that grows over 8-connected edge
-//! pixels whose level-line orientation is within `angle_tolerance` of the region's mean
-//! orientation. A region
-//! becomes a segment when it is long enough and fills enough of its bounding rectangle (a curved
-//! edge or a texture blob does not); its line is the principal axis of its pixels weighted by
-//! gradient magnitude.
+//! The candidate pixels are edge pixels: 3×3 Sobel derivatives (OpenCV, SIMD), a gradient of at
+//! least `min_gradient`, and a maximum across the edge (Canny's non-maximum suppression), so regions
+//! are one-pixel chains. The pixels of at least `seed_gradient` are visited from the strongest
+//! down; each unvisited one seeds a region that grows over 8-connected edge pixels, weak ones
+//! included, whose level-line orientation is within `angle_tolerance` of the region's mean
+//! orientation. That growth is Canny's hysteresis with orientation as the connectivity: a weak
+//! pixel counts only on a straight chain from a strong one. A region becomes a segment when it is
+//! long enough and fills enough of its bounding rectangle (a curved edge or a texture blob does
+//! not); its line is the principal axis of its pixels weighted by gradient magnitude.
 //!
 //! Why not OpenCV's LSD: it costs 8 ms per 320×240 photograph on this machine (its NFA validation
-//! and rectangle refinement), more than the whole per-frame vision budget (3 ms at 640×480). The
-//! vanishing point is a consensus of many segments, so one spurious segment costs little; a missing
-//! budget costs the control loop. The density test does the job of LSD's validation for the
-//! segments that matter here (long, straight edges).
+//! and rectangle refinement), more than the whole per-frame vision budget (3 ms at 640×480). Nor
+//! OpenCV's Canny: its hysteresis alone costs 1.5 ms at 480×360 on a photograph, which the region
+//! growing does anyway. The vanishing point is a consensus of many segments, so one spurious
+//! segment costs little; a missing budget costs the control loop. The density test does the job of
+//! LSD's validation for the segments that matter here (long, straight edges).
 
 /// What counts as a segment.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,7 +28,8 @@ pub struct SegmentParams {
     pub seed_gradient: f32,
     /// Largest difference between a pixel's orientation and its region's, radians.
     pub angle_tolerance: f32,
-    /// Shortest segment, pixels.
+    /// Shortest segment, pixels: shorter regions are dropped before any fitting, so a caller that
+    /// only wants long segments should say so here.
     pub min_length: f32,
     /// Smallest fraction of the region's rectangle (length × width) its pixels fill.
     pub min_density: f32,
@@ -47,7 +49,7 @@ impl Default for SegmentParams {
     }
 }
 
-use opencv::core::{BORDER_REPLICATE, CV_16S, Mat};
+use opencv::core::{BORDER_REPLICATE, Mat, ToInputArray};
 use opencv::imgproc;
 use opencv::prelude::*;
 
@@ -59,7 +61,12 @@ pub struct SegmentDetector {
     params: SegmentParams,
     dx: Mat,
     dy: Mat,
-    edges: Mat,
+    /// Squared gradient magnitudes of three consecutive rows (Sobel units).
+    m2: Vec<i32>,
+    /// A row's edge pixels.
+    kept: Vec<u32>,
+    /// A row's pixels strong enough to be edges.
+    cand: Vec<u32>,
     /// Unit level-line direction per pixel (valid on edge pixels only).
     dir: Vec<[f32; 2]>,
     /// Gradient magnitude per pixel (valid on edge pixels only), grey levels per pixel.
@@ -88,10 +95,19 @@ impl SegmentDetector {
         }
     }
 
+    /// Sets the shortest segment, pixels (at least 2).
+    pub fn set_min_length(&mut self, px: f32) {
+        self.params.min_length = px.max(2.0);
+    }
+
     /// The segments of the 8-bit grey image `img`, as (x₁, y₁, x₂, y₂) in pixel coordinates (pixel
     /// centres at integers), into `out` (cleared first). Images under 3 pixels or over 65535 pixels
     /// a side give none.
-    pub fn detect(&mut self, img: &Mat, out: &mut Vec<[f32; 4]>) -> Result<(), VisionError> {
+    pub fn detect(
+        &mut self,
+        img: &(impl MatTraitConst + ToInputArray),
+        out: &mut Vec<[f32; 4]>,
+    ) -> Result<(), VisionError> {
         out.clear();
         self.order.clear();
         let (w, h) = (img.cols().max(0) as usize, img.rows().max(0) as usize);
@@ -99,43 +115,13 @@ impl SegmentDetector {
             return Ok(());
         }
         let cv = VisionError::cv;
-        imgproc::sobel(
-            img,
-            &mut self.dx,
-            CV_16S,
-            1,
-            0,
-            3,
-            1.0,
-            0.0,
-            BORDER_REPLICATE,
-        )
-        .map_err(cv("segments: Sobel x"))?;
-        imgproc::sobel(
-            img,
-            &mut self.dy,
-            CV_16S,
-            0,
-            1,
-            3,
-            1.0,
-            0.0,
-            BORDER_REPLICATE,
-        )
-        .map_err(cv("segments: Sobel y"))?;
-        // The 3×3 Sobel kernel is 8 times the derivative.
-        let (lo, hi) = (
-            8.0 * f64::from(self.params.min_gradient),
-            8.0 * f64::from(self.params.seed_gradient.max(self.params.min_gradient)),
-        );
-        imgproc::canny_derivative(&self.dx, &self.dy, &mut self.edges, lo, hi, true)
-            .map_err(cv("segments: Canny"))?;
+        imgproc::spatial_gradient(img, &mut self.dx, &mut self.dy, 3, BORDER_REPLICATE)
+            .map_err(cv("segments: gradient"))?;
         let n = w * h;
         self.width = w;
-        let edges = self.edges.data_bytes().map_err(cv("segments: edges"))?;
         let gx = self.dx.data_typed::<i16>().map_err(cv("segments: dx"))?;
         let gy = self.dy.data_typed::<i16>().map_err(cv("segments: dy"))?;
-        if edges.len() < n || gx.len() < n || gy.len() < n {
+        if gx.len() < n || gy.len() < n {
             return Err(VisionError::Invalid(
                 "segments: image not continuous".into(),
             ));
@@ -145,27 +131,87 @@ impl SegmentDetector {
         self.free.clear();
         self.free.resize(n, false);
         self.order.clear();
+        // The 3×3 Sobel kernel is 8 times the derivative; thresholds in Sobel units, squared.
+        let lo = 8.0 * f64::from(self.params.min_gradient.max(0.0));
+        let hi = 8.0 * f64::from(self.params.seed_gradient.max(self.params.min_gradient));
+        let (lo2, hi2) = ((lo * lo).ceil() as i32, (hi * hi) as i32);
+        // Squared magnitudes, one row at a time (a loop the compiler vectorises), three rows kept
+        // for the suppression in one buffer: the rows above, at and below start at `at[0..3]`.
+        self.m2.clear();
+        self.m2.resize(3 * w, 0);
+        let square = |m2: &mut [i32], y: usize| {
+            let (rx, ry) = (&gx[y * w..(y + 1) * w], &gy[y * w..(y + 1) * w]);
+            for ((m, &a), &b) in m2.iter_mut().zip(rx).zip(ry) {
+                let (a, b) = (i32::from(a), i32::from(b));
+                *m = a * a + b * b;
+            }
+        };
+        let mut at = [2 * w, 0, w];
+        square(&mut self.m2[at[1]..at[1] + w], 0);
+        square(&mut self.m2[at[2]..at[2] + w], 1);
+        self.cand.clear();
+        self.cand.resize(w, 0);
+        self.kept.clear();
+        self.kept.resize(w, 0);
+        self.order.resize(n, 0);
+        let mut seeds = 0;
         let mut max = 0.0f32;
-        // Edge pixels off the border: their magnitude and direction.
+        // Edge pixels off the border: magnitude at least `min_gradient`, and a maximum across the
+        // edge (Canny's non-maximum suppression: the gradient direction in four sectors, ties
+        // kept on one side only). Every step is branch-free: on a photograph a third of the
+        // pixels are candidates and which of them survive is unpredictable.
         for y in 1..h - 1 {
-            for x in 1..w - 1 {
-                let i = y * w + x;
-                if edges[i] == 0 {
-                    continue;
-                }
+            at = [at[1], at[2], at[0]];
+            square(&mut self.m2[at[2]..at[2] + w], y + 1);
+            let m2 = &self.m2;
+            let mid = &m2[at[1]..at[1] + w];
+            let mut k = 0;
+            let cand = &mut self.cand[..];
+            for (x, &m) in mid.iter().enumerate().take(w - 1).skip(1) {
+                cand[k] = x as u32;
+                k += usize::from(m >= lo2);
+            }
+            // Where the two neighbours across the edge are, per sector (horizontal, vertical,
+            // the two diagonals), as offsets into `m2`.
+            let (u, c, d) = (at[0] as isize, at[1] as isize, at[2] as isize);
+            let p_off = [c - 1, u, u + 1, u - 1];
+            let q_off = [c + 1, d, d - 1, d + 1];
+            let row = y * w;
+            let mut e = 0;
+            for &x in &self.cand[..k] {
+                let x = x as usize;
+                let i = row + x;
+                let m = mid[x];
+                let (a, b) = (i32::from(gx[i]), i32::from(gy[i]));
+                let (aa, ab) = (a.abs(), b.abs());
+                // tan 22.5° = 0.41421, tan 67.5° = 2.41421, in 15-bit fixed point.
+                let (t22, by) = (aa * 13573, ab << 15);
+                let not_horizontal = usize::from(by >= t22);
+                let vertical = usize::from(by > t22 + (aa << 16));
+                let diagonal = usize::from((a ^ b) >= 0);
+                let sector = not_horizontal * (1 + (1 - vertical) * (1 + diagonal));
+                let p = m2[(p_off[sector] + x as isize) as usize];
+                let q = m2[(q_off[sector] + x as isize) as usize];
+                self.kept[e] = i as u32;
+                e += usize::from((m > p) & (m >= q));
+            }
+            for &i in &self.kept[..e] {
+                let i = i as usize;
                 let (fx, fy) = (f32::from(gx[i]) * 0.125, f32::from(gy[i]) * 0.125);
-                let m = (fx * fx + fy * fy).sqrt();
-                if m <= 0.0 {
-                    continue;
-                }
-                self.mag[i] = m;
+                let mf = (fx * fx + fy * fy).sqrt();
+                self.mag[i] = mf;
                 // The level line runs at right angles to the gradient: (gx, gy) turned by 90°.
-                self.dir[i] = [-fy / m, fx / m];
+                self.dir[i] = [-fy / mf, fx / mf];
                 self.free[i] = true;
-                self.order.push(i as u32);
-                max = max.max(m);
+                // Only strong pixels seed regions (Canny's hysteresis, with the region growing's
+                // orientation test as the connectivity).
+                let strong = mid[i - row] >= hi2;
+                self.order[seeds] = i as u32;
+                seeds += usize::from(strong);
+                max = max.max(if strong { mf } else { 0.0 });
             }
         }
+        self.order.truncate(seeds);
         if self.order.is_empty() {
             return Ok(());
         }
@@ -203,6 +249,12 @@ impl SegmentDetector {
         Ok(())
     }
 
+    /// Fewest pixels of a chain `min_length` long: a one-pixel chain at angle θ has length ×
+    /// max(|cos θ|, |sin θ|) ≥ length / √2 pixels.
+    fn min_pixels(&self) -> f32 {
+        self.params.min_length * std::f32::consts::FRAC_1_SQRT_2
+    }
+
     /// Grows the region of `seed` and turns it into a segment when it passes. A region that fails
     /// the density test (an edge merged with texture, or a curve) is grown again at half the angle
     /// tolerance, then cut to a shrinking radius around the seed, as LSD refines its rectangles;
@@ -213,7 +265,7 @@ impl SegmentDetector {
         if let Some(s) = self.segment_of_region() {
             return Some(s);
         }
-        if (self.region.len() as f32) < self.params.min_length {
+        if (self.region.len() as f32) < self.min_pixels() {
             return None;
         }
         for &(i, _, _) in &self.region {
@@ -232,7 +284,7 @@ impl SegmentDetector {
         for _ in 0..4 {
             r2 *= 0.5;
             self.region.retain(|p| dist2(p) <= r2);
-            if (self.region.len() as f32) < self.params.min_length {
+            if (self.region.len() as f32) < self.min_pixels() {
                 return None;
             }
             if let Some(s) = self.segment_of_region() {
@@ -297,7 +349,7 @@ impl SegmentDetector {
     /// The region's rectangle, if long and dense enough.
     fn segment_of_region(&self) -> Option<[f32; 4]> {
         let p = &self.params;
-        if (self.region.len() as f32) < p.min_length {
+        if (self.region.len() as f32) < self.min_pixels() {
             return None;
         }
         // Centroid and inertia weighted by magnitude.

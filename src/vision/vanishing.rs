@@ -41,13 +41,12 @@
 //! to the vote, so a wrong lock cannot persist.
 
 use nalgebra::{Matrix2, Matrix3, SymmetricEigen, Vector2, Vector3};
-use opencv::core::{Mat, Size};
-use opencv::imgproc;
-use opencv::prelude::*;
+use opencv::core::Mat;
 use serde::{Deserialize, Serialize};
 
 use crate::config::Checker;
 use crate::vision::camera::CameraModel;
+use crate::vision::resample::AreaResampler;
 use crate::vision::segments::{SegmentDetector, SegmentParams};
 use crate::vision::{GrayImage, VisionError};
 
@@ -380,7 +379,7 @@ const BINS: usize = 360;
 pub struct VanishingPointFinder {
     params: VanishingParams,
     camera: CameraModel,
-    small: Mat,
+    resampler: AreaResampler,
     raw: Vec<[f32; 4]>,
     detector: SegmentDetector,
     /// Full-image pixels per working pixel.
@@ -418,7 +417,7 @@ impl VanishingPointFinder {
         Ok(VanishingPointFinder {
             params: params.clone(),
             camera: camera.clone(),
-            small: Mat::default(),
+            resampler: AreaResampler::default(),
             raw: Vec::with_capacity(2000),
             detector: SegmentDetector::new(SegmentParams::default()),
             work_scale: 1.0,
@@ -1209,25 +1208,17 @@ impl VanishingPointFinder {
         let (w, h) = (img.width(), img.height());
         self.work_scale = w as f64 / (self.params.working_width_px as usize).min(w).max(16) as f64;
         let p = &self.params;
-        let mat = img.as_mat()?;
         let ww = (p.working_width_px as usize).min(w).max(16);
         let f = w as f64 / ww as f64;
         let wh = ((h as f64 / f).round() as usize).max(16);
-        if ww != w {
-            imgproc::resize(
-                &mat,
-                &mut self.small,
-                Size::new(ww as i32, wh as i32),
-                0.0,
-                0.0,
-                imgproc::INTER_AREA,
-            )
-            .map_err(VisionError::cv("vanishing point: resize"))?;
-        } else {
-            mat.copy_to(&mut self.small)
-                .map_err(VisionError::cv("vanishing point: copy"))?;
-        }
-        self.detector.detect(&self.small, &mut self.raw)?;
+        // Area averaging: every input pixel counts once, whatever the factor.
+        let small = self.resampler.reduce(img.data(), w, h, ww, wh);
+        let small = Mat::new_rows_cols_with_data(wh as i32, ww as i32, small)
+            .map_err(VisionError::cv("vanishing point: working image"))?;
+        // The detector drops regions too short to be kept here before fitting them.
+        self.detector
+            .set_min_length((p.min_segment_frac * ww as f64) as f32);
+        self.detector.detect(&small, &mut self.raw)?;
         let min_len = p.min_segment_frac * w as f64;
         // Pixel centres: a working pixel i covers full pixels [i f, (i + 1) f).
         let to_full = |x: f32| (f64::from(x) + 0.5) * f - 0.5;
