@@ -55,11 +55,6 @@ pub struct LineParams {
     /// The lines' intersection must lie within this angle of the consensus point (or within 2.5 of the
     /// point's σ, whichever is larger), degrees, in (0, 10].
     pub vp_agreement_deg: f64,
-    /// Fewest distinct lines through a consensus point for its heading to be reported without the
-    /// floor–wall lines, in [2, 100]. Two lines always meet, anywhere: only a third tests the point
-    /// (a mirrored floor's two edges met, confidently, 100 px below a rendered corridor's horizon).
-    /// With the floor–wall lines found and verified, two suffice.
-    pub heading_only_min_lines: u32,
     /// Largest heading |θ₂| reported, degrees, in (0, 60].
     pub max_heading_deg: f64,
     /// Largest lateral offset |x̃₂| reported, metres (> 0).
@@ -115,7 +110,6 @@ impl Default for LineParams {
             ray_angle_deg: 2.0,
             ray_merge_deg: 0.75,
             vp_agreement_deg: 1.0,
-            heading_only_min_lines: 3,
             max_heading_deg: 30.0,
             max_offset_m: 3.0,
             width_tolerance_m: 0.1,
@@ -159,12 +153,6 @@ impl LineParams {
         open(c, "ray_angle_deg", self.ray_angle_deg, 10.0);
         open(c, "ray_merge_deg", self.ray_merge_deg, 5.0);
         open(c, "vp_agreement_deg", self.vp_agreement_deg, 10.0);
-        c.within_u64(
-            &k("heading_only_min_lines"),
-            u64::from(self.heading_only_min_lines),
-            2,
-            100,
-        );
         open(c, "max_heading_deg", self.max_heading_deg, 60.0);
         c.positive(&k("max_offset_m"), self.max_offset_m);
         c.positive(&k("width_tolerance_m"), self.width_tolerance_m);
@@ -497,14 +485,15 @@ impl LineDetector {
         let found = self.finder.find(img);
         self.found = found.clone();
         let seed = match found.status {
-            VanishingStatus::Valid | VanishingStatus::IllConditioned => {
-                found.candidate.map(|c| Seed {
-                    pixel: c.pixel,
-                    sigma: c.sigma_px(),
-                    valid: found.status == VanishingStatus::Valid
-                        && c.forward_lines >= self.params.heading_only_min_lines,
-                })
-            }
+            // A point on two lines (unconfirmed) or a loose one (ill-conditioned) still seeds the
+            // search: the floor–wall lines through it are verified on their own.
+            VanishingStatus::Valid
+            | VanishingStatus::Unconfirmed
+            | VanishingStatus::IllConditioned => found.candidate.map(|c| Seed {
+                pixel: c.pixel,
+                sigma: c.sigma_px(),
+                valid: found.status == VanishingStatus::Valid,
+            }),
             _ => None,
         };
         let Some(seed) = seed else {

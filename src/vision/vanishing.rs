@@ -94,11 +94,13 @@ pub struct VanishingParams {
     /// Fewest distinct lines supporting the frame's three directions (segments on one line count
     /// once), in [2, 100].
     pub min_distinct_lines: u32,
-    /// Fewest distinct lines through the forward point itself, in [2, 100]. Two lines always meet:
-    /// a corridor's two floor–wall lines are then judged by the frame around them (support,
-    /// runner-up) and the a-priori line model; with more, their residuals also count, widened for
-    /// their few degrees of freedom. (The line stage reports a heading from such a point only with
-    /// the floor–wall lines verified; see `vision.lines.heading_only_min_lines`.)
+    /// Fewest distinct lines through the forward point for it to be valid, in [3, 100]. Two lines
+    /// always meet, anywhere: only a third tests the point, and their residuals (widened for their
+    /// few degrees of freedom) then count in its σ. On the York development photos every valid
+    /// point more than 20 px off, at any working width from 400 to 640 px, rested on two lines.
+    /// A point on two lines that passes every other test is [`VanishingStatus::Unconfirmed`]: the
+    /// line stage may still take it as a seed, since it verifies the floor–wall lines through it
+    /// itself (the corridor's width, the wall's step).
     pub min_forward_lines: u32,
     /// Smallest fraction of the frame's segment length that the three directions explain, in [0, 1].
     pub min_support_fraction: f64,
@@ -134,7 +136,7 @@ impl Default for VanishingParams {
             frame_margin_frac: 0.05,
             max_pitch_deviation_deg: 25.0,
             min_distinct_lines: 2,
-            min_forward_lines: 2,
+            min_forward_lines: 3,
             min_support_fraction: 0.3,
             max_runner_up_ratio: 0.6,
             distinct_deg: 5.0,
@@ -220,7 +222,7 @@ impl VanishingParams {
         c.within_u64(
             &k("min_forward_lines"),
             u64::from(self.min_forward_lines),
-            2,
+            3,
             100,
         );
         c.within(
@@ -254,6 +256,9 @@ pub enum VanishingStatus {
     NotInView,
     /// Too few distinct lines, or too little of the frame's support, for the forward point.
     WeakConsensus,
+    /// Passes every test but rests on fewer than `min_forward_lines` lines (two): nothing checks
+    /// where they meet. Not valid on its own; a seed for lines that are verified otherwise.
+    Unconfirmed,
     /// A distinct pair of horizontal directions is nearly as strong.
     Ambiguous,
     /// The inliers do not pin the point down (nearly parallel segments).
@@ -270,6 +275,7 @@ impl VanishingStatus {
             VanishingStatus::FewSegments => "few_segments",
             VanishingStatus::NotInView => "not_in_view",
             VanishingStatus::WeakConsensus => "weak_consensus",
+            VanishingStatus::Unconfirmed => "unconfirmed",
             VanishingStatus::Ambiguous => "ambiguous",
             VanishingStatus::IllConditioned => "ill_conditioned",
             VanishingStatus::Failed => "failed",
@@ -669,7 +675,7 @@ impl VanishingPointFinder {
         let status = if !self.in_view(&vp.pixel) {
             VanishingStatus::NotInView
         } else if distinct < p.min_distinct_lines
-            || vp.forward_lines < p.min_forward_lines
+            || vp.forward_lines < 2
             || vp.support_fraction < p.min_support_fraction
         {
             VanishingStatus::WeakConsensus
@@ -679,6 +685,8 @@ impl VanishingPointFinder {
             || vp.sigma_px() > p.max_sigma_px * self.camera.image_size().0 as f64 / 640.0
         {
             VanishingStatus::IllConditioned
+        } else if vp.forward_lines < p.min_forward_lines {
+            VanishingStatus::Unconfirmed
         } else {
             VanishingStatus::Valid
         };
