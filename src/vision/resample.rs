@@ -52,8 +52,7 @@ pub struct AreaResampler {
     ys: Vec<Tap>,
     yw: Vec<f32>,
     /// The horizontal taps as four weights each, when no output needs more.
-    x4: Vec<[f32; 4]>,
-    x4_first: Vec<usize>,
+    x4: Vec<(u32, [f32; 4])>,
     row: Vec<f32>,
     out: Vec<u8>,
 }
@@ -73,13 +72,11 @@ impl AreaResampler {
             taps(h, oh, &mut self.ys, &mut self.yw);
             self.size = (w, h, ow, oh);
             self.x4.clear();
-            self.x4_first.clear();
             if self.xs.iter().all(|t| t.count <= 4) {
                 for t in &self.xs {
                     let mut ws = [0.0f32; 4];
                     ws[..t.count].copy_from_slice(&self.xw[t.at..t.at + t.count]);
-                    self.x4.push(ws);
-                    self.x4_first.push(t.first);
+                    self.x4.push((t.first as u32, ws));
                 }
             }
         }
@@ -101,8 +98,11 @@ impl AreaResampler {
             // the inner loop unrolls; the row is padded for it).
             let out = &mut self.out[oy * ow..(oy + 1) * ow];
             if self.x4.len() == ow {
-                for (o, (&first, ws)) in out.iter_mut().zip(self.x4_first.iter().zip(&self.x4)) {
-                    let vs = &self.row[first..first + 4];
+                let row = &self.row[..];
+                for (o, &(first, ws)) in out.iter_mut().zip(&self.x4) {
+                    let Some(vs) = row.get(first as usize..first as usize + 4) else {
+                        continue;
+                    };
                     let v = ws[0] * vs[0] + ws[1] * vs[1] + ws[2] * vs[2] + ws[3] * vs[3];
                     // v ≥ 0; `as` saturates at 255.
                     *o = (v + 0.5) as u8;

@@ -63,24 +63,39 @@ pub struct SegmentDetector {
     dy: Mat,
     /// Squared gradient magnitudes of three consecutive rows (Sobel units).
     m2: Vec<i32>,
-    /// A row's edge pixels.
-    kept: Vec<u32>,
     /// A row's pixels strong enough to be edges.
     cand: Vec<u32>,
-    /// Unit level-line direction per pixel (valid on edge pixels only).
-    dir: Vec<[f32; 2]>,
-    /// Gradient magnitude per pixel (valid on edge pixels only), grey levels per pixel.
-    mag: Vec<f32>,
     /// An edge pixel not yet in a region.
     free: Vec<bool>,
-    /// Edge pixels, then the seed order.
+    /// Seed pixels, then the seed order.
     order: Vec<u32>,
+    /// The seeds' gradient magnitudes, grey levels per pixel.
+    seed_mag: Vec<f32>,
     bins: Vec<u32>,
     /// Width of the last image.
     width: usize,
     /// The region: pixel index and coordinates (kept to avoid a division per pixel).
     region: Vec<(u32, u16, u16)>,
     first: Vec<(u32, u16, u16)>,
+}
+
+/// The image's Sobel derivatives (3×3, so 8 times the derivative).
+struct Gradient<'a> {
+    gx: &'a [i16],
+    gy: &'a [i16],
+}
+
+impl Gradient<'_> {
+    /// The unit level-line direction at pixel `i` (the gradient turned by 90°) and the gradient's
+    /// magnitude, grey levels per pixel. Computed where needed rather than stored: the growth
+    /// visits a fraction of the edge pixels, and a stored direction per pixel cost more in memory
+    /// traffic than the square root does.
+    #[inline]
+    fn unit(&self, i: usize) -> ([f32; 2], f32) {
+        let (fx, fy) = (f32::from(self.gx[i]) * 0.125, f32::from(self.gy[i]) * 0.125);
+        let m = (fx * fx + fy * fy).sqrt();
+        ([-fy / m, fx / m], m)
+    }
 }
 
 /// Bins of the magnitude ordering (pseudo-sort, as LSD).
@@ -117,17 +132,32 @@ impl SegmentDetector {
         let cv = VisionError::cv;
         imgproc::spatial_gradient(img, &mut self.dx, &mut self.dy, 3, BORDER_REPLICATE)
             .map_err(cv("segments: gradient"))?;
+        // The derivatives are lent to the growth while `self` changes: taken out, then put back.
+        let (dx, dy) = (std::mem::take(&mut self.dx), std::mem::take(&mut self.dy));
+        let r = self.regions(&dx, &dy, w, h, out);
+        (self.dx, self.dy) = (dx, dy);
+        r
+    }
+
+    /// The edge pixels of the derivatives `dx`, `dy` of a `w`×`h` image, grown into segments.
+    fn regions(
+        &mut self,
+        dx: &Mat,
+        dy: &Mat,
+        w: usize,
+        h: usize,
+        out: &mut Vec<[f32; 4]>,
+    ) -> Result<(), VisionError> {
+        let cv = VisionError::cv;
         let n = w * h;
         self.width = w;
-        let gx = self.dx.data_typed::<i16>().map_err(cv("segments: dx"))?;
-        let gy = self.dy.data_typed::<i16>().map_err(cv("segments: dy"))?;
+        let gx = dx.data_typed::<i16>().map_err(cv("segments: dx"))?;
+        let gy = dy.data_typed::<i16>().map_err(cv("segments: dy"))?;
         if gx.len() < n || gy.len() < n {
             return Err(VisionError::Invalid(
                 "segments: image not continuous".into(),
             ));
         }
-        self.dir.resize(n, [0.0; 2]);
-        self.mag.resize(n, 0.0);
         self.free.clear();
         self.free.resize(n, false);
         self.order.clear();
@@ -151,11 +181,7 @@ impl SegmentDetector {
         square(&mut self.m2[at[2]..at[2] + w], 1);
         self.cand.clear();
         self.cand.resize(w, 0);
-        self.kept.clear();
-        self.kept.resize(w, 0);
-        self.order.resize(n, 0);
         let mut seeds = 0;
-        let mut max = 0.0f32;
         // Edge pixels off the border: magnitude at least `min_gradient`, and a maximum across the
         // edge (Canny's non-maximum suppression: the gradient direction in four sectors, ties
         // kept on one side only). Every step is branch-free: on a photograph a third of the
@@ -177,7 +203,10 @@ impl SegmentDetector {
             let p_off = [c - 1, u, u + 1, u - 1];
             let q_off = [c + 1, d, d - 1, d + 1];
             let row = y * w;
-            let mut e = 0;
+            // Room for every candidate of the row as a seed (the vector only grows).
+            if self.order.len() < seeds + k {
+                self.order.resize(seeds + k, 0);
+            }
             for &x in &self.cand[..k] {
                 let x = x as usize;
                 let i = row + x;
@@ -192,45 +221,39 @@ impl SegmentDetector {
                 let sector = not_horizontal * (1 + (1 - vertical) * (1 + diagonal));
                 let p = m2[(p_off[sector] + x as isize) as usize];
                 let q = m2[(q_off[sector] + x as isize) as usize];
-                self.kept[e] = i as u32;
-                e += usize::from((m > p) & (m >= q));
-            }
-            for &i in &self.kept[..e] {
-                let i = i as usize;
-                let (fx, fy) = (f32::from(gx[i]) * 0.125, f32::from(gy[i]) * 0.125);
-                let mf = (fx * fx + fy * fy).sqrt();
-                self.mag[i] = mf;
-                // The level line runs at right angles to the gradient: (gx, gy) turned by 90°.
-                self.dir[i] = [-fy / mf, fx / mf];
-                self.free[i] = true;
+                let edge = (m > p) & (m >= q);
+                self.free[i] = edge;
                 // Only strong pixels seed regions (Canny's hysteresis, with the region growing's
                 // orientation test as the connectivity).
-                let strong = mid[i - row] >= hi2;
                 self.order[seeds] = i as u32;
-                seeds += usize::from(strong);
-                max = max.max(if strong { mf } else { 0.0 });
+                seeds += usize::from(edge & (m >= hi2));
             }
         }
         self.order.truncate(seeds);
         if self.order.is_empty() {
             return Ok(());
         }
+        let g = Gradient { gx, gy };
+        self.seed_mag.clear();
+        self.seed_mag
+            .extend(self.order.iter().map(|&i| g.unit(i as usize).1));
+        let max = self.seed_mag.iter().copied().fold(0.0f32, f32::max);
         // Pseudo-sort of the edge pixels by magnitude, strongest first (stable: ties keep the
         // raster order, so the result is deterministic).
         self.bins.clear();
         self.bins.resize(BINS + 1, 0);
         let scale = (BINS - 1) as f32 / max;
         let bin_of = |m: f32| BINS - 1 - ((m * scale) as usize).min(BINS - 1);
-        for &i in &self.order {
-            self.bins[bin_of(self.mag[i as usize]) + 1] += 1;
+        for &m in &self.seed_mag {
+            self.bins[bin_of(m) + 1] += 1;
         }
         for i in 1..=BINS {
             self.bins[i] += self.bins[i - 1];
         }
         let edge_pixels = std::mem::take(&mut self.order);
         self.order.resize(edge_pixels.len(), 0);
-        for &i in &edge_pixels {
-            let b = bin_of(self.mag[i as usize]);
+        for (&i, &m) in edge_pixels.iter().zip(&self.seed_mag) {
+            let b = bin_of(m);
             let slot = self.bins[b] as usize;
             self.bins[b] += 1;
             if let Some(o) = self.order.get_mut(slot) {
@@ -242,7 +265,7 @@ impl SegmentDetector {
             if !self.free[seed] {
                 continue;
             }
-            if let Some(s) = self.grow(seed, w) {
+            if let Some(s) = self.grow(seed, w, &g) {
                 out.push(s);
             }
         }
@@ -259,10 +282,10 @@ impl SegmentDetector {
     /// the density test (an edge merged with texture, or a curve) is grown again at half the angle
     /// tolerance, then cut to a shrinking radius around the seed, as LSD refines its rectangles;
     /// the pixels the first growth took but the refined region does not are freed for other seeds.
-    fn grow(&mut self, seed: usize, w: usize) -> Option<[f32; 4]> {
+    fn grow(&mut self, seed: usize, w: usize, g: &Gradient) -> Option<[f32; 4]> {
         let tol = self.params.angle_tolerance;
-        self.grow_region(seed, w, tol);
-        if let Some(s) = self.segment_of_region() {
+        self.grow_region(seed, w, tol, g);
+        if let Some(s) = self.segment_of_region(g) {
             return Some(s);
         }
         if (self.region.len() as f32) < self.min_pixels() {
@@ -272,8 +295,8 @@ impl SegmentDetector {
             self.free[i as usize] = true;
         }
         std::mem::swap(&mut self.region, &mut self.first);
-        self.grow_region(seed, w, 0.5 * tol);
-        if let Some(s) = self.segment_of_region() {
+        self.grow_region(seed, w, 0.5 * tol, g);
+        if let Some(s) = self.segment_of_region(g) {
             return Some(s);
         }
         let (sx, sy) = ((seed % w) as f32, (seed / w) as f32);
@@ -287,7 +310,7 @@ impl SegmentDetector {
             if (self.region.len() as f32) < self.min_pixels() {
                 return None;
             }
-            if let Some(s) = self.segment_of_region() {
+            if let Some(s) = self.segment_of_region(g) {
                 return Some(s);
             }
         }
@@ -301,14 +324,14 @@ impl SegmentDetector {
     /// The 8-connected region of pixels aligned with `seed`'s orientation within `tol`, marked used.
     /// Alignment is a dot product of unit directions against the region's mean direction (no
     /// trigonometry per pixel).
-    fn grow_region(&mut self, seed: usize, w: usize, tol: f32) {
+    fn grow_region(&mut self, seed: usize, w: usize, tol: f32, g: &Gradient) {
         let cos_tol = tol.cos();
         self.region.clear();
         // `detect` refuses images over 65535 pixels a side: coordinates fit u16.
         self.region
             .push((seed as u32, (seed % w) as u16, (seed / w) as u16));
         self.free[seed] = false;
-        let [mut sx, mut sy] = self.dir[seed];
+        let [mut sx, mut sy] = g.unit(seed).0;
         let mut u = (sx, sy);
         // Only interior pixels are ever free (`detect` leaves the border out), so every neighbour
         // of a region pixel is inside the image: no bounds to test per neighbour.
@@ -332,7 +355,7 @@ impl SegmentDetector {
                 if !self.free.get(j).copied().unwrap_or(false) {
                     continue;
                 }
-                let [ddx, ddy] = self.dir[j];
+                let [ddx, ddy] = g.unit(j).0;
                 if ddx * u.0 + ddy * u.1 >= cos_tol {
                     self.free[j] = false;
                     self.region
@@ -347,7 +370,7 @@ impl SegmentDetector {
     }
 
     /// The region's rectangle, if long and dense enough.
-    fn segment_of_region(&self) -> Option<[f32; 4]> {
+    fn segment_of_region(&self, g: &Gradient) -> Option<[f32; 4]> {
         let p = &self.params;
         if (self.region.len() as f32) < self.min_pixels() {
             return None;
@@ -355,7 +378,7 @@ impl SegmentDetector {
         // Centroid and inertia weighted by magnitude.
         let (mut sw, mut cx, mut cy) = (0.0f64, 0.0f64, 0.0f64);
         for &(i, x, y) in &self.region {
-            let m = f64::from(self.mag[i as usize]);
+            let m = f64::from(g.unit(i as usize).1);
             sw += m;
             cx += m * f64::from(x);
             cy += m * f64::from(y);
@@ -366,7 +389,7 @@ impl SegmentDetector {
         let (cx, cy) = (cx / sw, cy / sw);
         let (mut ixx, mut iyy, mut ixy) = (0.0f64, 0.0f64, 0.0f64);
         for &(i, x, y) in &self.region {
-            let m = f64::from(self.mag[i as usize]);
+            let m = f64::from(g.unit(i as usize).1);
             let (dx, dy) = (f64::from(x) - cx, f64::from(y) - cy);
             ixx += m * dx * dx;
             iyy += m * dy * dy;
