@@ -88,7 +88,10 @@ struct Lattice {
     nu: usize,
     nv: usize,
     inv_cell: f32,
-    data: Vec<f32>,
+    /// Node (i, j) and the node above it, (i, j + 1), side by side at `j * nu + i`: a bilinear
+    /// sample reads two neighbouring pairs, one cache line, instead of two rows apart (the
+    /// renderer's texture lookups were bound by those misses).
+    data: Vec<[f32; 2]>,
 }
 
 impl Lattice {
@@ -116,15 +119,18 @@ impl Lattice {
             let (sa, sb) = (a * a * (3.0 - 2.0 * a), b * b * (3.0 - 2.0 * b));
             (v00 * (1.0 - sa) + v10 * sa) * (1.0 - sb) + (v01 * (1.0 - sa) + v11 * sa) * sb
         };
-        let mut data = Vec::with_capacity(nu * nv);
+        let mut flat = Vec::with_capacity(nu * nv);
         for j in 0..nv {
             for i in 0..nu {
                 let v = 0.45 * octave(1, i, j, 1)
                     + 0.35 * octave(2, i, j, 3)
                     + 0.30 * octave(3, i, j, 9);
-                data.push(v.clamp(-1.0, 1.0));
+                flat.push(v.clamp(-1.0, 1.0));
             }
         }
+        let data = (0..nu * nv)
+            .map(|k| [flat[k], flat.get(k + nu).copied().unwrap_or(0.0)])
+            .collect();
         Ok(Lattice {
             nu,
             nv,
@@ -147,13 +153,11 @@ impl Lattice {
     #[inline(always)]
     fn sample_cell(&self, iu: usize, iv: usize, a: f32, b: f32) -> f32 {
         let k = iv * self.nu + iu;
-        match (
-            self.data.get(k..k + 2),
-            self.data.get(k + self.nu..k + self.nu + 2),
-        ) {
-            (Some(r0), Some(r1)) => {
-                let top = r0[0] + a * (r0[1] - r0[0]);
-                let bot = r1[0] + a * (r1[1] - r1[0]);
+        // The lattice has a row above the last one sampled (`sample` clamps to nv − 2).
+        match (self.data.get(k..k + 2), iv + 1 < self.nv) {
+            (Some(&[l, r]), true) => {
+                let top = l[0] + a * (r[0] - l[0]);
+                let bot = l[1] + a * (r[1] - l[1]);
                 top + b * (bot - top)
             }
             _ => 0.0,
