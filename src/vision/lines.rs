@@ -529,6 +529,7 @@ impl LineDetector {
         match lines {
             Ok(m) => (found.status, LineStatus::Valid, Some(m)),
             Err(status) => {
+                tracing::trace!(status = ?status, "floor-wall lines refused");
                 if status != LineStatus::NoHorizon {
                     self.prior = None;
                 }
