@@ -446,7 +446,18 @@ fn malformed_csv_is_an_error_naming_line_and_column() {
         "bad.csv:3: column `omega_flow_rad_s`: `0.1x` is not a finite number"
     );
     assert!(render_all(&table, None, &PlotParams::default()).is_err());
-    let nan = format!("{header}\n{}\n", with(flow, "NaN"));
+    // A non-finite value as the telemetry writes it is a gap in the figure, not an error; any other
+    // spelling of one is not the telemetry's and is refused.
+    for spelled in ["NaN", "inf", "-inf"] {
+        let text = format!("{header}\n{}\n{}\n", with(flow, "0.25"), with(flow, spelled));
+        let table = TelemetryTable::parse(&text, Path::new("bad.csv")).unwrap();
+        assert_eq!(
+            table.column("omega_flow_rad_s").unwrap(),
+            Some(vec![Some(0.25), None]),
+            "{spelled}"
+        );
+    }
+    let nan = format!("{header}\n{}\n", with(flow, "nan"));
     let table = TelemetryTable::parse(&nan, Path::new("bad.csv")).unwrap();
     assert!(
         table
@@ -454,6 +465,12 @@ fn malformed_csv_is_an_error_naming_line_and_column() {
             .unwrap_err()
             .to_string()
             .starts_with("bad.csv:2: column `omega_flow_rad_s`")
+    );
+    // A non-finite time is refused as one.
+    let e = parse_error(&format!("{header}\n{}\n", with(0, "NaN")));
+    assert_eq!(
+        e,
+        "bad.csv:2: column `time_s`: `NaN` is not a finite number"
     );
 
     // A short line.

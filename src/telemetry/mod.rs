@@ -1,8 +1,10 @@
 //! Telemetry: the per-tick record of everything the daemon saw and decided, and its CSV form.
 //!
 //! The column names are a public contract (other tools read them): each carries its unit, an invalid or
-//! absent value is an empty cell, and numbers are written in Rust's shortest round-trip form so that a
-//! deterministic run gives byte-identical files.
+//! absent value (`None`) is an empty cell and nothing else is, a non-finite number is written `NaN`,
+//! `inf` or `-inf` (never an empty cell: a non-finite value is a fault to see, not an absent one), and
+//! numbers are written in Rust's shortest round-trip form so that a deterministic run gives
+//! byte-identical files.
 
 mod csv;
 pub mod plot;
@@ -15,7 +17,8 @@ pub use plot::{PlotError, PlotParams, plot};
 /// Declares [`TelemetryRow`] and its column list from one table, so names and values cannot drift.
 macro_rules! telemetry_row {
     ($( $(#[$doc:meta])* $field:ident : $ty:ty => $col:literal ),* $(,)?) => {
-        /// One control tick's record. `None` is written as an empty cell.
+        /// One control tick's record. `None` is written as an empty cell, a non-finite number as `NaN`,
+        /// `inf` or `-inf`.
         #[derive(Debug, Clone, Copy, PartialEq, Default)]
         pub struct TelemetryRow {
             $( $(#[$doc])* pub $field: $ty, )*
@@ -45,11 +48,10 @@ trait Cell {
 }
 
 impl Cell for f64 {
+    /// The shortest round-trip form; Rust writes the non-finite values `NaN`, `inf` and `-inf`.
     fn write(&self, out: &mut String) {
         use std::fmt::Write;
-        if self.is_finite() {
-            let _ = write!(out, "{self}");
-        }
+        let _ = write!(out, "{self}");
     }
 }
 
@@ -188,7 +190,7 @@ mod tests {
         row.write_cells(&mut s);
         let cells: Vec<&str> = s.split(',').collect();
         assert_eq!(cells.len(), COLUMNS.len());
-        assert_eq!(&cells[..6], ["0.2", "1", "-0.25", "", "", ""]);
+        assert_eq!(&cells[..6], ["0.2", "1", "-0.25", "", "", "NaN"]);
         let sat = COLUMNS.iter().position(|c| *c == "saturated").unwrap();
         assert_eq!(cells[sat], "1");
         for required in [
@@ -208,5 +210,39 @@ mod tests {
         ] {
             assert!(COLUMNS.contains(&required), "missing column {required}");
         }
+    }
+
+    #[test]
+    fn non_finite_numbers_are_written_and_only_none_is_empty() {
+        let row = TelemetryRow {
+            time_s: 1.4,
+            tick: 7,
+            sonar_lateral_m: Some(f64::NAN),
+            sonar_heading_rad: Some(f64::INFINITY),
+            sonar_lateral_var_m2: Some(f64::NEG_INFINITY),
+            sonar_heading_var_rad2: None,
+            vision_lateral_m: Some(-0.0125),
+            ..TelemetryRow::default()
+        };
+        let mut s = String::new();
+        row.write_cells(&mut s);
+        let cells: Vec<&str> = s.split(',').collect();
+        let cell = |name: &str| cells[COLUMNS.iter().position(|c| *c == name).unwrap()];
+        assert_eq!(cell("time_s"), "1.4");
+        assert_eq!(cell("tick"), "7");
+        assert_eq!(cell("sonar_lateral_m"), "NaN");
+        assert_eq!(cell("sonar_heading_rad"), "inf");
+        assert_eq!(cell("sonar_lateral_var_m2"), "-inf");
+        assert_eq!(cell("sonar_heading_var_rad2"), "");
+        assert_eq!(cell("vision_lateral_m"), "-0.0125");
+        // Every other optional number is absent, so empty.
+        assert_eq!(cell("fused_lateral_m"), "");
+        // What is written reads back as the same number.
+        assert!(cell("sonar_lateral_m").parse::<f64>().unwrap().is_nan());
+        assert_eq!(cell("sonar_heading_rad").parse::<f64>(), Ok(f64::INFINITY));
+        assert_eq!(
+            cell("sonar_lateral_var_m2").parse::<f64>(),
+            Ok(f64::NEG_INFINITY)
+        );
     }
 }

@@ -177,8 +177,12 @@ impl TelemetryTable {
                     format!("{} cells, the header has {width}", cells.len()),
                 ));
             }
-            let t = parse_number(&cells[time_col])
-                .map_err(|m| err(n, format!("column `time_s`: {m}")))?;
+            let cell = &cells[time_col];
+            let t = match cell.parse::<f64>() {
+                Ok(t) if !t.is_finite() => Err(format!("`{cell}` is not a finite number")),
+                _ => parse_number(cell),
+            }
+            .map_err(|m| err(n, format!("column `time_s`: {m}")))?;
             let Some(t) = t else {
                 return Err(err(
                     n,
@@ -227,8 +231,9 @@ impl TelemetryTable {
         self.index.contains_key(name)
     }
 
-    /// Column `name` parsed as numbers, `None` for an empty cell; `Ok(None)` when the header lacks it.
-    /// A cell that is not a finite number is an error naming its line and column.
+    /// Column `name` parsed as numbers, `None` for an empty cell or a non-finite value (`NaN`, `inf`,
+    /// `-inf`); `Ok(None)` when the header lacks it. Any other cell that is not a finite number is an
+    /// error naming its line and column.
     pub fn column(&self, name: &str) -> Result<Option<Vec<Option<f64>>>, PlotError> {
         let Some(&col) = self.index.get(name) else {
             return Ok(None);
@@ -254,9 +259,10 @@ impl TelemetryTable {
     }
 }
 
-/// An empty cell is `None`; anything else must be a finite number.
+/// An empty cell is `None`, and so is a non-finite value as the telemetry writes it (`NaN`, `inf`,
+/// `-inf`: a fault, not drawn); anything else must be a finite number.
 fn parse_number(cell: &str) -> Result<Option<f64>, String> {
-    if cell.is_empty() {
+    if cell.is_empty() || matches!(cell, "NaN" | "inf" | "-inf") {
         return Ok(None);
     }
     match cell.parse::<f64>() {
@@ -1070,8 +1076,13 @@ mod tests {
     fn cells_parse_strictly() {
         assert_eq!(parse_number(""), Ok(None));
         assert_eq!(parse_number("-0.25"), Ok(Some(-0.25)));
-        assert!(parse_number("NaN").is_err());
-        assert!(parse_number("inf").is_err());
+        // The telemetry's own spellings of a non-finite value are gaps; no other spelling is accepted.
+        assert_eq!(parse_number("NaN"), Ok(None));
+        assert_eq!(parse_number("inf"), Ok(None));
+        assert_eq!(parse_number("-inf"), Ok(None));
+        assert!(parse_number("nan").is_err());
+        assert!(parse_number("infinity").is_err());
+        assert!(parse_number("+inf").is_err());
         assert!(parse_number("1.2.3").is_err());
     }
 }
