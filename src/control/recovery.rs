@@ -206,19 +206,20 @@ impl Recovery {
             // Proportional near the target (no overshoot past it within a tick), `rate` beyond.
             (error.abs() > tol).then(|| (error / 0.6).clamp(-rate, rate))
         };
-        let omega_d = loop {
+        // At most one pass over the sweep's three legs per tick: the legs are `sweep` apart, so one of
+        // them is always ahead, unless ∫ω is so large (a huge odometric ω) that adding `sweep` to it
+        // changes nothing; then the sweep holds rather than looping for ever.
+        let mut omega_d = None;
+        for _ in 0..3 {
             match self.phase {
                 RecoveryPhase::ToAxis | RecoveryPhase::Holding => {
-                    match heading.and_then(|h| toward(-h)) {
-                        Some(w) => {
-                            self.phase = RecoveryPhase::ToAxis;
-                            break Some(w);
-                        }
-                        None => {
-                            self.phase = RecoveryPhase::Holding;
-                            break None;
-                        }
-                    }
+                    omega_d = heading.and_then(|h| toward(-h));
+                    self.phase = if omega_d.is_some() {
+                        RecoveryPhase::ToAxis
+                    } else {
+                        RecoveryPhase::Holding
+                    };
+                    break;
                 }
                 RecoveryPhase::Sweep { leg } => {
                     // Counter-clockwise first (θ decreasing), then clockwise, then back.
@@ -228,14 +229,15 @@ impl Recovery {
                             1 => sweep,
                             _ => 0.0,
                         };
-                    match toward(target - self.turned) {
-                        Some(w) => break Some(w),
-                        None => self.phase = RecoveryPhase::Sweep { leg: (leg + 1) % 3 },
+                    omega_d = toward(target - self.turned);
+                    if omega_d.is_some() {
+                        break;
                     }
+                    self.phase = RecoveryPhase::Sweep { leg: (leg + 1) % 3 };
                 }
-                _ => break None,
+                _ => break,
             }
-        };
+        }
         RecoveryStep {
             phase: self.phase,
             omega_d,
@@ -284,6 +286,32 @@ mod tests {
         let b = recover(-31f64.to_radians(), false).unwrap();
         assert!(a < b, "{a} {b}");
         assert!(b < 20.0, "{b}");
+    }
+
+    #[test]
+    fn a_huge_odometric_rotation_does_not_hang_the_sweep() {
+        // Blind with no heading, one tick at ω = 1e301 rad/s (finite) and then none: ∫ω is 2e300,
+        // where ±35° is lost to rounding, so every leg of the sweep reads as reached. Each step must
+        // still return (it used to go round the legs for ever), and the sweep holds.
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let mut r = Recovery::new(&RecoveryParams::default());
+            let mut last = None;
+            for k in 0..20u64 {
+                let omega = if k == 1 { 1e301 } else { 0.0 };
+                last = Some(r.step(ms(200 * k), true, Some(omega), None));
+            }
+            let _ = tx.send(last);
+        });
+        let last = rx
+            .recv_timeout(std::time::Duration::from_secs(10))
+            .expect("the recovery returned from every step");
+        let last = last.unwrap();
+        assert!(
+            matches!(last.phase, RecoveryPhase::Sweep { .. }),
+            "{last:?}"
+        );
+        assert_eq!(last.omega_d, None);
     }
 
     #[test]
