@@ -449,7 +449,11 @@ fn malformed_csv_is_an_error_naming_line_and_column() {
     // A non-finite value as the telemetry writes it is a gap in the figure, not an error; any other
     // spelling of one is not the telemetry's and is refused.
     for spelled in ["NaN", "inf", "-inf"] {
-        let text = format!("{header}\n{}\n{}\n", with(flow, "0.25"), with(flow, spelled));
+        let text = format!(
+            "{header}\n{}\n{}\n",
+            with(flow, "0.25"),
+            with(flow, spelled)
+        );
         let table = TelemetryTable::parse(&text, Path::new("bad.csv")).unwrap();
         assert_eq!(
             table.column("omega_flow_rad_s").unwrap(),

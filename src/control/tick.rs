@@ -18,13 +18,19 @@
 //! Their commands are fused (stage 2), saturated to `max_omega`, and a stop request (ω = 0, v = 0) is
 //! issued, with its reason, when nothing valid is left.
 //!
+//! Non-finite values are faults, caught at each boundary inside the tick and counted
+//! ([`ControlCounters`]): a measurement that is not finite once brought to the tick is invalid for that
+//! tick; a stage 1 output that is not finite makes the state stale and restarts the filter; a
+//! controller whose output is not finite is invalid; a stage 2 output that is not finite is a stop
+//! ([`StopReason::NonFinite`]).
+//!
 //! [`ControlLoop`] is `Clone` (a snapshot is a copy); [`TickInputs`] and [`TickOutput`] are `Copy`.
 //! Nothing allocates after [`ControlLoop::new`].
 
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
-use super::command::{CommandFusion, ControllerCommand, ControllerReport};
+use super::command::{CommandFusion, ControllerCommand, ControllerReport, FusedCommand};
 use super::dynamics::AngularRates;
 use super::flow::{FlowCommand, FlowMeasurement};
 use super::params::ControllerParams;
@@ -90,6 +96,8 @@ pub enum StopReason {
     NoController,
     /// The command fusion failed numerically.
     Numerical,
+    /// The fused command was not finite (a NaN or an infinity in stage 2).
+    NonFinite,
 }
 
 impl StopReason {
@@ -102,6 +110,7 @@ impl StopReason {
             StopReason::NoFlow => "no-flow",
             StopReason::NoController => "no-controller",
             StopReason::Numerical => "numerical",
+            StopReason::NonFinite => "non-finite",
         }
     }
 }
@@ -216,6 +225,23 @@ pub struct ControlCounters {
     pub predicted_forward: u64,
     /// Posture measurements older than the odometry trace, fused as they were.
     pub not_predicted: u64,
+    /// Sonar postures not finite once brought to the tick (not fused).
+    pub nonfinite_sonar: u64,
+    /// Vision postures not finite once brought to the tick (not fused).
+    pub nonfinite_vision: u64,
+    /// Flow measurements with a non-finite field (not used).
+    pub nonfinite_flow: u64,
+    /// Ticks whose stage 1 met a non-finite value: an output that was not finite (the state made
+    /// stale, the filter restarted) or one the filter refused inside.
+    pub nonfinite_state: u64,
+    /// Ticks whose posture controller gave a non-finite desired rotation or command (it was invalid).
+    pub nonfinite_posture: u64,
+    /// Ticks whose flow controller gave a non-finite ω_f, imbalance or command from a valid
+    /// measurement (it was invalid).
+    pub nonfinite_flow_controller: u64,
+    /// Ticks whose stage 2 met a non-finite value: a fused command that was not finite (a stop) or one
+    /// the fusion refused inside.
+    pub nonfinite_command: u64,
 }
 
 /// The whole control path of the daemon, one [`ControlLoop::step`] per tick.
@@ -331,15 +357,31 @@ impl ControlLoop {
             (None, None) => 0.0,
         };
         let sonar = inputs.sonar.map(|m| self.at_tick(now, m));
+        let sonar = finite_or_count(sonar, &mut self.counters.nonfinite_sonar);
         let vision = if mode == ControlMode::SonarPosture {
             None
         } else {
             inputs.vision.map(|m| self.at_tick(now, m))
         };
-        let state = self
+        let vision = finite_or_count(vision, &mut self.counters.nonfinite_vision);
+        let mut state = self
             .state
             .step(dt, self.last_speed, omega_pred, sonar, vision);
+        if !state_is_finite(&state) {
+            self.counters.nonfinite_state += 1;
+            self.state.reset();
+            invalidate_state(&mut state, self.state.params());
+        } else if matches!(state.error, Some(FusionError::NonFinite(_))) {
+            self.counters.nonfinite_state += 1;
+        }
         let mut error = state.error;
+        let flow_in = inputs.flow.filter(|f| {
+            let ok = flow_is_finite(&f.value);
+            if !ok {
+                self.counters.nonfinite_flow += 1;
+            }
+            ok
+        });
 
         let speed_ok = inputs.forward_speed.is_finite() && inputs.forward_speed >= 0.0;
         let speed_factor = if mode.uses_posture() {
@@ -365,30 +407,38 @@ impl ControlLoop {
                 let p = &self.params.posture;
                 let d = p.desired(x, th, speed, r.omega);
                 let c = inner.command(p.loop_gains(), &d, &r);
-                if c.is_finite() {
+                if c.is_finite() && d.omega.is_finite() {
                     posture_desired = Some(d.omega);
                     posture_cmd = Some(ControllerCommand {
                         command: c,
                         desired: d.omega,
                         authority: p.lateral_authority(),
                     });
+                } else {
+                    self.counters.nonfinite_posture += 1;
                 }
             }
             if mode.uses_flow()
-                && let Some(f) = inputs.flow
-                && let Some(fc) = self.params.flow.command(
-                    &inner,
-                    &f.value,
-                    &r,
-                    self.trace.omega_at(f.at).unwrap_or(r.omega),
-                )
+                && let Some(f) = flow_in
             {
-                flow_detail = Some(fc);
-                flow_cmd = Some(ControllerCommand {
-                    command: fc.command,
-                    desired: self.params.flow.effective_desired(&fc),
-                    authority: self.params.flow.lateral_authority(f.value.rho()),
-                });
+                let at_capture = self.trace.omega_at(f.at).unwrap_or(r.omega);
+                let fc = self.params.flow.command(&inner, &f.value, &r, at_capture);
+                let fc = fc.filter(|fc| self.params.flow.effective_desired(fc).is_finite());
+                match fc {
+                    Some(fc) => {
+                        flow_detail = Some(fc);
+                        flow_cmd = Some(ControllerCommand {
+                            command: fc.command,
+                            desired: self.params.flow.effective_desired(&fc),
+                            authority: self.params.flow.lateral_authority(f.value.rho()),
+                        });
+                    }
+                    // Finite, valid inputs and no command: a non-finite value arose inside.
+                    None if f.value.is_valid() && r.is_finite() && at_capture.is_finite() => {
+                        self.counters.nonfinite_flow_controller += 1;
+                    }
+                    None => {}
+                }
             }
         }
         let fused = self.commands.fuse(
@@ -400,10 +450,16 @@ impl ControlLoop {
         if fused.error.is_some() {
             error = fused.error;
         }
+        let fused_nonfinite = !fused.stop && !fused_is_finite(&fused);
+        if fused_nonfinite || matches!(fused.error, Some(FusionError::NonFinite(_))) {
+            self.counters.nonfinite_command += 1;
+        }
         let stop = if !speed_ok {
             Some(StopReason::BadSpeed)
         } else if rates.is_none() {
             Some(StopReason::NoOdometry)
+        } else if fused_nonfinite {
+            Some(StopReason::NonFinite)
         } else if fused.stop {
             Some(if fused.error.is_some() {
                 StopReason::Numerical
@@ -474,5 +530,267 @@ impl ControlLoop {
     /// The fused state (x̂, θ̂) and its covariance as of the last tick.
     pub fn state_estimate(&self) -> Option<(Vector2<f64>, Matrix2<f64>)> {
         self.state.estimate().ok().map(|e| (e.state, e.covariance))
+    }
+}
+
+/// `m` when it is finite; a non-finite one is counted in `count` and becomes `None`.
+fn finite_or_count(m: Option<PostureMeasurement>, count: &mut u64) -> Option<PostureMeasurement> {
+    match m {
+        Some(p) if !p.is_finite() => {
+            *count += 1;
+            None
+        }
+        m => m,
+    }
+}
+
+/// Stage 2's command, before and after saturation, and its variance are finite.
+fn fused_is_finite(f: &FusedCommand) -> bool {
+    f.command.is_finite()
+        && f.unsaturated.is_none_or(f64::is_finite)
+        && f.variance.is_none_or(f64::is_finite)
+}
+
+/// Every field of a flow measurement is finite (validity beyond that is the controller's call).
+fn flow_is_finite(f: &FlowMeasurement) -> bool {
+    [f.rdot_x1, f.rdot_x2, f.r_x1, f.focal_length]
+        .iter()
+        .all(|v| v.is_finite())
+}
+
+/// Stage 1's state, covariance, variances and weights are all finite.
+fn state_is_finite(out: &StateFusionOutput) -> bool {
+    out.state.iter().all(|v| v.is_finite())
+        && out.covariance.iter().all(|v| v.is_finite())
+        && [out.sonar, out.vision].iter().all(|r| {
+            r.variance
+                .iter()
+                .chain(r.weight.iter())
+                .all(|v| v.is_finite())
+        })
+}
+
+/// The boundary after stage 1, for an output that is not finite: it is made stale (the posture
+/// controller does not run on it, the telemetry leaves it empty), its state and covariance those the
+/// filter restarts from, no source used, and a non-finite running variance reads 0.
+fn invalidate_state(out: &mut StateFusionOutput, params: &FusionParams) {
+    out.stale = true;
+    out.fresh = false;
+    out.state = Vector2::zeros();
+    out.covariance = Matrix2::new(
+        params.initial_std_x * params.initial_std_x,
+        0.0,
+        0.0,
+        params.initial_std_theta * params.initial_std_theta,
+    );
+    for r in [&mut out.sonar, &mut out.vision] {
+        r.used = false;
+        r.variance = r.variance.map(|v| if v.is_finite() { v } else { 0.0 });
+        r.weight = Vector2::zeros();
+    }
+    if out.error.is_none() {
+        out.error = Some(FusionError::NonFinite("stage 1 output"));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fusion::SourceReport;
+
+    const V: f64 = 0.2;
+
+    fn at_ms(ms: u64) -> Time {
+        Time::from_nanos(ms * 1_000_000)
+    }
+
+    fn posture(x: f64, theta: f64) -> Option<Stamped<PostureMeasurement>> {
+        Some(Stamped {
+            at: at_ms(200),
+            value: PostureMeasurement { x: Some(x), theta },
+        })
+    }
+
+    /// A loop with odometry (ω = 0, v = 0.2 m/s) up to 200 ms, and the inputs of its tick at 200 ms.
+    fn loop_at_200ms() -> (ControlLoop, TickInputs) {
+        let mut ctl =
+            ControlLoop::new(&ControllerParams::default(), &FusionParams::default()).unwrap();
+        for ms in [0, 100, 200] {
+            ctl.push_odometry(at_ms(ms), 0.0, V).unwrap();
+        }
+        let inputs = TickInputs {
+            now: at_ms(200),
+            sonar: None,
+            vision: None,
+            flow: None,
+            mode: ControlMode::Fused,
+            forward_speed: V,
+        };
+        (ctl, inputs)
+    }
+
+    #[test]
+    fn a_non_finite_posture_is_not_fused_and_is_counted_per_source() {
+        let (mut ctl, inputs) = loop_at_200ms();
+        let out = ctl.step(&TickInputs {
+            sonar: posture(f64::NAN, 0.0),
+            vision: posture(0.1, f64::INFINITY),
+            ..inputs
+        });
+        assert!(!out.state.sonar.present && !out.state.vision.present);
+        assert!(out.state.stale, "nothing was fused");
+        assert_eq!(out.stop, Some(StopReason::NoController));
+        let c = ctl.counters();
+        assert_eq!((c.nonfinite_sonar, c.nonfinite_vision), (1, 1));
+        assert_eq!(c.nonfinite_state, 0);
+        // A finite one at the next tick is fused.
+        let out = ctl.step(&TickInputs {
+            now: at_ms(400),
+            sonar: Some(Stamped {
+                at: at_ms(400),
+                value: PostureMeasurement {
+                    x: Some(0.1),
+                    theta: 0.0,
+                },
+            }),
+            ..inputs
+        });
+        assert!(out.state.sonar.used && !out.state.stale);
+        assert_eq!(ctl.counters().nonfinite_sonar, 1);
+    }
+
+    #[test]
+    fn a_non_finite_flow_and_a_flow_controller_overflow_are_each_counted() {
+        let good = FlowMeasurement {
+            rdot_x1: 1e-4,
+            rdot_x2: -1e-4,
+            r_x1: -8e-4,
+            focal_length: 0.0054,
+        };
+        let flow = |f| {
+            Some(Stamped {
+                at: at_ms(200),
+                value: f,
+            })
+        };
+        let (mut ctl, inputs) = loop_at_200ms();
+        let out = ctl.step(&TickInputs {
+            flow: flow(FlowMeasurement {
+                rdot_x2: f64::NAN,
+                ..good
+            }),
+            mode: ControlMode::Flow,
+            ..inputs
+        });
+        assert!(!out.flow.valid);
+        assert_eq!(out.stop, Some(StopReason::NoFlow));
+        assert_eq!(ctl.counters().nonfinite_flow, 1);
+        assert_eq!(ctl.counters().nonfinite_flow_controller, 0);
+        // Finite flows whose sum overflows: ω_f = −(ṙ₁ + ṙ₂)/(2K) = −∞ inside the controller.
+        let (mut ctl, inputs) = loop_at_200ms();
+        let out = ctl.step(&TickInputs {
+            flow: flow(FlowMeasurement {
+                rdot_x1: f64::MAX,
+                rdot_x2: f64::MAX,
+                ..good
+            }),
+            mode: ControlMode::Flow,
+            ..inputs
+        });
+        assert!(!out.flow.valid && out.flow_detail.is_none());
+        assert_eq!(out.stop, Some(StopReason::NoFlow));
+        assert_eq!(
+            (
+                ctl.counters().nonfinite_flow,
+                ctl.counters().nonfinite_flow_controller
+            ),
+            (0, 1)
+        );
+        // The same good flow gives a finite command and counts nothing.
+        let (mut ctl, inputs) = loop_at_200ms();
+        let out = ctl.step(&TickInputs {
+            flow: flow(good),
+            mode: ControlMode::Flow,
+            ..inputs
+        });
+        assert!(out.flow.valid && out.stop.is_none() && out.omega_command.is_finite());
+        assert_eq!(ctl.counters().nonfinite_flow_controller, 0);
+    }
+
+    #[test]
+    fn a_non_finite_stage_1_output_is_made_stale_at_the_initial_covariance() {
+        let report = SourceReport {
+            present: true,
+            used: true,
+            variance: Vector2::new(f64::NAN, 1e-4),
+            weight: Vector2::new(0.5, f64::INFINITY),
+            ..SourceReport::default()
+        };
+        let mut out = StateFusionOutput {
+            state: Vector2::new(f64::NAN, 0.01),
+            covariance: Matrix2::new(1e-3, 0.0, 0.0, 1e-4),
+            sonar: report,
+            vision: SourceReport::default(),
+            fresh: true,
+            ticks_since_fresh: 0,
+            stale: false,
+            error: None,
+        };
+        assert!(!state_is_finite(&out));
+        let params = FusionParams::default();
+        invalidate_state(&mut out, &params);
+        assert!(state_is_finite(&out));
+        assert!(out.stale && !out.fresh && !out.sonar.used);
+        assert_eq!(out.state, Vector2::zeros());
+        // initial_std_x = 1 m, initial_std_theta = 0.5 rad.
+        assert_eq!(out.covariance, Matrix2::new(1.0, 0.0, 0.0, 0.25));
+        assert_eq!(out.sonar.variance, Vector2::new(0.0, 1e-4));
+        assert_eq!(out.sonar.weight, Vector2::zeros());
+        assert_eq!(out.error, Some(FusionError::NonFinite("stage 1 output")));
+        // A finite output passes the check as it is.
+        let ok = StateFusionOutput {
+            state: Vector2::new(0.1, 0.0),
+            ..out
+        };
+        assert!(state_is_finite(&ok));
+    }
+
+    #[test]
+    fn a_non_finite_stage_2_output_is_caught() {
+        let base = FusedCommand {
+            command: 0.3,
+            unsaturated: Some(0.3),
+            variance: Some(1e-3),
+            saturated: false,
+            stop: false,
+            flow: ControllerReport::default(),
+            posture: ControllerReport::default(),
+            error: None,
+        };
+        assert!(fused_is_finite(&base));
+        assert!(fused_is_finite(&FusedCommand {
+            unsaturated: None,
+            variance: None,
+            ..base
+        }));
+        for bad in [
+            FusedCommand {
+                command: f64::NAN,
+                ..base
+            },
+            // Saturation would turn an infinite command into the limit: still a fault.
+            FusedCommand {
+                command: 0.87,
+                unsaturated: Some(f64::INFINITY),
+                saturated: true,
+                ..base
+            },
+            FusedCommand {
+                variance: Some(f64::NAN),
+                ..base
+            },
+        ] {
+            assert!(!fused_is_finite(&bad), "{bad:?}");
+        }
     }
 }

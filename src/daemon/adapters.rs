@@ -1,16 +1,21 @@
 //! Adapters from the library's components to the stage graph's ports: the control loop as the
 //! [`Controller`], the line detector and flow tracker as [`FrameEstimator`]s.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use crate::clock::Time;
 use crate::control::{
-    ControlLoop, ControlMode, FlowMeasurement, Recovery, RecoveryParams, RecoveryPhase, Stamped,
-    TickInputs as ControlInputs,
+    ControlCounters, ControlLoop, ControlMode, FlowMeasurement, Recovery, RecoveryParams,
+    RecoveryPhase, Stamped, TickInputs as ControlInputs,
 };
 use crate::fusion::PostureMeasurement;
+use crate::pipeline::finite::counter;
 use crate::pipeline::{
     Camera, CameraFault, Command, Controller, FlowSample, FrameEstimator, PostureSample,
     RobotSample, TickInputs,
 };
+use crate::runtime::stats::Stats;
 use crate::telemetry::TelemetryRow;
 use crate::vision::{Frame, LineDetector, Undistorter};
 
@@ -32,6 +37,56 @@ pub struct ControlStage {
     heading: Option<f64>,
     last_tick: Option<Time>,
     was_blind: bool,
+    nonfinite: Option<NonFiniteCounters>,
+}
+
+/// The control loop's non-finite faults as the run's `faults.nonfinite.*` counters: each tick adds
+/// what the loop counted since the last one (the graph's boundary checks add to the same names).
+struct NonFiniteCounters {
+    published: ControlCounters,
+    sonar: Arc<AtomicU64>,
+    vision: Arc<AtomicU64>,
+    flow: Arc<AtomicU64>,
+    state: Arc<AtomicU64>,
+    posture: Arc<AtomicU64>,
+    flow_controller: Arc<AtomicU64>,
+    command: Arc<AtomicU64>,
+}
+
+impl NonFiniteCounters {
+    fn new(stats: &Stats, now: ControlCounters) -> NonFiniteCounters {
+        NonFiniteCounters {
+            published: now,
+            sonar: stats.counter(counter::SONAR),
+            vision: stats.counter(counter::VISION),
+            flow: stats.counter(counter::FLOW),
+            state: stats.counter(counter::STATE),
+            posture: stats.counter(counter::POSTURE_CONTROLLER),
+            flow_controller: stats.counter(counter::FLOW_CONTROLLER),
+            command: stats.counter(counter::COMMAND_FUSION),
+        }
+    }
+
+    fn publish(&mut self, now: ControlCounters) {
+        let old = self.published;
+        let add = |c: &AtomicU64, new: u64, old: u64| {
+            if new > old {
+                c.fetch_add(new - old, Ordering::Relaxed);
+            }
+        };
+        add(&self.sonar, now.nonfinite_sonar, old.nonfinite_sonar);
+        add(&self.vision, now.nonfinite_vision, old.nonfinite_vision);
+        add(&self.flow, now.nonfinite_flow, old.nonfinite_flow);
+        add(&self.state, now.nonfinite_state, old.nonfinite_state);
+        add(&self.posture, now.nonfinite_posture, old.nonfinite_posture);
+        add(
+            &self.flow_controller,
+            now.nonfinite_flow_controller,
+            old.nonfinite_flow_controller,
+        );
+        add(&self.command, now.nonfinite_command, old.nonfinite_command);
+        self.published = now;
+    }
 }
 
 impl ControlStage {
@@ -50,7 +105,16 @@ impl ControlStage {
             heading: None,
             last_tick: None,
             was_blind: false,
+            nonfinite: None,
         }
+    }
+
+    /// Publishes the control loop's non-finite faults (stage 1, the controllers, stage 2, and
+    /// measurements that stopped being finite when brought to the tick) as `faults.nonfinite.*` in
+    /// `stats` (names in [`crate::pipeline::finite::counter`]).
+    pub fn with_stats(mut self, stats: &Stats) -> ControlStage {
+        self.nonfinite = Some(NonFiniteCounters::new(stats, self.ctl.counters()));
+        self
     }
 
     /// What a blind robot does (only with the blind stop on): see [`Recovery`].
@@ -146,6 +210,9 @@ impl Controller for ControlStage {
             mode: self.mode,
             forward_speed: if blind { 0.0 } else { self.speed },
         });
+        if let Some(n) = &mut self.nonfinite {
+            n.publish(self.ctl.counters());
+        }
         let put = |m: Option<PostureMeasurement>| (m.and_then(|p| p.x), m.map(|p| p.theta));
         (row.sonar_lateral_m, row.sonar_heading_rad) = put(sonar);
         (row.vision_lateral_m, row.vision_heading_rad) = put(vision);

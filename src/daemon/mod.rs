@@ -362,7 +362,8 @@ pub fn assemble(
         controller: Box::new(
             ControlStage::new(ctl, cfg.control.mode, cfg.control.forward_speed_m_s)
                 .with_blind_stop(cfg.safety.blind_stop)
-                .with_recovery(&cfg.safety.recovery),
+                .with_recovery(&cfg.safety.recovery)
+                .with_stats(&ctx.stats),
         ),
         telemetry,
         truth,

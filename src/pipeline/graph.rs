@@ -13,6 +13,10 @@
 //! backpressure (every row is written). The control stage runs on the tick, takes the newest estimate of
 //! each source, treats one older than the configured age as absent and never waits for a late stage.
 //!
+//! Non-finite values: a message that leaves its stage with a NaN or an infinity in an estimate has that
+//! estimate made invalid, counted as `faults.nonfinite.<stage>` (`super::finite`); a non-finite command
+//! from control becomes a stop before it reaches the link.
+//!
 //! Safe stop: whatever ends the run (duration, signal, a failed or panicking stage, end of input), the
 //! control stage's last command is a stop, and the link stage commands zero velocity, disables the motors
 //! and closes the link before it exits; then every thread is joined and telemetry is flushed.
@@ -26,6 +30,7 @@ use crate::runtime::stage::{Ctx, Latest, StageResult, StopReason, Supervisor, Ti
 use crate::telemetry::TelemetryRow;
 use crate::vision::Frame;
 
+use super::finite::{self, Finite};
 use super::msg::{Command, FlowSample, PostureSample, RobotSample, TruthSample};
 use super::ports::{
     Camera, CameraFault, Controller, FrameEstimator, LinkEvent, RobotPort, TelemetrySink,
@@ -269,12 +274,18 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Str
             .map_err(spawn_err)?;
             let mut flow = parts.flow;
             sup.spawn("flow", priority::FLOW, move |ctx| {
-                estimator_stage(&ctx, flow.as_mut(), ff_rx, flow_tx)
+                estimator_stage(&ctx, flow.as_mut(), ff_rx, flow_tx, finite::counter::FLOW)
             })
             .map_err(spawn_err)?;
             let mut lines = parts.lines;
             sup.spawn("lines", priority::LINES, move |ctx| {
-                estimator_stage(&ctx, lines.as_mut(), fl_rx, lines_tx)
+                estimator_stage(
+                    &ctx,
+                    lines.as_mut(),
+                    fl_rx,
+                    lines_tx,
+                    finite::counter::VISION,
+                )
             })
             .map_err(spawn_err)?;
         }
@@ -396,12 +407,16 @@ fn camera_stage(
     Ok(())
 }
 
-fn estimator_stage<T: Send + 'static>(
+/// Runs `est` on every frame; an estimate that is not finite leaves the stage invalid, counted as
+/// `nonfinite` (a `faults.nonfinite.*` name).
+fn estimator_stage<T: Send + Finite + 'static>(
     ctx: &Ctx,
     est: &mut dyn FrameEstimator<T>,
     frames: Receiver<Frame>,
     out: Sender<T>,
+    nonfinite: &str,
 ) -> StageResult {
+    let faults = ctx.stats.counter(nonfinite);
     loop {
         if ctx.stop.is_requested() {
             return Ok(());
@@ -409,7 +424,16 @@ fn estimator_stage<T: Send + 'static>(
         match frames.recv() {
             Ok(frame) => {
                 let _span = tracing::debug_span!("frame", seq = frame.seq).entered();
-                if out.send(est.process(&frame)).is_err() {
+                let mut estimate = est.process(&frame);
+                if estimate.invalidate_nonfinite() {
+                    faults.fetch_add(1, Ordering::Relaxed);
+                    tracing::warn!(
+                        counter = nonfinite,
+                        seq = frame.seq,
+                        "a non-finite estimate: invalid for this frame"
+                    );
+                }
+                if out.send(estimate).is_err() {
                     return Ok(());
                 }
             }
@@ -481,6 +505,8 @@ fn link_stage(
     let lost = ctx.stats.counter("link.lost");
     let restored = ctx.stats.counter("link.restored");
     let stale = ctx.stats.counter("link.stale_commands");
+    let nonfinite_sonar = ctx.stats.counter(finite::counter::SONAR);
+    let nonfinite_odometry = ctx.stats.counter(finite::counter::ODOMETRY);
     let mut events = Vec::with_capacity(16);
     let mut last: Option<Command> = None;
     let mut health = LinkHealth::default();
@@ -548,7 +574,21 @@ fn link_stage(
         }
         for ev in events.drain(..) {
             match ev {
-                LinkEvent::Sample(sample) => {
+                LinkEvent::Sample(mut sample) => {
+                    let bad = finite::check_robot(&mut sample);
+                    if bad.sonar {
+                        nonfinite_sonar.fetch_add(1, Ordering::Relaxed);
+                        tracing::warn!(seq = sample.seq, "a non-finite sonar posture: invalid");
+                    }
+                    if bad.odometry {
+                        nonfinite_odometry.fetch_add(1, Ordering::Relaxed);
+                        tracing::warn!(
+                            seq = sample.seq,
+                            omega = sample.omega_rad_s,
+                            speed = sample.speed_m_s,
+                            "a non-finite odometry: refused by control"
+                        );
+                    }
                     // Control may have gone (shutdown): the samples are simply not needed any more.
                     let _ = robot.send(sample);
                 }
@@ -624,6 +664,7 @@ fn control_stage(
     let mut robot: Latest<RobotSample> = Latest::new(ctx, "robot", s.max_age);
     let mut truth: Latest<TruthSample> = Latest::new(ctx, "truth", s.max_age);
     let end = s.duration.map(|d| start + d);
+    let nonfinite_command = ctx.stats.counter(finite::counter::COMMAND);
     let mut last_tick = start;
     while let Some(now) = ticker.wait(clock) {
         last_tick = now;
@@ -669,7 +710,17 @@ fn control_stage(
             row.true_heading_rad = Some(t.heading_rad);
             row.true_along_m = Some(t.along_m);
         }
-        let cmd = controller.tick(&ins, &mut row);
+        let cmd = match finite::finite_command(controller.tick(&ins, &mut row)) {
+            Ok(cmd) => cmd,
+            Err(stop) => {
+                nonfinite_command.fetch_add(1, Ordering::Relaxed);
+                tracing::warn!(tick, "a non-finite command: the robot is sent a stop");
+                row.omega_cmd_rad_s = Some(0.0);
+                row.speed_cmd_m_s = Some(0.0);
+                row.stop = true;
+                stop
+            }
+        };
         report.ticks.fetch_add(1, Ordering::Relaxed);
         if commands.send(cmd).is_err() {
             return Err("the robot link stage is gone".to_string());

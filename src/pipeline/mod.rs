@@ -1,6 +1,8 @@
 //! The daemon's stage graph: the messages between stages, the ports that hardware, simulation and
-//! replay plug into, and the threads, channels, tick and safe stop that run them.
+//! replay plug into, the finiteness checks at the stage boundaries, and the threads, channels, tick and
+//! safe stop that run them.
 
+pub mod finite;
 pub mod graph;
 pub mod msg;
 pub mod ports;
