@@ -428,11 +428,24 @@ fn experiment(a: &ExperimentArgs) -> ExitCode {
         });
     }
     let seeds: Vec<u64> = (1..=a.seeds).collect();
-    let results = match exp::run_points(&points, &modes, &seeds, a.out, a.jobs) {
+    // SIGINT/SIGTERM stop every run under way; the experiment then exits 128 + signal, as the
+    // daemon does on a signal it cannot finish on, with no table printed.
+    let group = agvd::daemon::signals::RunGroup::new();
+    let _signals = match agvd::daemon::signals::install_group(group.clone()) {
+        Ok(g) => g,
+        Err(e) => {
+            eprintln!("agvd experiment: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let results = match exp::run_points(&points, &modes, &seeds, a.out, a.jobs, &group) {
         Ok(r) => r,
         Err(e) => {
-            eprintln!("agvd: {e}");
-            return ExitCode::FAILURE;
+            eprintln!("agvd experiment: {e}");
+            return match group.signalled() {
+                Some(sig) => ExitCode::from(u8::try_from(128 + sig).unwrap_or(u8::MAX)),
+                None => ExitCode::FAILURE,
+            };
         }
     };
     if !sweeping {

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use agvd::config::{self, ControlMode};
 use agvd::daemon::experiment::{Point, RunResult, run_points};
+use agvd::daemon::signals::RunGroup;
 use agvd::telemetry::plot::TelemetryTable;
 
 fn work() -> PathBuf {
@@ -30,7 +31,7 @@ fn run_modes(
         label: String::new(),
         config: base.clone(),
     }];
-    run_points(&points, modes, seeds, dir, threads)
+    run_points(&points, modes, seeds, dir, threads, &RunGroup::new())
         .unwrap()
         .into_iter()
         .map(|(_, r)| r)

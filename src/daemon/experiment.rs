@@ -6,6 +6,10 @@
 //! A sweep ([`Point`]) runs the same suite on variants of one config, each `KEY=VALUE` override
 //! applied to the base on its own (`agvd experiment --sweep world.plant.static_gain=0.45,1,1.5`), and
 //! checks each row against [`Targets`].
+//!
+//! The runs of one experiment share a [`RunGroup`]: a SIGINT or SIGTERM stops the runs under way at
+//! once (their partial telemetry is removed), no new run starts, and [`run_points`] reports the
+//! interruption instead of results.
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -17,7 +21,8 @@ use crate::config::{Config, ControlMode};
 use crate::runtime::stage::StopReason;
 use crate::telemetry::plot::TelemetryTable;
 
-use super::{Inputs, run};
+use super::signals::RunGroup;
+use super::{Inputs, run_stopped_by};
 
 /// The controller sets the paper compares.
 pub const MODES: [ControlMode; 4] = [
@@ -74,12 +79,14 @@ fn max_abs(v: &[f64]) -> Option<f64> {
     v.iter().map(|x| x.abs()).reduce(f64::max)
 }
 
-/// Runs `base` in `mode` with `seed`, writing its telemetry under `work`.
+/// Runs `base` in `mode` with `seed`, writing its telemetry under `work`, as a member of `group`. A
+/// run that a signal cut short is an error, and its telemetry file (partial) is removed.
 pub fn run_one(
     base: &Config,
     mode: ControlMode,
     seed: u64,
     work: &Path,
+    group: &RunGroup,
 ) -> Result<RunResult, String> {
     let mut cfg = base.clone();
     cfg.control.mode = mode;
@@ -90,7 +97,21 @@ pub fn run_one(
     cfg.telemetry.csv = work.join(format!("{}-seed{seed}.csv", mode.as_str()));
     cfg.validate()
         .map_err(|v| format!("experiment config: {v:?}"))?;
-    let summary = run(&cfg, Inputs::Live)?;
+    let member = group.enter();
+    let summary = run_stopped_by(&cfg, Inputs::Live, member.stop())?;
+    drop(member);
+    if let Some(StopReason::Signal(sig)) = summary.report.reason {
+        std::fs::remove_file(&cfg.telemetry.csv).map_err(|e| {
+            format!(
+                "removing the interrupted run's telemetry {}: {e}",
+                cfg.telemetry.csv.display()
+            )
+        })?;
+        return Err(format!(
+            "{} seed {seed} interrupted by signal {sig}",
+            mode.as_str()
+        ));
+    }
     let table = TelemetryTable::read(&cfg.telemetry.csv).map_err(|e| e.to_string())?;
     let col = |n: &str| -> Result<Vec<Option<f64>>, String> {
         table
@@ -146,13 +167,18 @@ pub fn run_one(
     })
 }
 
-/// Runs every mode over `seeds`.
-pub fn run_all(base: &Config, seeds: &[u64], work: &Path) -> Result<Vec<RunResult>, String> {
+/// Runs every mode over `seeds`, as members of `group`.
+pub fn run_all(
+    base: &Config,
+    seeds: &[u64],
+    work: &Path,
+    group: &RunGroup,
+) -> Result<Vec<RunResult>, String> {
     let points = [Point {
         label: String::new(),
         config: base.clone(),
     }];
-    Ok(run_points(&points, &MODES, seeds, work, 1)?
+    Ok(run_points(&points, &MODES, seeds, work, 1, group)?
         .into_iter()
         .map(|(_, r)| r)
         .collect())
@@ -212,13 +238,15 @@ pub fn sweep_overrides(
 /// Runs every point in every mode over `seeds`, on up to `jobs` threads; returns each run with the index
 /// of its point, in point, mode, seed order. Runs whose config is identical to an earlier one (a sweep
 /// value equal to the base's) are not run again: their result is shared. The telemetry of point `i`
-/// goes to `work/point-i/`.
+/// goes to `work/point-i/`. Every run is a member of `group`: once it is signalled, the runs under way
+/// stop, none starts, and the result is an error saying how many runs had completed.
 pub fn run_points(
     points: &[Point],
     modes: &[ControlMode],
     seeds: &[u64],
     work: &Path,
     jobs: usize,
+    group: &RunGroup,
 ) -> Result<Vec<(usize, RunResult)>, String> {
     // Every (point, mode, seed); the first of each identical config is run, the rest point at it.
     let mut tasks: Vec<(usize, ControlMode, u64)> = Vec::new();
@@ -245,6 +273,9 @@ pub fn run_points(
     let next = AtomicUsize::new(0);
     let worker = || {
         loop {
+            if group.signalled().is_some() {
+                break;
+            }
             let n = next.fetch_add(1, Ordering::Relaxed);
             let Some(&t) = unique.get(n) else { break };
             let (i, mode, seed) = tasks[t];
@@ -253,6 +284,7 @@ pub fn run_points(
                 mode,
                 seed,
                 &point_dir(work, points.len(), i),
+                group,
             )
             .map_err(|e| match points[i].label.as_str() {
                 "" => e,
@@ -277,6 +309,14 @@ pub fn run_points(
     let slots = results
         .into_inner()
         .map_err(|_| "a run panicked".to_string())?;
+    if let Some(sig) = group.signalled() {
+        let done = slots.iter().filter(|r| matches!(r, Some(Ok(_)))).count();
+        return Err(format!(
+            "interrupted by signal {sig}: {done} of {} runs completed (the interrupted runs' \
+             telemetry removed); no results",
+            unique.len()
+        ));
+    }
     let mut out = Vec::with_capacity(tasks.len());
     for (t, &(i, _, _)) in tasks.iter().enumerate() {
         match &slots[same_as[t]] {

@@ -21,7 +21,7 @@ use crate::p2os::link::Link;
 use crate::p2os::transport::{SerialTransport, TcpTransport, Transport, TransportError};
 use crate::pipeline::{self, Camera, ExtraStage, Parts, Settings, TelemetrySink, TruthSample};
 use crate::runtime::chan::{Policy, Receiver, channel};
-use crate::runtime::stage::Ctx;
+use crate::runtime::stage::{Ctx, StopSignal};
 use crate::runtime::stats::Stats;
 use crate::sim::faults::{FaultPlan, FaultyCamera, FaultyTransport, SonarFaults};
 use crate::sim::pipe::pipe;
@@ -77,7 +77,13 @@ pub fn run(cfg: &Config, inputs: Inputs) -> Result<Summary, String> {
 
 /// [`run`], also returning the run's counters (every channel and named counter) for inspection.
 pub fn run_with_stats(cfg: &Config, inputs: Inputs) -> Result<(Summary, Stats), String> {
-    run_parts(cfg, inputs, |_| {})
+    run_parts(cfg, inputs, None, |_| {})
+}
+
+/// [`run`] stopped by `stop` instead of its own SIGINT/SIGTERM handlers (which it does not install):
+/// one of the runs of `agvd experiment`, whose [`signals::RunGroup`] stops them all.
+pub fn run_stopped_by(cfg: &Config, inputs: Inputs, stop: StopSignal) -> Result<Summary, String> {
+    run_parts(cfg, inputs, Some(stop), |_| {}).map(|(s, _)| s)
 }
 
 /// [`run`] with the graph's parts changed by `adapt` before it starts (another controller: `agvd
@@ -87,12 +93,14 @@ pub fn run_with(
     inputs: Inputs,
     adapt: impl FnOnce(&mut Parts),
 ) -> Result<Summary, String> {
-    run_parts(cfg, inputs, adapt).map(|(s, _)| s)
+    run_parts(cfg, inputs, None, adapt).map(|(s, _)| s)
 }
 
+/// Runs the graph; with `stop` given the run uses it and installs no signal handlers of its own.
 fn run_parts(
     cfg: &Config,
     inputs: Inputs,
+    stop: Option<StopSignal>,
     adapt: impl FnOnce(&mut Parts),
 ) -> Result<(Summary, Stats), String> {
     let virtual_clock = cfg.uses_virtual_clock() || matches!(inputs, Inputs::Replay(_));
@@ -101,8 +109,14 @@ fn run_parts(
     } else {
         Clock::real()
     };
-    let ctx = Ctx::new(clock.clone());
-    let _signals = signals::install(ctx.stop.clone())?;
+    let mut ctx = Ctx::new(clock.clone());
+    let _signals = match stop {
+        Some(stop) => {
+            ctx.stop = stop;
+            None
+        }
+        None => Some(signals::install(ctx.stop.clone())?),
+    };
     let record_dir = match &inputs {
         Inputs::Record(dir) => {
             record::create(dir, &cfg.to_toml())?;
