@@ -189,6 +189,54 @@ fn a_7_m_focal_length_is_rejected_with_its_range_from_the_file_and_the_command_l
 }
 
 #[test]
+fn implausible_fusion_variances_and_world_keys_are_named_with_their_range() {
+    // From the file: the line and column of the value, the key and the range with its unit.
+    let e = single_error("[fusion]\nsonar_floor_x = 4\n", &[]);
+    assert_eq!(e.key(), Some("fusion.sonar_floor_x"));
+    let text = e.to_string();
+    assert!(text.starts_with("test.toml:2:17"), "{text}");
+    assert!(text.contains("[0.00000001, 0.25] m²"), "{text}");
+    // From the command line, one key of each new kind.
+    for (set, key, range) in [
+        (
+            "fusion.process_noise_theta=3",
+            "fusion.process_noise_theta",
+            "[0.00000001, 1] rad²/s",
+        ),
+        (
+            "fusion.initial_std_x=50",
+            "fusion.initial_std_x",
+            "[0.01, 5] m",
+        ),
+        (
+            "controllers.command.flow_floor=2",
+            "controllers.command.flow_floor",
+            "(m·m/s)²",
+        ),
+        (
+            "world.sonar.noise_mm=900",
+            "world.sonar.noise_mm",
+            "[0, 500] mm",
+        ),
+    ] {
+        let e = single_error("", &[set]);
+        assert_eq!(e.key(), Some(key), "{set}");
+        assert!(e.to_string().contains(range), "{set}: {e}");
+    }
+    // A 25 m corridor is also not the sonar's 2 m one: both are said, the range among them.
+    let errors = load_text("", &["world.corridor.width_m=25"]).unwrap_err();
+    let e = errors
+        .iter()
+        .find(|e| e.key() == Some("world.corridor.width_m"))
+        .unwrap_or_else(|| panic!("{errors:?}"));
+    assert!(e.to_string().contains("[0.5, 10] m"), "{e}");
+    // The ends of a range pass.
+    for ok in ["fusion.sonar_floor_x=0.25", "world.corridor.length_m=2"] {
+        load_text("", &[ok]).unwrap_or_else(|e| panic!("{ok}: {e:?}"));
+    }
+}
+
+#[test]
 fn a_rotation_limit_that_would_clamp_every_command_to_0_is_rejected() {
     // 0.001 rad/s (0.06 °/s) is positive, but RVEL rounds every command it allows to 0 °/s.
     let e = single_error("", &["controllers.max_omega=0.001"]);

@@ -31,6 +31,17 @@ const K_P_WHY: &str = "the inverse-dynamics loop's natural frequency √k_p from
 const K_D_WHY: &str = "the inverse-dynamics loop's damping: from 0.01 to 100 1/s, damping ratios \
                        k_d/(2√k_p) from nearly none to heavily overdamped; the paper's 6 and 1";
 
+/// The fusion floors of the lateral offset's variance (σ², m²).
+const FLOOR_X_WHY: &str = "a sensor's least lateral variance: σ from 0.1 mm (finer than either \
+                           sensor resolves) to 0.5 m (a quarter of a 2 m corridor, a useless \
+                           sensor)";
+/// The fusion floors of the heading's variance (σ², rad²).
+const FLOOR_THETA_WHY: &str = "a sensor's least heading variance: σ from 0.1 mrad (finer than \
+                               either sensor resolves) to 0.5 rad (29°, a useless sensor)";
+/// Stage 2's floors of a controller's lateral-correction variance.
+const COMMAND_FLOOR_WHY: &str = "a controller's least lateral-correction variance: σ from 1 µm to \
+                                 1 m of correction per m/s (default 1e-6: 1 mm)";
+
 /// Every plausibility rule, with its key's value in `cfg`.
 pub fn ranges(cfg: &Config) -> Vec<(Range, f64)> {
     let cam = &cfg.vision.camera;
@@ -211,6 +222,126 @@ pub fn ranges(cfg: &Config) -> Vec<(Range, f64)> {
             ctl.rate.max_age,
         ),
         r(
+            "fusion.process_noise_x",
+            1e-8,
+            1.0,
+            "m²/s",
+            "unmodelled lateral motion from 0.05 mm (below the odometry's resolution) to 0.45 m (a quarter of a 2 m corridor) per 200 ms tick (default 1e-4: 4.5 mm)",
+            cfg.fusion.process_noise_x,
+        ),
+        r(
+            "fusion.process_noise_theta",
+            1e-8,
+            1.0,
+            "rad²/s",
+            "unmodelled heading change from 0.003° to 26° per 200 ms tick (default 1e-4: 0.26°)",
+            cfg.fusion.process_noise_theta,
+        ),
+        r(
+            "fusion.sonar_floor_x",
+            1e-8,
+            0.25,
+            "m²",
+            FLOOR_X_WHY,
+            cfg.fusion.sonar_floor_x,
+        ),
+        r(
+            "fusion.sonar_floor_theta",
+            1e-8,
+            0.25,
+            "rad²",
+            FLOOR_THETA_WHY,
+            cfg.fusion.sonar_floor_theta,
+        ),
+        r(
+            "fusion.vision_floor_x",
+            1e-8,
+            0.25,
+            "m²",
+            FLOOR_X_WHY,
+            cfg.fusion.vision_floor_x,
+        ),
+        r(
+            "fusion.vision_floor_theta",
+            1e-8,
+            0.25,
+            "rad²",
+            FLOOR_THETA_WHY,
+            cfg.fusion.vision_floor_theta,
+        ),
+        r(
+            "fusion.initial_std_x",
+            0.01,
+            5.0,
+            "m",
+            "the lateral offset at the start is known to between 1 cm and half a 10 m corridor (default 1 m: half a 2 m one)",
+            cfg.fusion.initial_std_x,
+        ),
+        r(
+            "fusion.initial_std_theta",
+            0.01,
+            std::f64::consts::FRAC_PI_2,
+            "rad",
+            "the heading at the start is known to between 0.6° and ±90° (default 0.5)",
+            cfg.fusion.initial_std_theta,
+        ),
+        r(
+            "controllers.command.omega_floor",
+            1e-12,
+            1.0,
+            "(rad/s)²",
+            "a controller's least command variance: σ from 1 µrad/s to 1 rad/s (57 °/s, beyond which no command would be trusted; default 1e-6)",
+            ctl.command.omega_floor,
+        ),
+        r(
+            "controllers.command.flow_floor",
+            1e-12,
+            1.0,
+            "(m·m/s)²",
+            COMMAND_FLOOR_WHY,
+            ctl.command.flow_floor,
+        ),
+        r(
+            "controllers.command.posture_floor",
+            1e-12,
+            1.0,
+            "(m·m/s)²",
+            COMMAND_FLOOR_WHY,
+            ctl.command.posture_floor,
+        ),
+        r(
+            "world.corridor.width_m",
+            0.5,
+            10.0,
+            "m",
+            "a corridor the P2DX (0.38 m wide) fits in, at most twice the sonar's 5 m reach (as sonar.corridor_width_m)",
+            cfg.world.corridor.width_m,
+        ),
+        r(
+            "world.corridor.length_m",
+            2.0,
+            1000.0,
+            "m",
+            "from a few robot lengths to a kilometre of corridor (83 minutes at 0.2 m/s)",
+            cfg.world.corridor.length_m,
+        ),
+        r(
+            "world.sonar.noise_mm",
+            0.0,
+            500.0,
+            "mm",
+            "a Polaroid transducer's range noise is millimetres to centimetres; 0.5 m would hide a 2 m corridor's walls",
+            cfg.world.sonar.noise_mm,
+        ),
+        r(
+            "world.sonar.room_depth_m",
+            0.2,
+            50.0,
+            "m",
+            "the room behind an open door, from a cupboard to a hall (beyond the sonar's 5 m it reads as open either way)",
+            cfg.world.sonar.room_depth_m,
+        ),
+        r(
             "robot.max_velocity_mm_s",
             50.0,
             3000.0,
@@ -314,6 +445,124 @@ mod tests {
             "{}",
             v.rule
         );
+    }
+
+    #[test]
+    fn each_fusion_and_world_key_out_of_range_is_named_with_its_range() {
+        type Set = fn(&mut Config, f64);
+        let cases: [(&str, Set, f64, &str); 16] = [
+            (
+                "fusion.process_noise_x",
+                |c, v| c.fusion.process_noise_x = v,
+                5.0,
+                "[0.00000001, 1] m²/s",
+            ),
+            (
+                "fusion.process_noise_theta",
+                |c, v| c.fusion.process_noise_theta = v,
+                2.0,
+                "[0.00000001, 1] rad²/s",
+            ),
+            (
+                "fusion.sonar_floor_x",
+                |c, v| c.fusion.sonar_floor_x = v,
+                1e-9,
+                "[0.00000001, 0.25] m²",
+            ),
+            (
+                "fusion.sonar_floor_theta",
+                |c, v| c.fusion.sonar_floor_theta = v,
+                0.3,
+                "[0.00000001, 0.25] rad²",
+            ),
+            (
+                "fusion.vision_floor_x",
+                |c, v| c.fusion.vision_floor_x = v,
+                4.0,
+                "[0.00000001, 0.25] m²",
+            ),
+            (
+                "fusion.vision_floor_theta",
+                |c, v| c.fusion.vision_floor_theta = v,
+                1e-10,
+                "[0.00000001, 0.25] rad²",
+            ),
+            (
+                "fusion.initial_std_x",
+                |c, v| c.fusion.initial_std_x = v,
+                20.0,
+                "[0.01, 5] m",
+            ),
+            (
+                "fusion.initial_std_theta",
+                |c, v| c.fusion.initial_std_theta = v,
+                3.0,
+                "[0.01, 1.5707963267948966] rad",
+            ),
+            (
+                "controllers.command.omega_floor",
+                |c, v| c.controllers.command.omega_floor = v,
+                2.0,
+                "[0.000000000001, 1] (rad/s)²",
+            ),
+            (
+                "controllers.command.flow_floor",
+                |c, v| c.controllers.command.flow_floor = v,
+                1e-13,
+                "[0.000000000001, 1] (m·m/s)²",
+            ),
+            (
+                "controllers.command.posture_floor",
+                |c, v| c.controllers.command.posture_floor = v,
+                10.0,
+                "[0.000000000001, 1] (m·m/s)²",
+            ),
+            (
+                "world.corridor.width_m",
+                |c, v| c.world.corridor.width_m = v,
+                12.0,
+                "[0.5, 10] m",
+            ),
+            (
+                "world.corridor.length_m",
+                |c, v| c.world.corridor.length_m = v,
+                5000.0,
+                "[2, 1000] m",
+            ),
+            (
+                "world.corridor.length_m",
+                |c, v| c.world.corridor.length_m = v,
+                1.5,
+                "[2, 1000] m",
+            ),
+            (
+                "world.sonar.noise_mm",
+                |c, v| c.world.sonar.noise_mm = v,
+                800.0,
+                "[0, 500] mm",
+            ),
+            (
+                "world.sonar.room_depth_m",
+                |c, v| c.world.sonar.room_depth_m = v,
+                0.1,
+                "[0.2, 50] m",
+            ),
+        ];
+        for (key, set, bad, range) in cases {
+            let mut cfg = Config::default();
+            set(&mut cfg, bad);
+            let mut c = Checker::default();
+            check(&cfg, &mut c);
+            assert_eq!(c.violations.len(), 1, "{key}: {:?}", c.violations);
+            let v = &c.violations[0];
+            assert_eq!(v.key, key);
+            assert_eq!(v.value, format!("{bad}"));
+            assert!(
+                v.rule.starts_with(&format!("must be within {range}: ")),
+                "{key}: {}",
+                v.rule
+            );
+        }
     }
 
     #[test]
