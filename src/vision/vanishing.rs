@@ -4,7 +4,7 @@
 //! Per frame, [`VanishingPointFinder::find`]:
 //! 1. **Segments.** The image is resampled to a fixed working width (`working_width_px`, area
 //!    averaging), so that what counts as a segment does not depend on the resolution, and
-//!    [`SegmentDetector`] finds the segments (Canny edges grown into straight chains by gradient
+//!    [`SegmentDetector`] finds the segments (Sobel gradient maxima grown into straight chains by gradient
 //!    orientation), kept in full-image pixels, longest first. Each segment with the camera's
 //!    intrinsics defines its interpretation plane (through the optical centre), of unit normal n: a
 //!    vanishing direction d of that segment's line satisfies n·d = 0.
