@@ -97,7 +97,7 @@ pub struct VanishingParams {
     /// Fewest distinct lines through the forward point for it to be valid, in [3, 100]. Two lines
     /// always meet, anywhere: only a third tests the point, and their residuals (widened for their
     /// few degrees of freedom) then count in its σ. On the York development photos every valid
-    /// point more than 20 px off, at any working width from 400 to 640 px, rested on two lines.
+    /// point more than 30 px off, at any working width from 400 to 640 px, rested on two lines.
     /// A point on two lines that passes every other test is [`VanishingStatus::Unconfirmed`]: the
     /// line stage may still take it as a seed, since it verifies the floor–wall lines through it
     /// itself (the corridor's width, the wall's step).
