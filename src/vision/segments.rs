@@ -67,13 +67,13 @@ pub struct SegmentDetector {
     cand: Vec<u32>,
     /// An edge pixel not yet in a region.
     free: Vec<bool>,
-    /// Seed pixels, then the seed order.
-    order: Vec<u32>,
+    /// Seed pixels, in raster order.
+    seeds: Vec<u32>,
     /// The seeds' gradient magnitudes, grey levels per pixel.
     seed_mag: Vec<f32>,
+    /// The seeds, strongest first.
+    order: Vec<u32>,
     bins: Vec<u32>,
-    /// Width of the last image.
-    width: usize,
     /// The region: pixel index and coordinates (kept to avoid a division per pixel).
     region: Vec<(u32, u16, u16)>,
     first: Vec<(u32, u16, u16)>,
@@ -124,7 +124,6 @@ impl SegmentDetector {
         out: &mut Vec<[f32; 4]>,
     ) -> Result<(), VisionError> {
         out.clear();
-        self.order.clear();
         let (w, h) = (img.cols().max(0) as usize, img.rows().max(0) as usize);
         if w < 3 || h < 3 || w > usize::from(u16::MAX) || h > usize::from(u16::MAX) {
             return Ok(());
@@ -150,7 +149,6 @@ impl SegmentDetector {
     ) -> Result<(), VisionError> {
         let cv = VisionError::cv;
         let n = w * h;
-        self.width = w;
         let gx = dx.data_typed::<i16>().map_err(cv("segments: dx"))?;
         let gy = dy.data_typed::<i16>().map_err(cv("segments: dy"))?;
         if gx.len() < n || gy.len() < n {
@@ -160,6 +158,7 @@ impl SegmentDetector {
         }
         self.free.clear();
         self.free.resize(n, false);
+        self.seeds.clear();
         self.order.clear();
         // The 3×3 Sobel kernel is 8 times the derivative; thresholds in Sobel units, squared.
         let lo = 8.0 * f64::from(self.params.min_gradient.max(0.0));
@@ -204,8 +203,8 @@ impl SegmentDetector {
             let q_off = [c + 1, d, d - 1, d + 1];
             let row = y * w;
             // Room for every candidate of the row as a seed (the vector only grows).
-            if self.order.len() < seeds + k {
-                self.order.resize(seeds + k, 0);
+            if self.seeds.len() < seeds + k {
+                self.seeds.resize(seeds + k, 0);
             }
             for &x in &self.cand[..k] {
                 let x = x as usize;
@@ -225,20 +224,20 @@ impl SegmentDetector {
                 self.free[i] = edge;
                 // Only strong pixels seed regions (Canny's hysteresis, with the region growing's
                 // orientation test as the connectivity).
-                self.order[seeds] = i as u32;
+                self.seeds[seeds] = i as u32;
                 seeds += usize::from(edge & (m >= hi2));
             }
         }
-        self.order.truncate(seeds);
-        if self.order.is_empty() {
+        self.seeds.truncate(seeds);
+        if self.seeds.is_empty() {
             return Ok(());
         }
         let g = Gradient { gx, gy };
         self.seed_mag.clear();
         self.seed_mag
-            .extend(self.order.iter().map(|&i| g.unit(i as usize).1));
+            .extend(self.seeds.iter().map(|&i| g.unit(i as usize).1));
         let max = self.seed_mag.iter().copied().fold(0.0f32, f32::max);
-        // Pseudo-sort of the edge pixels by magnitude, strongest first (stable: ties keep the
+        // Pseudo-sort of the seeds by magnitude, strongest first (stable: ties keep the
         // raster order, so the result is deterministic).
         self.bins.clear();
         self.bins.resize(BINS + 1, 0);
@@ -250,9 +249,8 @@ impl SegmentDetector {
         for i in 1..=BINS {
             self.bins[i] += self.bins[i - 1];
         }
-        let edge_pixels = std::mem::take(&mut self.order);
-        self.order.resize(edge_pixels.len(), 0);
-        for (&i, &m) in edge_pixels.iter().zip(&self.seed_mag) {
+        self.order.resize(self.seeds.len(), 0);
+        for (&i, &m) in self.seeds.iter().zip(&self.seed_mag) {
             let b = bin_of(m);
             let slot = self.bins[b] as usize;
             self.bins[b] += 1;

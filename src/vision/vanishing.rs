@@ -388,8 +388,6 @@ pub struct VanishingPointFinder {
     resampler: AreaResampler,
     raw: Vec<[f32; 4]>,
     detector: SegmentDetector,
-    /// Full-image pixels per working pixel.
-    work_scale: f64,
     segments: Vec<Segment>,
     voters: Vec<Voter>,
     forward_inliers: Vec<Segment>,
@@ -426,7 +424,6 @@ impl VanishingPointFinder {
             resampler: AreaResampler::default(),
             raw: Vec::with_capacity(2000),
             detector: SegmentDetector::new(SegmentParams::default()),
-            work_scale: 1.0,
             segments: Vec::with_capacity(2000),
             voters: Vec::with_capacity(params.max_segments as usize),
             forward_inliers: Vec::new(),
@@ -1214,7 +1211,6 @@ impl VanishingPointFinder {
     /// Segments at the working width; the voters are the longest `max_segments`, with their planes.
     fn detect_segments(&mut self, img: &GrayImage) -> Result<(), VisionError> {
         let (w, h) = (img.width(), img.height());
-        self.work_scale = w as f64 / (self.params.working_width_px as usize).min(w).max(16) as f64;
         let p = &self.params;
         let ww = (p.working_width_px as usize).min(w).max(16);
         let f = w as f64 / ww as f64;
