@@ -102,14 +102,16 @@ pub struct FlowMeasurement {
 }
 
 impl FlowMeasurement {
+    /// Every field finite (the non-finite fault check; validity asks more).
+    pub fn is_finite(&self) -> bool {
+        [self.rdot_x1, self.rdot_x2, self.r_x1, self.focal_length]
+            .iter()
+            .all(|v| v.is_finite())
+    }
+
     /// All fields finite, `r_x1 ≠ 0`, `λ > 0`.
     pub fn is_valid(&self) -> bool {
-        self.rdot_x1.is_finite()
-            && self.rdot_x2.is_finite()
-            && self.r_x1.is_finite()
-            && self.r_x1 != 0.0
-            && self.focal_length.is_finite()
-            && self.focal_length > 0.0
+        self.is_finite() && self.r_x1 != 0.0 && self.focal_length > 0.0
     }
 
     /// `ρ = |r_x1| / λ`, the window column in units of the focal length.

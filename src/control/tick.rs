@@ -376,7 +376,7 @@ impl ControlLoop {
         }
         let mut error = state.error;
         let flow_in = inputs.flow.filter(|f| {
-            let ok = flow_is_finite(&f.value);
+            let ok = f.value.is_finite();
             if !ok {
                 self.counters.nonfinite_flow += 1;
             }
@@ -549,13 +549,6 @@ fn fused_is_finite(f: &FusedCommand) -> bool {
     f.command.is_finite()
         && f.unsaturated.is_none_or(f64::is_finite)
         && f.variance.is_none_or(f64::is_finite)
-}
-
-/// Every field of a flow measurement is finite (validity beyond that is the controller's call).
-fn flow_is_finite(f: &FlowMeasurement) -> bool {
-    [f.rdot_x1, f.rdot_x2, f.r_x1, f.focal_length]
-        .iter()
-        .all(|v| v.is_finite())
 }
 
 /// Stage 1's state, covariance, variances and weights are all finite.

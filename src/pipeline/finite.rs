@@ -58,11 +58,7 @@ impl Finite for PostureSample {
 impl Finite for FlowSample {
     /// Both windows' flows, the window column and the focal length.
     fn invalidate_nonfinite(&mut self) -> bool {
-        let bad = self.flow.is_some_and(|f| {
-            ![f.rdot_x1, f.rdot_x2, f.r_x1, f.focal_length]
-                .iter()
-                .all(|v| v.is_finite())
-        });
+        let bad = self.flow.is_some_and(|f| !f.is_finite());
         if bad {
             self.flow = None;
         }
