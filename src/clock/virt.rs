@@ -29,7 +29,6 @@ pub(super) struct Scheduler(Arc<Shared>);
 
 struct Shared {
     state: Mutex<State>,
-    turn: Condvar,
 }
 
 struct State {
@@ -45,6 +44,9 @@ struct Part {
     priority: u32,
     wait: Wait,
     conds: Vec<Arc<dyn Ready>>,
+    /// Signalled when this participant gets the token (or the run halts). One per participant, so
+    /// a hand-off wakes only the new holder, not every stage thread.
+    turn: Arc<Condvar>,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -88,8 +90,25 @@ impl State {
         }
     }
 
-    /// Gives the token to the next participant (or halts the run when there is none).
+    /// Gives the token to the next participant (or halts the run when there is none) and wakes it
+    /// (or, on a halt, everyone).
     fn hand_off(&mut self) {
+        self.choose();
+        self.wake();
+    }
+
+    /// Wakes the token's holder; after a halt, every participant.
+    fn wake(&self) {
+        if self.halted {
+            for p in &self.parts {
+                p.turn.notify_one();
+            }
+        } else if let Some(i) = self.running {
+            self.parts[i].turn.notify_one();
+        }
+    }
+
+    fn choose(&mut self) {
         if self.halted {
             self.running = None;
             return;
@@ -118,7 +137,6 @@ impl Scheduler {
                 halted: false,
                 parts: Vec::new(),
             }),
-            turn: Condvar::new(),
         }))
     }
 
@@ -137,11 +155,11 @@ impl Scheduler {
             priority,
             wait: Wait::Starting,
             conds: Vec::new(),
+            turn: Arc::new(Condvar::new()),
         });
         let pid = st.parts.len() - 1;
         if st.released && st.running.is_none() && !st.halted {
             st.hand_off();
-            self.0.turn.notify_all();
         }
         pid
     }
@@ -150,8 +168,9 @@ impl Scheduler {
     pub(super) fn enter(&self, pid: usize) {
         CURRENT.with(|c| c.set(Some(pid)));
         let mut st = self.lock();
+        let turn = Arc::clone(&st.parts[pid].turn);
         while st.running != Some(pid) && !st.halted {
-            st = self.0.turn.wait(st).unwrap_or_else(|e| e.into_inner());
+            st = turn.wait(st).unwrap_or_else(|e| e.into_inner());
         }
     }
 
@@ -160,14 +179,15 @@ impl Scheduler {
         st.released = true;
         if st.running.is_none() && !st.halted {
             st.hand_off();
+        } else {
+            st.wake();
         }
-        self.0.turn.notify_all();
     }
 
     pub(super) fn halt(&self) {
         let mut st = self.lock();
         st.halted = true;
-        self.0.turn.notify_all();
+        st.wake();
     }
 
     pub(super) fn wait(&self, conds: &[&Arc<dyn Ready>], deadline: Option<Time>) -> Wake {
@@ -194,9 +214,9 @@ impl Scheduler {
             part.wait = Wait::Blocked { deadline };
         }
         st.hand_off();
-        self.0.turn.notify_all();
+        let turn = Arc::clone(&st.parts[pid].turn);
         while st.running != Some(pid) && !st.halted {
-            st = self.0.turn.wait(st).unwrap_or_else(|e| e.into_inner());
+            st = turn.wait(st).unwrap_or_else(|e| e.into_inner());
         }
         let part = &mut st.parts[pid];
         let ready = part.conds.iter().any(|c| c.is_ready());
@@ -217,7 +237,6 @@ impl Scheduler {
         if st.running == Some(pid) {
             st.hand_off();
         }
-        self.0.turn.notify_all();
     }
 }
 
