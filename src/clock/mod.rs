@@ -103,6 +103,38 @@ impl Clock {
         }
     }
 
+    /// Runs `f`, a pure computation of the calling stage (its own data only: no channel, no clock
+    /// wait, no state shared with another stage of its priority tier), and returns its result.
+    ///
+    /// Real clock: just calls `f`. Virtual clock: the stage gives up its turn while `f` runs, so other
+    /// stages of its tier (priorities with the same tens digit) may run and compute at the same time;
+    /// stages of other tiers wait and time does not advance (the scheduler's module doc says why this
+    /// keeps runs deterministic). A channel operation or clock wait inside `f` first ends the section
+    /// (the stage waits for its turn again), so a mistake costs the parallelism, not the determinism
+    /// of those operations.
+    pub fn compute<R>(&self, f: impl FnOnce() -> R) -> R {
+        match &*self.inner {
+            Inner::Real { .. } => f(),
+            Inner::Virtual(s) => {
+                if !s.begin_section() {
+                    return f();
+                }
+                let section = virt::SectionGuard::new(s.clone());
+                let out = f();
+                drop(section);
+                out
+            }
+        }
+    }
+
+    /// Under the virtual clock, ends the calling stage's compute section if it is in one (see
+    /// [`Clock::compute`]); channels call it before they touch their queue.
+    pub(crate) fn end_compute(&self) {
+        if let Inner::Virtual(s) = &*self.inner {
+            s.end_section();
+        }
+    }
+
     /// Blocks the calling stage for `d`.
     pub fn sleep(&self, d: Duration) -> Wake {
         self.sleep_until(self.now() + d)
@@ -261,6 +293,113 @@ mod tests {
         halter.join().unwrap();
         assert_eq!(sleeper.join().unwrap(), Wake::Halted);
         assert_eq!(clock.now(), Time::from_millis(1000));
+    }
+
+    /// Waits (real time, at most 10 s) until `n` threads have arrived; true if they all did. Two
+    /// compute sections that did not run at the same time could never both see the other arrive.
+    fn rendezvous(met: &(Mutex<u32>, std::sync::Condvar), n: u32) -> bool {
+        let (count, cv) = met;
+        let mut k = count.lock().unwrap();
+        *k += 1;
+        cv.notify_all();
+        let (k, _) = cv
+            .wait_timeout_while(k, Duration::from_secs(10), |k| *k < n)
+            .unwrap();
+        *k >= n
+    }
+
+    #[test]
+    fn stages_of_one_tier_compute_together_while_other_tiers_wait() {
+        let clock = Clock::virtual_clock();
+        let log = Arc::new(Mutex::new(Vec::new()));
+        let met = Arc::new((Mutex::new(0u32), std::sync::Condvar::new()));
+        let mut handles = Vec::new();
+        // a and b share tier 3; c (tier 4) is ready at the same instant and must wait for both.
+        for (name, prio) in [("c", 40u32), ("b", 31), ("a", 30)] {
+            let (c, l, m) = (clock.clone(), log.clone(), met.clone());
+            handles.push(
+                clock
+                    .spawn(name, prio, move || {
+                        c.sleep_until(Time::from_millis(100));
+                        l.lock().unwrap().push(format!("{name} before"));
+                        if name == "c" {
+                            return;
+                        }
+                        let together = c.compute(|| rendezvous(&m, 2));
+                        let now = c.now().as_nanos() / 1_000_000;
+                        l.lock()
+                            .unwrap()
+                            .push(format!("{name} after@{now} together={together}"));
+                    })
+                    .unwrap(),
+            );
+        }
+        clock.release();
+        for h in handles {
+            h.join().unwrap();
+        }
+        let got = log.lock().unwrap().clone();
+        let want = [
+            "a before",
+            "b before",
+            "a after@100 together=true",
+            "b after@100 together=true",
+            "c before",
+        ];
+        assert_eq!(got, want);
+    }
+
+    #[test]
+    fn a_clock_wait_inside_a_compute_section_ends_it_and_keeps_the_order() {
+        let clock = Clock::virtual_clock();
+        let log = Arc::new(Mutex::new(Vec::new()));
+        let mut handles = Vec::new();
+        // a sleeps inside its computation: the section ends there and virtual time resumes, so the
+        // run is the sequential one (b, of another tier, wakes at 50 ms while a sleeps to 80 ms).
+        for (name, prio, nap) in [("a", 30u32, 80u64), ("b", 40, 50)] {
+            let (c, l) = (clock.clone(), log.clone());
+            handles.push(
+                clock
+                    .spawn(name, prio, move || {
+                        let at = c.compute(|| {
+                            c.sleep(Duration::from_millis(nap));
+                            c.now().as_nanos() / 1_000_000
+                        });
+                        l.lock().unwrap().push(format!("{name}@{at}"));
+                    })
+                    .unwrap(),
+            );
+        }
+        clock.release();
+        for h in handles {
+            h.join().unwrap();
+        }
+        assert_eq!(*log.lock().unwrap(), ["b@50", "a@80"]);
+    }
+
+    #[test]
+    fn a_panic_inside_a_compute_section_releases_the_scheduler() {
+        let clock = Clock::virtual_clock();
+        let c = clock.clone();
+        let bad = clock
+            .spawn("bad", 30, move || c.compute(|| panic!("injected")))
+            .unwrap();
+        let c = clock.clone();
+        let good = clock
+            .spawn("good", 31, move || {
+                c.compute(|| ());
+                c.sleep(Duration::from_millis(500));
+                c.now()
+            })
+            .unwrap();
+        clock.release();
+        assert!(bad.join().is_err());
+        assert_eq!(good.join().unwrap(), Time::from_millis(500));
+    }
+
+    #[test]
+    fn compute_under_the_real_clock_just_runs() {
+        assert_eq!(Clock::real().compute(|| 6 * 7), 42);
     }
 
     #[test]

@@ -5,6 +5,17 @@
 //! the scheduler then hands it to the ready participant with the lowest (priority, id), advancing
 //! virtual time to the earliest deadline when nobody is ready at the current instant. When nobody is
 //! ready and no deadline is pending, the run is halted and every waiter wakes with `Wake::Halted`.
+//!
+//! **Compute sections.** A holder may give the token up for a pure computation
+//! ([`Scheduler::begin_section`]): work on its own data only, with no channel and no clock wait. While
+//! any section is open, the token goes only to ready participants of an open section's *tier*
+//! (priority / [`TIER`]), so stages of one tier (the two vision estimators) compute in parallel; every
+//! other stage waits, and time does not advance. When no participant of those tiers is ready and every
+//! open section has ended, the participants in sections take the token back one at a time, in
+//! (priority, id) order. Each decision depends only on what token holders did (which participants are
+//! ready, which opened a section), never on which computation finishes first, so the schedule stays a
+//! pure function of the inputs. A section ends when its computation returns, unwinds, or the
+//! participant touches a channel or the clock.
 
 use std::cell::Cell;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
@@ -22,7 +33,12 @@ pub trait Ready: Send + Sync {
 
 thread_local! {
     static CURRENT: Cell<Option<usize>> = const { Cell::new(None) };
+    /// Whether this thread's participant is in a compute section.
+    static IN_SECTION: Cell<bool> = const { Cell::new(false) };
 }
+
+/// Priorities `TIER·k` to `TIER·k + TIER − 1` form tier `k`: the stages that may compute together.
+pub(super) const TIER: u32 = 10;
 
 #[derive(Clone)]
 pub(super) struct Scheduler(Arc<Shared>);
@@ -53,8 +69,24 @@ struct Part {
 enum Wait {
     Starting,
     Running,
-    Blocked { deadline: Option<Time> },
+    Blocked {
+        deadline: Option<Time>,
+    },
+    /// In a compute section without the token; `finished` once its computation has returned.
+    Section {
+        finished: bool,
+    },
     Done,
+}
+
+/// What [`State::pick`] found.
+enum Pick {
+    /// This participant runs next.
+    Run(usize),
+    /// Compute sections are still running: the last one to end picks again.
+    Pending,
+    /// Nothing can ever run.
+    Nothing,
 }
 
 impl State {
@@ -64,19 +96,48 @@ impl State {
             Wait::Blocked { deadline } => {
                 deadline.is_some_and(|d| d <= self.now) || p.conds.iter().any(|c| c.is_ready())
             }
-            Wait::Running | Wait::Done => false,
+            Wait::Running | Wait::Section { .. } | Wait::Done => false,
         }
     }
 
-    /// Picks the next participant to run, advancing time if needed; `None` means nothing can ever run.
-    fn pick(&mut self) -> Option<usize> {
+    /// Picks the next participant to run, advancing time if needed (never while a compute section is
+    /// open: see the module doc).
+    fn pick(&mut self) -> Pick {
+        let in_section = |p: &Part| matches!(p.wait, Wait::Section { .. });
+        if self.parts.iter().any(in_section) {
+            let open = |tier: u32| {
+                self.parts
+                    .iter()
+                    .any(|p| in_section(p) && p.priority / TIER == tier)
+            };
+            let best = (0..self.parts.len())
+                .filter(|&i| self.runnable(&self.parts[i]) && open(self.parts[i].priority / TIER))
+                .min_by_key(|&i| (self.parts[i].priority, i));
+            let chosen = best.or_else(|| {
+                let finished = |p: &Part| matches!(p.wait, Wait::Section { finished: true });
+                if self.parts.iter().all(|p| !in_section(p) || finished(p)) {
+                    (0..self.parts.len())
+                        .filter(|&i| in_section(&self.parts[i]))
+                        .min_by_key(|&i| (self.parts[i].priority, i))
+                } else {
+                    None
+                }
+            });
+            return match chosen {
+                Some(i) => {
+                    self.parts[i].wait = Wait::Running;
+                    Pick::Run(i)
+                }
+                None => Pick::Pending,
+            };
+        }
         loop {
             let best = (0..self.parts.len())
                 .filter(|&i| self.runnable(&self.parts[i]))
                 .min_by_key(|&i| (self.parts[i].priority, i));
             if let Some(i) = best {
                 self.parts[i].wait = Wait::Running;
-                return Some(i);
+                return Pick::Run(i);
             }
             let next = self
                 .parts
@@ -85,8 +146,11 @@ impl State {
                     Wait::Blocked { deadline: Some(d) } if d > self.now => Some(d),
                     _ => None,
                 })
-                .min()?;
-            self.now = next;
+                .min();
+            match next {
+                Some(t) => self.now = t,
+                None => return Pick::Nothing,
+            }
         }
     }
 
@@ -113,7 +177,14 @@ impl State {
             self.running = None;
             return;
         }
-        self.running = self.pick();
+        self.running = match self.pick() {
+            Pick::Run(i) => Some(i),
+            Pick::Pending => {
+                self.running = None;
+                return;
+            }
+            Pick::Nothing => None,
+        };
         if self.running.is_none() && self.parts.iter().any(|p| p.wait != Wait::Done) {
             let blocked: Vec<&str> = self
                 .parts
@@ -190,7 +261,50 @@ impl Scheduler {
         st.wake();
     }
 
+    /// Opens a compute section for the calling participant, which must hold the token: gives the token
+    /// up (see the module doc). False, and nothing changes, when the caller is not a participant
+    /// holding the token, is already in a section, or the run has halted.
+    pub(super) fn begin_section(&self) -> bool {
+        let Some(pid) = CURRENT.with(|c| c.get()) else {
+            return false;
+        };
+        if IN_SECTION.with(|c| c.get()) {
+            return false;
+        }
+        let mut st = self.lock();
+        if st.halted || st.running != Some(pid) {
+            return false;
+        }
+        st.parts[pid].wait = Wait::Section { finished: false };
+        IN_SECTION.with(|c| c.set(true));
+        st.hand_off();
+        true
+    }
+
+    /// Ends the calling participant's compute section, if it is in one: waits until it holds the
+    /// token again (or the run halts).
+    pub(super) fn end_section(&self) {
+        if !IN_SECTION.with(|c| c.replace(false)) {
+            return;
+        }
+        let Some(pid) = CURRENT.with(|c| c.get()) else {
+            return;
+        };
+        let mut st = self.lock();
+        if let Wait::Section { finished } = &mut st.parts[pid].wait {
+            *finished = true;
+        }
+        if st.running.is_none() && !st.halted {
+            st.hand_off();
+        }
+        let turn = Arc::clone(&st.parts[pid].turn);
+        while st.running != Some(pid) && !st.halted {
+            st = turn.wait(st).unwrap_or_else(|e| e.into_inner());
+        }
+    }
+
     pub(super) fn wait(&self, conds: &[&Arc<dyn Ready>], deadline: Option<Time>) -> Wake {
+        self.end_section();
         let Some(pid) = CURRENT.with(|c| c.get()) else {
             tracing::error!(
                 "virtual clock: wait called from a thread that is not a registered stage"
@@ -237,6 +351,21 @@ impl Scheduler {
         if st.running == Some(pid) {
             st.hand_off();
         }
+    }
+}
+
+/// Ends a compute section when its computation returns or unwinds.
+pub(super) struct SectionGuard(Scheduler);
+
+impl SectionGuard {
+    pub(super) fn new(sched: Scheduler) -> SectionGuard {
+        SectionGuard(sched)
+    }
+}
+
+impl Drop for SectionGuard {
+    fn drop(&mut self) {
+        self.0.end_section();
     }
 }
 

@@ -47,7 +47,8 @@ pub mod priority {
     pub const LINK: u32 = 10;
     /// The camera.
     pub const CAMERA: u32 = 20;
-    /// The optical flow.
+    /// The optical flow. Flow and lines share the tens digit, so under the virtual clock their
+    /// computations run in parallel ([`crate::clock::Clock::compute`]).
     pub const FLOW: u32 = 30;
     /// The perspective lines.
     pub const LINES: u32 = 31;
@@ -424,7 +425,8 @@ fn estimator_stage<T: Send + Finite + 'static>(
         match frames.recv() {
             Ok(frame) => {
                 let _span = tracing::debug_span!("frame", seq = frame.seq).entered();
-                let mut estimate = est.process(&frame);
+                // A pure computation: under the virtual clock the other estimator runs meanwhile.
+                let mut estimate = ctx.clock.compute(|| est.process(&frame));
                 if estimate.invalidate_nonfinite() {
                     faults.fetch_add(1, Ordering::Relaxed);
                     tracing::warn!(

@@ -162,6 +162,7 @@ impl<T: Send + 'static> Sender<T> {
     /// Sends `msg` under the channel's policy. Only [`Policy::Backpressure`] ever waits.
     /// Fails when every receiver is gone.
     pub fn send(&self, msg: T) -> Result<(), Closed<T>> {
+        self.clock.end_compute();
         if self.counts.receivers.load(Ordering::Acquire) == 0 {
             return Err(Closed(msg));
         }
@@ -241,6 +242,7 @@ impl<T> Drop for Receiver<T> {
 impl<T: Send + 'static> Receiver<T> {
     /// Takes a queued message without waiting; `Ok(None)` when the queue is empty but a sender lives.
     pub fn try_recv(&self) -> Result<Option<T>, RecvError> {
+        self.clock.end_compute();
         match self.rx.try_recv() {
             Ok(m) => Ok(Some(m)),
             Err(cb::TryRecvError::Empty) => Ok(None),
