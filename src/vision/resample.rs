@@ -53,6 +53,9 @@ pub struct AreaResampler {
     yw: Vec<f32>,
     /// The horizontal taps as four weights each, when no output needs more.
     x4: Vec<(u32, [f32; 4])>,
+    /// The horizontal taps as two weights each, when no output needs more (a reduction by at most
+    /// 2: 640 → 480 is one).
+    x2: Vec<(u32, [f32; 2])>,
     row: Vec<f32>,
     out: Vec<u8>,
 }
@@ -72,6 +75,14 @@ impl AreaResampler {
             taps(h, oh, &mut self.ys, &mut self.yw);
             self.size = (w, h, ow, oh);
             self.x4.clear();
+            self.x2.clear();
+            if self.xs.iter().all(|t| t.count <= 2) {
+                for t in &self.xs {
+                    let mut ws = [0.0f32; 2];
+                    ws[..t.count].copy_from_slice(&self.xw[t.at..t.at + t.count]);
+                    self.x2.push((t.first as u32, ws));
+                }
+            }
             if self.xs.iter().all(|t| t.count <= 4) {
                 for t in &self.xs {
                     let mut ws = [0.0f32; 4];
@@ -85,19 +96,45 @@ impl AreaResampler {
         self.out.clear();
         self.out.resize(ow * oh, 0);
         for (oy, t) in self.ys.iter().enumerate() {
-            // Vertical: the output row's band of input rows, weighted.
-            self.row.iter_mut().for_each(|v| *v = 0.0);
-            for k in 0..t.count {
-                let wy = self.yw[t.at + k];
-                let r = &src[(t.first + k) * w..(t.first + k + 1) * w];
-                for (acc, &p) in self.row[..w].iter_mut().zip(r) {
-                    *acc += wy * f32::from(p);
+            // Vertical: the output row's band of input rows, weighted. A band of one or two rows
+            // is one pass (0 + a = a exactly, so the same bits as accumulating from zero).
+            let row = |k: usize| &src[(t.first + k) * w..(t.first + k + 1) * w];
+            match t.count {
+                1 => {
+                    let (w0, r0) = (self.yw[t.at], row(0));
+                    for (acc, &p) in self.row[..w].iter_mut().zip(r0) {
+                        *acc = w0 * f32::from(p);
+                    }
+                }
+                2 => {
+                    let (w0, w1, r0, r1) = (self.yw[t.at], self.yw[t.at + 1], row(0), row(1));
+                    for ((acc, &p), &q) in self.row[..w].iter_mut().zip(r0).zip(r1) {
+                        *acc = w0 * f32::from(p) + w1 * f32::from(q);
+                    }
+                }
+                _ => {
+                    self.row.iter_mut().for_each(|v| *v = 0.0);
+                    for k in 0..t.count {
+                        let wy = self.yw[t.at + k];
+                        for (acc, &p) in self.row[..w].iter_mut().zip(row(k)) {
+                            *acc += wy * f32::from(p);
+                        }
+                    }
                 }
             }
             // Horizontal: each output pixel's few columns (a fixed four when that suffices, so
             // the inner loop unrolls; the row is padded for it).
             let out = &mut self.out[oy * ow..(oy + 1) * ow];
-            if self.x4.len() == ow {
+            if self.x2.len() == ow {
+                // Two taps: the four-tap sum's last two products are +0, which change nothing.
+                let row = &self.row[..];
+                for (o, &(first, ws)) in out.iter_mut().zip(&self.x2) {
+                    let Some(vs) = row.get(first as usize..first as usize + 2) else {
+                        continue;
+                    };
+                    *o = (ws[0] * vs[0] + ws[1] * vs[1] + 0.5) as u8;
+                }
+            } else if self.x4.len() == ow {
                 let row = &self.row[..];
                 for (o, &(first, ws)) in out.iter_mut().zip(&self.x4) {
                     let Some(vs) = row.get(first as usize..first as usize + 4) else {
@@ -176,6 +213,50 @@ mod tests {
                 .max()
                 .unwrap();
             assert!(worst <= 1, "{w}×{h} → {ow}×{oh}: off by {worst}");
+        }
+    }
+
+    /// The reduction written out plainly: every output the sum, from zero, of its inputs' weighted
+    /// vertical sums, each also from zero, in tap order.
+    fn plain(src: &[u8], w: usize, h: usize, ow: usize, oh: usize) -> Vec<u8> {
+        let (mut xs, mut xw, mut ys, mut yw) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        taps(w, ow, &mut xs, &mut xw);
+        taps(h, oh, &mut ys, &mut yw);
+        let mut out = Vec::new();
+        for ty in &ys {
+            let mut row = vec![0.0f32; w];
+            for k in 0..ty.count {
+                for (x, acc) in row.iter_mut().enumerate() {
+                    *acc += yw[ty.at + k] * f32::from(src[(ty.first + k) * w + x]);
+                }
+            }
+            for tx in &xs {
+                let mut v = 0.0f32;
+                for k in 0..tx.count {
+                    v += xw[tx.at + k] * row[tx.first + k];
+                }
+                out.push((v + 0.5) as u8);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn every_path_gives_the_bits_of_the_plain_sum() {
+        let mut r = AreaResampler::default();
+        // Two taps a side (640 → 480, 100 → 51), four (640 → 320 → three taps), and more (1000 → 7).
+        for (w, h, ow, oh, seed) in [
+            (640, 480, 480, 360, 7),
+            (100, 90, 51, 46, 8),
+            (640, 480, 200, 150, 9),
+            (1000, 10, 7, 3, 10),
+        ] {
+            let src = image(w, h, seed);
+            assert_eq!(
+                r.reduce(&src, w, h, ow, oh),
+                &plain(&src, w, h, ow, oh)[..],
+                "{w}×{h} → {ow}×{oh}"
+            );
         }
     }
 
