@@ -249,6 +249,31 @@ fn a_rotation_limit_that_would_clamp_every_command_to_0_is_rejected() {
 }
 
 #[test]
+fn flow_windows_too_small_for_the_image_are_refused_by_the_check_not_at_start() {
+    // Sized for 640 px, a 20 px window is 5 px at 160 px: the tracker refuses it at start, so the
+    // check must too (it once passed `agvd check` and failed when the run began).
+    let small = [
+        "vision.camera.image_width_px=160",
+        "vision.camera.image_height_px=120",
+        "vision.camera.principal_x_px=80",
+        "vision.camera.principal_y_px=60",
+        "vision.flow.window_offset_px=40",
+        "vision.flow.window_width_px=20",
+        "vision.flow.window_center_y_px=30",
+        "vision.flow.window_height_px=40",
+    ];
+    let e = single_error("", &small);
+    assert_eq!(e.key(), Some("vision.flow.window_width_px"));
+    assert!(e.to_string().contains("at least 8 px wide"), "{e}");
+    // Wide enough (32 px → 8 px), the same config loads, and the tracker accepts its windows.
+    let mut ok = small;
+    ok[5] = "vision.flow.window_width_px=32";
+    let cfg = load_text("", &ok).unwrap();
+    let cam = agvd::vision::CameraModel::new(&cfg.vision.camera).unwrap();
+    agvd::vision::FlowTracker::new(&cfg.vision.flow, &cam).unwrap();
+}
+
+#[test]
 fn implausible_pixel_density_height_gains_and_limits_are_each_named() {
     for (set, key) in [
         (

@@ -69,6 +69,9 @@ pub struct FlowParams {
     pub redetect_every_frame: bool,
 }
 
+/// The smallest flow window, pixels a side, once scaled to the image (too few features fit in less).
+pub const MIN_WINDOW_PX: f64 = 8.0;
+
 impl Default for FlowParams {
     fn default() -> Self {
         FlowParams {
@@ -309,7 +312,8 @@ impl std::fmt::Debug for FlowTracker {
 }
 
 impl FlowTracker {
-    /// A tracker for frames of `camera`; fails on parameters out of range or windows outside the image.
+    /// A tracker for frames of `camera`; fails on parameters out of range, or windows outside the
+    /// image or under [`MIN_WINDOW_PX`] a side once scaled to it.
     pub fn new(params: &FlowParams, camera: &CameraModel) -> Result<FlowTracker, VisionError> {
         let mut c = Checker::default();
         params.check("flow", &mut c);
@@ -332,7 +336,13 @@ impl FlowTracker {
             let clip = |a: f64, b: f64, lo: f64, hi: f64| (a.max(lo), b.min(hi));
             let (ua, ub) = clip(u0, u0 + ww, 0.0, w as f64);
             let (va, vb) = clip(v0, v0 + wh, 0.0, h as f64);
-            if ub - ua < 8.0 || vb - va < 8.0 {
+            if ww < MIN_WINDOW_PX || wh < MIN_WINDOW_PX {
+                return Err(VisionError::Invalid(format!(
+                    "flow window at r_x = {r_x:.0} px is {ww:.1}×{wh:.1} px in the {w}×{h} image \
+                     (sized for 640 px and scaled): under {MIN_WINDOW_PX} px a side"
+                )));
+            }
+            if ub - ua < MIN_WINDOW_PX || vb - va < MIN_WINDOW_PX {
                 return Err(VisionError::Invalid(format!(
                     "flow window at r_x = {r_x:.0} px is outside the {w}×{h} image"
                 )));

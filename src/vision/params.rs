@@ -87,6 +87,25 @@ impl VisionParams {
             f.window_offset_px,
             "the flow windows (offset ± width/2) must lie inside the image",
         );
+        let min = crate::vision::flow::MIN_WINDOW_PX;
+        c.check(
+            f.window_width_px * s >= min,
+            &format!("{prefix}.flow.window_width_px"),
+            f.window_width_px,
+            &format!(
+                "scaled to the {} px wide image (× {s}), the flow windows must be at least {min} px wide",
+                cam.image_width_px
+            ),
+        );
+        c.check(
+            f.window_height_px * s >= min,
+            &format!("{prefix}.flow.window_height_px"),
+            f.window_height_px,
+            &format!(
+                "scaled to the {} px wide image (× {s}), the flow windows must be at least {min} px high",
+                cam.image_width_px
+            ),
+        );
         c.check(
             cy - half_h >= 0.0 && cy + half_h <= h,
             &format!("{prefix}.flow.window_center_y_px"),
