@@ -52,9 +52,9 @@ struct RunArgs {
     /// Write the figures (SVG) into DIR after the run (overrides telemetry.figures).
     #[arg(long, value_name = "DIR")]
     figures: Option<PathBuf>,
-    /// Record the run's raw inputs (robot bytes, camera frames, config; ground truth in simulation)
-    /// into DIR, for `agvd replay DIR`.
-    #[arg(long, value_name = "DIR")]
+    /// Record the run into one MCAP file (robot bytes both ways, camera frames, telemetry, the
+    /// config; ground truth in simulation), for Foxglove and for `agvd replay FILE.mcap`.
+    #[arg(long, value_name = "FILE.mcap")]
     record: Option<PathBuf>,
     #[command(flatten)]
     log: LogArgs,
@@ -257,16 +257,40 @@ enum Cmd {
         #[command(flatten)]
         log: LogArgs,
     },
-    /// Feed a recording (`--record DIR`) back through the same pipeline under the virtual clock. A
-    /// simulated recording reproduces its telemetry byte for byte (compare with DIR/telemetry.csv).
+    /// Feed a recording (`--record FILE.mcap`) back through the same pipeline under the virtual
+    /// clock. A simulated recording reproduces its telemetry byte for byte (compare with the
+    /// recording's own: `agvd recording telemetry FILE.mcap OUT.csv`).
     Replay {
-        /// The recording directory.
-        dir: PathBuf,
+        /// The recording (MCAP).
+        file: PathBuf,
         /// Write the replay's telemetry here (default: replay-telemetry.csv).
         #[arg(long, value_name = "FILE", default_value = "replay-telemetry.csv")]
         telemetry: PathBuf,
         #[command(flatten)]
         log: LogArgs,
+    },
+    /// Work on a recording file.
+    #[command(subcommand)]
+    Recording(RecordingCmd),
+}
+
+/// `agvd recording …`.
+#[derive(Subcommand, Debug)]
+enum RecordingCmd {
+    /// Copy every intact record of a cut recording (a run killed while recording) into a new,
+    /// complete MCAP file: everything up to the last complete chunk.
+    Recover {
+        /// The cut recording.
+        input: PathBuf,
+        /// The recovered file to write.
+        output: PathBuf,
+    },
+    /// Write the telemetry CSV a recording carries (attached at the end of the run) to OUT.
+    Telemetry {
+        /// The recording.
+        input: PathBuf,
+        /// The CSV file to write.
+        output: PathBuf,
     },
 }
 
@@ -699,24 +723,78 @@ fn main() -> ExitCode {
             sets,
         }) => plot(&telemetry, &out, config.as_deref(), &sets),
         Some(Cmd::Replay {
-            dir,
+            file,
             telemetry,
             log,
-        }) => replay(&dir, &telemetry, &log),
+        }) => replay(&file, &telemetry, &log),
+        Some(Cmd::Recording(cmd)) => recording(cmd),
         None => run(&cli.run),
     }
 }
 
-fn replay(dir: &std::path::Path, telemetry: &std::path::Path, log: &LogArgs) -> ExitCode {
+fn recording(cmd: RecordingCmd) -> ExitCode {
+    use agvd::telemetry::recording::{self, Recording};
+    match cmd {
+        RecordingCmd::Recover { input, output } => match recording::recover(&input, &output) {
+            Ok(r) => {
+                match &r.cut {
+                    Some((at, why)) => println!(
+                        "{}: cut at byte {at} of {} ({why}); kept {} bytes: {} messages in {} chunks",
+                        input.display(),
+                        r.input_bytes,
+                        r.kept_bytes,
+                        r.messages,
+                        r.chunks
+                    ),
+                    None => println!(
+                        "{}: complete; copied {} messages in {} chunks",
+                        input.display(),
+                        r.messages,
+                        r.chunks
+                    ),
+                }
+                println!("wrote {}", output.display());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("agvd: cannot recover: {e}");
+                ExitCode::from(EXIT_CONFIG)
+            }
+        },
+        RecordingCmd::Telemetry { input, output } => {
+            let csv = Recording::open(&input)
+                .map_err(|e| e.to_string())
+                .and_then(|r| {
+                    r.telemetry_csv.ok_or_else(|| {
+                        format!(
+                            "{}: no telemetry CSV attached (the recorded run did not end normally)",
+                            input.display()
+                        )
+                    })
+                });
+            match csv.and_then(|c| {
+                std::fs::write(&output, c).map_err(|e| format!("{}: {e}", output.display()))
+            }) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("agvd: {e}");
+                    ExitCode::from(EXIT_CONFIG)
+                }
+            }
+        }
+    }
+}
+
+fn replay(file: &std::path::Path, telemetry: &std::path::Path, log: &LogArgs) -> ExitCode {
     init_logging(log);
-    let rec = match agvd::telemetry::replay::Recording::open(dir) {
+    let rec = match agvd::telemetry::recording::Recording::open(file) {
         Ok(r) => r,
         Err(e) => {
-            eprintln!("agvd: cannot replay {}: {e}", dir.display());
+            eprintln!("agvd: cannot replay {}: {e}", file.display());
             return ExitCode::from(EXIT_CONFIG);
         }
     };
-    let name = dir.join(agvd::telemetry::record::files::CONFIG);
+    let name = file.join(agvd::telemetry::recording::attachment::CONFIG);
     let sets = vec![format!(
         "telemetry.csv={}",
         toml_string(&telemetry.display().to_string())
@@ -730,7 +808,14 @@ fn replay(dir: &std::path::Path, telemetry: &std::path::Path, log: &LogArgs) -> 
             return ExitCode::from(EXIT_CONFIG);
         }
     };
-    finish(agvd::daemon::run(&cfg, agvd::daemon::Inputs::Replay(rec)))
+    if let Err(e) = rec.check_for(&cfg) {
+        eprintln!("agvd: cannot replay {}: {e}", file.display());
+        return ExitCode::from(EXIT_CONFIG);
+    }
+    finish(agvd::daemon::run(
+        &cfg,
+        agvd::daemon::Inputs::Replay(Box::new(rec)),
+    ))
 }
 
 fn finish(result: Result<agvd::daemon::Summary, String>) -> ExitCode {

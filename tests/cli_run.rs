@@ -118,8 +118,8 @@ fn sigint_stops_the_robot_and_flushes_complete_telemetry() {
 
 #[test]
 fn a_recorded_simulated_run_replays_to_identical_telemetry() {
-    let dir = tmp("recording");
-    let _ = std::fs::remove_dir_all(&dir);
+    let file = tmp("recording.mcap");
+    let _ = std::fs::remove_file(&file);
     let csv = tmp("recorded.csv");
     let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
         .args([
@@ -134,7 +134,7 @@ fn a_recorded_simulated_run_replays_to_identical_telemetry() {
         .arg("--telemetry")
         .arg(&csv)
         .arg("--record")
-        .arg(&dir)
+        .arg(&file)
         .output()
         .unwrap();
     assert!(
@@ -142,20 +142,12 @@ fn a_recorded_simulated_run_replays_to_identical_telemetry() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    for f in [
-        "config.toml",
-        "robot.rx",
-        "frames.csv",
-        "truth.csv",
-        "telemetry.csv",
-        "frames/000000.png",
-    ] {
-        assert!(dir.join(f).exists(), "the recording lacks {f}");
-    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("  recording:         "), "{stdout}");
     let replayed = tmp("replayed.csv");
     let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
         .arg("replay")
-        .arg(&dir)
+        .arg(&file)
         .arg("--telemetry")
         .arg(&replayed)
         .output()
@@ -166,22 +158,37 @@ fn a_recorded_simulated_run_replays_to_identical_telemetry() {
         String::from_utf8_lossy(&out.stderr)
     );
     let a = std::fs::read(&csv).unwrap();
-    assert_eq!(a, std::fs::read(dir.join("telemetry.csv")).unwrap());
     assert_eq!(
         a,
         std::fs::read(&replayed).unwrap(),
         "the replay's telemetry differs from the recording's"
     );
-    // A damaged recording is a clear error, not a panic.
-    let rx = std::fs::read(dir.join("robot.rx")).unwrap();
-    std::fs::write(dir.join("robot.rx"), &rx[..rx.len() - 3]).unwrap();
+    // A damaged recording is a clear error naming where it breaks, not a panic.
+    let mut bytes = std::fs::read(&file).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0xff;
+    let damaged = tmp("damaged.mcap");
+    std::fs::write(&damaged, &bytes).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
         .arg("replay")
-        .arg(&dir)
+        .arg(&damaged)
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("robot.rx"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("at byte"), "{stderr}");
+    // Not an MCAP file at all.
+    std::fs::write(&damaged, b"robot.rx").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
+        .arg("replay")
+        .arg(&damaged)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not an MCAP file"));
+    for f in [file, csv, replayed, damaged] {
+        let _ = std::fs::remove_file(f);
+    }
 }
 
 #[test]

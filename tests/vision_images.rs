@@ -8,7 +8,8 @@ use std::process::Command;
 
 use agvd::clock::Time;
 use agvd::pipeline::{Camera, CameraFault};
-use agvd::telemetry::replay::ReplayCamera;
+use agvd::telemetry::recording::replay::ReplayCamera;
+use agvd::telemetry::recording::{Recording, schema};
 use agvd::vision::{
     DEFAULT_MAX_IMAGE_PIXELS, FrameSource, GrayImage, ImageDir, VisionError, VisionParams, inspect,
 };
@@ -398,24 +399,25 @@ fn the_configured_limit_reaches_the_image_directory_the_replay_and_inspect() {
         limited.grab(Time::ZERO),
         Err(VisionError::TooLarge { limit: 1000, .. })
     ));
-    // A replayed recording: the bad frame is a camera fault whose message names the file once.
-    let cut = dir.join("f001.png");
-    let mut replay = ReplayCamera::new(
-        vec![
-            (0, Time::ZERO, dir.join("f000.png")),
-            (1, Time::from_millis(200), cut.clone()),
-        ],
-        DEFAULT_MAX_IMAGE_PIXELS,
-    );
+    // A replayed recording: the bad frame is a camera fault whose message names the recording and
+    // the frame once.
+    let good = std::fs::read(dir.join("f000.png")).unwrap();
+    let file = dir.join("frames.mcap");
+    write_frames(&file, &[&good, &png[..png.len() - 12]]);
+    let frames = || Recording::open(&file).unwrap().frames.unwrap();
+    let mut replay = ReplayCamera::new(frames(), DEFAULT_MAX_IMAGE_PIXELS);
     assert!(replay.grab(Time::ZERO).is_ok());
     match replay.grab(Time::from_millis(200)) {
         Err(CameraFault::Failed(msg)) => assert_eq!(
             msg,
-            format!("{}: truncated PNG (no IEND chunk)", cut.display())
+            format!(
+                "{} (frame 1): truncated PNG (no IEND chunk)",
+                file.display()
+            )
         ),
         other => panic!("{other:?}"),
     }
-    let mut limited = ReplayCamera::new(vec![(0, Time::ZERO, dir.join("f000.png"))], 1000);
+    let mut limited = ReplayCamera::new(frames(), 1000);
     assert!(
         matches!(limited.grab(Time::ZERO), Err(CameraFault::Failed(m)) if m.contains("exceeds the 1000 px limit"))
     );
@@ -463,4 +465,51 @@ fn agvd_inspect_of_a_bad_file_exits_non_zero_with_the_clear_message() {
         );
     }
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Writes a minimal agvd recording holding `pngs` as its camera frames, 200 ms apart (with the `mcap`
+/// crate; the frames are stored as they are, so a broken one stays broken).
+fn write_frames(path: &std::path::Path, pngs: &[&[u8]]) {
+    use prost::Message as _;
+    let mut w = mcap::WriteOptions::new()
+        .create(std::io::BufWriter::new(
+            std::fs::File::create(path).unwrap(),
+        ))
+        .unwrap();
+    w.write_metadata(&mcap::records::Metadata {
+        name: "agvd".into(),
+        metadata: [("format".to_string(), "1".to_string())].into(),
+    })
+    .unwrap();
+    w.attach(&mcap::Attachment {
+        log_time: 0,
+        create_time: 0,
+        name: "config.toml".into(),
+        media_type: "application/toml".into(),
+        data: std::borrow::Cow::Borrowed(b""),
+    })
+    .unwrap();
+    let s = schema::compressed_image();
+    let sid = w.add_schema(s.name, "protobuf", &s.data).unwrap();
+    let ch = w
+        .add_channel(sid, "/agvd/camera/image", "protobuf", &Default::default())
+        .unwrap();
+    for (i, png) in pngs.iter().enumerate() {
+        let t = i as u64 * 200_000_000;
+        let m = schema::CompressedImage {
+            timestamp: Some(schema::Timestamp::from_nanos(t)),
+            frame_id: "camera".into(),
+            data: png.to_vec(),
+            format: "png".into(),
+        };
+        let header = mcap::records::MessageHeader {
+            channel_id: ch,
+            sequence: i as u32,
+            log_time: t,
+            publish_time: t,
+        };
+        w.write_to_known_channel(&header, &m.encode_to_vec())
+            .unwrap();
+    }
+    w.finish().unwrap();
 }

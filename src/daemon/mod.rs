@@ -27,8 +27,9 @@ use crate::sim::faults::{FaultPlan, FaultyCamera, FaultyTransport, SonarFaults};
 use crate::sim::pipe::pipe;
 use crate::sim::world::World;
 use crate::telemetry::CsvWriter;
-use crate::telemetry::record::{self, RecordingCamera, RecordingTransport, TruthLog};
-use crate::telemetry::replay::{self, Recording, ReplayCamera, ReplayTransport};
+use crate::telemetry::recording::replay::{self, ReplayCamera, ReplayTransport};
+use crate::telemetry::recording::tap::{RecordingCamera, RecordingSink, RecordingTransport};
+use crate::telemetry::recording::{Recorder, Recording};
 use crate::vision::{
     CameraModel, FlowTracker, FrameSource, ImageDir, LineDetector, RenderSource, Renderer,
     Undistorter, V4l2Camera, VideoFile, VisionError,
@@ -64,10 +65,10 @@ const SIM_STEP: Duration = Duration::from_millis(10);
 pub enum Inputs {
     /// The robot or the simulator, as the config says.
     Live,
-    /// Live, and every raw input is recorded into this directory (see [`crate::telemetry::record`]).
+    /// Live, and recorded into this MCAP file (see [`crate::telemetry::recording`]).
     Record(PathBuf),
     /// A recording, replayed under the virtual clock.
-    Replay(Recording),
+    Replay(Box<Recording>),
 }
 
 /// Runs the daemon described by `cfg` until it stops; returns the summary.
@@ -117,17 +118,22 @@ fn run_parts(
         }
         None => Some(signals::install(ctx.stop.clone())?),
     };
-    let record_dir = match &inputs {
-        Inputs::Record(dir) => {
-            record::create(dir, &cfg.to_toml())?;
-            Some(dir.clone())
-        }
+    let recording = match &inputs {
+        Inputs::Record(path) => Some(
+            Recorder::create(path, &cfg.to_toml(), &clock, &ctx.stats)
+                .map_err(|e| e.to_string())?,
+        ),
         _ => None,
     };
+    let (recorder, recorder_thread) = recording.unzip();
     let tick_s = cfg.run.tick_ms as f64 / 1000.0;
-    let csv = CsvWriter::create(&cfg.telemetry.csv)?;
-    let (sink, totals) = SummarySink::new(Box::new(csv), tick_s);
-    let mut parts = assemble(cfg, &ctx, Box::new(sink), inputs)?;
+    let csv: Box<dyn TelemetrySink> = Box::new(CsvWriter::create(&cfg.telemetry.csv)?);
+    let csv = match &recorder {
+        Some(rec) => Box::new(RecordingSink::new(csv, rec.clone())),
+        None => csv,
+    };
+    let (sink, totals) = SummarySink::new(csv, tick_s);
+    let mut parts = assemble(cfg, &ctx, Box::new(sink), inputs, recorder)?;
     adapt(&mut parts);
     tracing::info!(
         link = ?cfg.link.kind,
@@ -151,16 +157,22 @@ fn run_parts(
             Err(e) => tracing::error!(error = %e, "cannot write the figures"),
         }
     }
-    if let Some(dir) = record_dir {
-        let copy = dir.join("telemetry.csv");
-        std::fs::copy(&cfg.telemetry.csv, &copy).map_err(|e| {
-            format!(
-                "cannot copy the telemetry into the recording {}: {e}",
-                copy.display()
-            )
-        })?;
-        outputs.push(format!("{} (recording)", dir.display()));
-    }
+    let recording = recorder_thread.map(|thread| {
+        let csv = std::fs::read(&cfg.telemetry.csv)
+            .map_err(|e| {
+                tracing::error!(
+                    file = %cfg.telemetry.csv.display(),
+                    error = %e,
+                    "cannot read the telemetry back to attach it to the recording"
+                );
+            })
+            .ok();
+        let report = thread.finish(csv);
+        if !report.complete() {
+            tracing::warn!("the recording is incomplete: {report}");
+        }
+        report
+    });
     Ok((
         Summary {
             report,
@@ -168,6 +180,7 @@ fn run_parts(
             stats: ctx.stats.report(),
             telemetry: cfg.telemetry.csv.display().to_string(),
             outputs,
+            recording,
         },
         ctx.stats.clone(),
     ))
@@ -197,7 +210,7 @@ fn fault_plan(cfg: &Config, ctx: &Ctx) -> Option<Arc<FaultPlan>> {
 fn simulated_robot(
     cfg: &Config,
     ctx: &Ctx,
-    truth_log: Option<TruthLog>,
+    truth_log: Option<Recorder>,
     faults: Option<&Arc<FaultPlan>>,
 ) -> Result<SimulatedRobot, String> {
     let clock = &ctx.clock;
@@ -240,12 +253,14 @@ fn simulated_robot(
     Ok((stage, client, truth_rx, shared))
 }
 
-/// Builds every part of the graph from the config and the inputs, with `telemetry` as its sink.
+/// Builds every part of the graph from the config and the inputs, with `telemetry` as its sink; with
+/// `record` (for [`Inputs::Record`]) the link, the camera and the simulator's truth are recorded.
 pub fn assemble(
     cfg: &Config,
     ctx: &Ctx,
     telemetry: Box<dyn TelemetrySink>,
     inputs: Inputs,
+    record: Option<Recorder>,
 ) -> Result<Parts, String> {
     let clock = &ctx.clock;
     let camera_model =
@@ -253,10 +268,6 @@ pub fn assemble(
     let mut extra = Vec::new();
     let mut truth = None;
     let mut pose = None;
-    let record = match &inputs {
-        Inputs::Record(dir) => Some(dir.clone()),
-        _ => None,
-    };
 
     let faults = match inputs {
         Inputs::Replay(_) => None,
@@ -265,10 +276,10 @@ pub fn assemble(
     let mut replay_frames = None;
     let transport: Box<dyn Transport> = match inputs {
         Inputs::Replay(rec) => {
-            if !rec.truth.is_empty() {
+            let rec = *rec;
+            if let Some(samples) = rec.truth.filter(|t| !t.is_empty()) {
                 let (tx, rx) =
                     channel::<TruthSample>(clock, &ctx.stats, "truth", 4, Policy::LatestWins);
-                let samples = rec.truth;
                 extra.push(ExtraStage {
                     name: "replay-truth".to_string(),
                     priority: pipeline::graph::priority::WORLD,
@@ -277,7 +288,7 @@ pub fn assemble(
                 truth = Some(rx);
             }
             replay_frames = Some(rec.frames);
-            Box::new(ReplayTransport::new(rec.robot, clock.clone(), &rec.dir))
+            Box::new(ReplayTransport::new(rec.robot, clock.clone(), &rec.path))
         }
         Inputs::Live | Inputs::Record(_) => match cfg.link.kind {
             LinkKind::Serial => Box::new(
@@ -310,9 +321,8 @@ pub fn assemble(
                 }
             }
             LinkKind::Sim => {
-                let log = record.as_deref().map(TruthLog::create).transpose()?;
                 let (stage, client, truth_rx, shared) =
-                    simulated_robot(cfg, ctx, log, faults.as_ref())?;
+                    simulated_robot(cfg, ctx, record.clone(), faults.as_ref())?;
                 extra.push(stage);
                 truth = Some(truth_rx);
                 pose = Some(shared);
@@ -321,7 +331,7 @@ pub fn assemble(
         },
     };
     let transport: Box<dyn Transport> = match &record {
-        Some(dir) => Box::new(RecordingTransport::new(transport, clock.clone(), dir)?),
+        Some(rec) => Box::new(RecordingTransport::new(transport, rec.clone())),
         None => transport,
     };
     let link = Link::connect(transport, &cfg.robot, &cfg.link.timing, clock.now())
@@ -334,11 +344,13 @@ pub fn assemble(
         .with_stats(&ctx.stats);
 
     let camera: Option<Box<dyn Camera>> = match replay_frames {
-        Some(frames) if frames.is_empty() || cfg.camera.source == CameraSourceKind::None => None,
-        Some(frames) => Some(Box::new(ReplayCamera::new(
-            frames,
-            cfg.vision.max_image_pixels,
-        ))),
+        Some(Some(frames)) if !frames.is_empty() && cfg.camera.source != CameraSourceKind::None => {
+            Some(Box::new(ReplayCamera::new(
+                frames,
+                cfg.vision.max_image_pixels,
+            )))
+        }
+        Some(_) => None,
         None => open_camera(cfg, &camera_model, pose)?,
     };
     let camera: Option<Box<dyn Camera>> =
@@ -349,7 +361,7 @@ pub fn assemble(
             (cam, _) => cam,
         };
     let camera: Option<Box<dyn Camera>> = match (camera, &record) {
-        (Some(cam), Some(dir)) => Some(Box::new(RecordingCamera::new(cam, dir)?)),
+        (Some(cam), Some(rec)) => Some(Box::new(RecordingCamera::new(cam, rec.clone()))),
         (cam, _) => cam,
     };
     // A distorting lens: the stages see undistorted frames (a recording keeps the lens's own).

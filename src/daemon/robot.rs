@@ -21,7 +21,7 @@ use crate::sim::faults::SonarFaults;
 use crate::sim::pipe::PipeEnd;
 use crate::sim::world::{Truth, World};
 use crate::sonar::{self, SonarParams};
-use crate::telemetry::record::TruthLog;
+use crate::telemetry::recording::Recorder;
 use crate::vision::RobotPose;
 
 /// The command slew limiter: the commanded forward and rotational velocities change no faster than
@@ -480,7 +480,7 @@ pub struct SimRobot {
     /// Ground truth for telemetry.
     pub truth: Sender<TruthSample>,
     /// Where the ground truth is recorded (`--record`).
-    pub truth_log: Option<TruthLog>,
+    pub truth_log: Option<Recorder>,
     /// The pose for the camera.
     pub pose: SharedPose,
     /// The emulator's time step.
@@ -560,8 +560,8 @@ impl SimRobot {
                 heading_rad: truth.pose.theta,
                 along_m: truth.pose.y,
             };
-            if let Some(log) = &self.truth_log {
-                log.write(&sample);
+            if let Some(rec) = &self.truth_log {
+                rec.truth(&sample);
             }
             let _ = self.truth.send(sample);
             let hit = self
@@ -580,9 +580,6 @@ impl SimRobot {
             }
         }
         emu_counters.publish(&emu.stats());
-        if let Some(log) = &self.truth_log {
-            log.flush();
-        }
         Ok(())
     }
 }

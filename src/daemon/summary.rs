@@ -7,6 +7,7 @@ use std::sync::{Arc, Mutex};
 use crate::pipeline::{RunReport, TelemetrySink};
 use crate::runtime::stage::StopReason;
 use crate::telemetry::TelemetryRow;
+use crate::telemetry::recording::RecordingReport;
 
 /// Running totals over the telemetry rows.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -124,6 +125,8 @@ pub struct Summary {
     pub telemetry: String,
     /// Files written after the run (figures).
     pub outputs: Vec<String>,
+    /// How the recording went (`--record`).
+    pub recording: Option<RecordingReport>,
 }
 
 /// The process exit status of a run (documented in the README): 0 ran as configured, 1 failed, 3
@@ -132,7 +135,8 @@ pub struct Summary {
 pub enum Outcome {
     /// Ran as configured, to its duration, a signal or the end of its input: exit 0.
     Completed,
-    /// Completed, but the robot link was lost (and restored) during the run: exit 3.
+    /// Completed, but the robot link was lost (and restored) during the run, or the recording is
+    /// incomplete (a write failed, messages were dropped): exit 3.
     Degraded,
     /// A stage failed (a connection never made included), the robot collided, control gave up (blind
     /// too long), the run ended with the robot blind, or with the link down (the final stop never
@@ -173,7 +177,9 @@ impl Summary {
     pub fn outcome(&self) -> Outcome {
         if self.failed() {
             Outcome::Failed
-        } else if self.report.link.degraded() {
+        } else if self.report.link.degraded()
+            || self.recording.as_ref().is_some_and(|r| !r.complete())
+        {
             Outcome::Degraded
         } else {
             Outcome::Completed
@@ -291,6 +297,9 @@ impl fmt::Display for Summary {
         )?;
         for o in &self.outputs {
             writeln!(f, "  wrote:             {o}")?;
+        }
+        if let Some(r) = &self.recording {
+            writeln!(f, "  recording:         {r}")?;
         }
         writeln!(
             f,

@@ -1,15 +1,16 @@
-//! The telemetry CSV file: a header row, then one line per tick, flushed at the end of the run.
+//! The telemetry CSV file, written with the `csv` crate: a header row, then one line per tick,
+//! flushed at the end of the run.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use super::TelemetryRow;
+use super::{COLUMNS, TelemetryRow};
 
 /// Writes telemetry rows to a CSV file (or any writer).
 pub struct CsvWriter {
-    out: Box<dyn Write + Send>,
-    line: String,
+    out: ::csv::Writer<Box<dyn Write + Send>>,
+    record: ::csv::StringRecord,
     rows: u64,
     path: PathBuf,
 }
@@ -24,29 +25,29 @@ impl CsvWriter {
 
     /// Wraps any writer (`name` is used in error messages) and writes the header.
     pub fn new(out: Box<dyn Write + Send>, name: &Path) -> Result<CsvWriter, String> {
+        let out = ::csv::WriterBuilder::new()
+            .terminator(::csv::Terminator::Any(b'\n'))
+            .from_writer(out);
         let mut w = CsvWriter {
             out,
-            line: String::with_capacity(512),
+            record: ::csv::StringRecord::with_capacity(512, COLUMNS.len()),
             rows: 0,
             path: name.to_path_buf(),
         };
-        let header = TelemetryRow::header();
-        writeln!(w.out, "{header}").map_err(|e| w.err(e))?;
+        w.out.write_record(COLUMNS).map_err(|e| w.err(e))?;
         Ok(w)
     }
 
-    fn err(&self, e: std::io::Error) -> String {
+    fn err(&self, e: impl std::fmt::Display) -> String {
         format!("cannot write telemetry to {}: {e}", self.path.display())
     }
 
     /// Appends one row.
     pub fn write(&mut self, row: &TelemetryRow) -> Result<(), String> {
-        self.line.clear();
-        row.write_cells(&mut self.line);
-        self.line.push('\n');
+        row.to_record(&mut self.record);
         self.out
-            .write_all(self.line.as_bytes())
-            .map_err(|e| self.err(e))?;
+            .write_record(&self.record)
+            .map_err(|e| format!("cannot write telemetry to {}: {e}", self.path.display()))?;
         self.rows += 1;
         Ok(())
     }

@@ -8,8 +8,7 @@
 
 mod csv;
 pub mod plot;
-pub mod record;
-pub mod replay;
+pub mod recording;
 
 pub use csv::CsvWriter;
 pub use plot::{PlotError, PlotParams, plot};
@@ -28,6 +27,31 @@ macro_rules! telemetry_row {
         pub const COLUMNS: &[&str] = &[$($col),*];
 
         impl TelemetryRow {
+            /// The protobuf kind of each column, in column order (the `agvd.Telemetry` schema).
+            pub const PROTO_KINDS: &[ProtoKind] = &[$(<$ty as ProtoField>::KIND),*];
+
+            /// Appends the row as an `agvd.Telemetry` protobuf message: column `i` is field `i + 1`,
+            /// an absent value (`None`) is an absent field, a non-finite number is kept as it is.
+            pub fn encode_protobuf(&self, out: &mut Vec<u8>) {
+                let mut tag = 0u32;
+                $(
+                    tag += 1;
+                    ProtoField::encode(&self.$field, tag, out);
+                )*
+                let _ = tag;
+            }
+
+            /// The row's cells, in column order, into `record` (cleared first).
+            pub fn to_record(&self, record: &mut ::csv::StringRecord) {
+                record.clear();
+                let mut cell = String::with_capacity(24);
+                $(
+                    cell.clear();
+                    Cell::write(&self.$field, &mut cell);
+                    record.push_field(&cell);
+                )*
+            }
+
             /// Appends the row's cells, comma-separated, without the line end.
             pub fn write_cells(&self, out: &mut String) {
                 let mut first = true;
@@ -72,6 +96,53 @@ impl<T: Cell> Cell for Option<T> {
     fn write(&self, out: &mut String) {
         if let Some(v) = self {
             v.write(out);
+        }
+    }
+}
+
+/// The protobuf type of a telemetry column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ProtoKind {
+    /// `double` (a number, present or absent).
+    Double,
+    /// `uint64` (the tick number).
+    Uint64,
+    /// `bool` (a flag).
+    Bool,
+}
+
+/// A value that can be written as one protobuf field of `agvd.Telemetry`.
+trait ProtoField {
+    const KIND: ProtoKind;
+    fn encode(&self, tag: u32, out: &mut Vec<u8>);
+}
+
+impl ProtoField for f64 {
+    const KIND: ProtoKind = ProtoKind::Double;
+    fn encode(&self, tag: u32, out: &mut Vec<u8>) {
+        prost::encoding::double::encode(tag, self, out);
+    }
+}
+
+impl ProtoField for u64 {
+    const KIND: ProtoKind = ProtoKind::Uint64;
+    fn encode(&self, tag: u32, out: &mut Vec<u8>) {
+        prost::encoding::uint64::encode(tag, self, out);
+    }
+}
+
+impl ProtoField for bool {
+    const KIND: ProtoKind = ProtoKind::Bool;
+    fn encode(&self, tag: u32, out: &mut Vec<u8>) {
+        prost::encoding::bool::encode(tag, self, out);
+    }
+}
+
+impl<T: ProtoField> ProtoField for Option<T> {
+    const KIND: ProtoKind = T::KIND;
+    fn encode(&self, tag: u32, out: &mut Vec<u8>) {
+        if let Some(v) = self {
+            v.encode(tag, out);
         }
     }
 }

@@ -136,17 +136,28 @@ impl TelemetryTable {
             line,
             message,
         };
-        let mut lines = text.split('\n').enumerate().map(|(i, l)| {
-            let l = l.strip_suffix('\r').unwrap_or(l);
-            (i + 1, l)
+        // Every line is a record (`flexible`): a row of the wrong width is reported here, by line.
+        let mut reader = ::csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .trim(::csv::Trim::All)
+            .from_reader(text.as_bytes());
+        let mut records = reader.records().map(|r| {
+            r.map(|rec| {
+                let line = rec.position().map_or(0, |p| p.line() as usize);
+                (line, rec)
+            })
+            .map_err(|e| {
+                let line = e.position().map_or(0, |p| p.line() as usize);
+                err(line, format!("not CSV: {e}"))
+            })
         });
-        let header = match lines.next() {
-            Some((_, h)) if !h.trim().is_empty() => h,
+        let header = match records.next().transpose()? {
+            Some((_, h)) if !(h.len() == 1 && h[0].is_empty()) => h,
             _ => return Err(err(1, "empty file: no header row".into())),
         };
         let mut index = BTreeMap::new();
-        for (i, col) in header.split(',').enumerate() {
-            let col = col.trim();
+        for (i, col) in header.iter().enumerate() {
             if col.is_empty() {
                 return Err(err(1, format!("header cell {} is empty", i + 1)));
             }
@@ -161,16 +172,11 @@ impl TelemetryTable {
         let Some(&time_col) = index.get("time_s") else {
             return Err(err(1, "the header has no `time_s` column".into()));
         };
-        let all: Vec<(usize, &str)> = lines.collect();
-        // A file ends with a line end: the empty piece after it is not a row.
-        let body = match all.split_last() {
-            Some((&(_, ""), rest)) => rest,
-            _ => &all[..],
-        };
-        let mut rows = Vec::with_capacity(body.len());
-        let mut time = Vec::with_capacity(body.len());
-        for &(n, line) in body {
-            let cells: Vec<String> = line.split(',').map(|c| c.trim().to_string()).collect();
+        let mut rows = Vec::new();
+        let mut time = Vec::new();
+        for record in records {
+            let (n, record) = record?;
+            let cells: Vec<String> = record.iter().map(str::to_string).collect();
             if cells.len() != width {
                 return Err(err(
                     n,

@@ -1,0 +1,97 @@
+//! The recording format: one MCAP file per run (`--record FILE.mcap`) holding the run's raw inputs,
+//! what it decided and how it was configured, readable by any MCAP tool (Foxglove, the `mcap` Python
+//! package) and fed back by `agvd replay FILE.mcap`.
+//!
+//! This module owns the format: the channels ([`Topic`]), their protobuf schemas ([`schema`]), the
+//! attachments and metadata ([`attachment`], [`METADATA_NAME`]), the writer ([`writer::Recorder`]),
+//! the reader replay uses ([`reader::Recording`]) and the recovery of a cut file ([`recover`]).
+//!
+//! | channel | schema | one message per | log time |
+//! |---|---|---|---|
+//! | `/agvd/robot/rx` | `agvd.RobotBytes` | read of the robot link (the bytes as read) | the read's return |
+//! | `/agvd/robot/tx` | `agvd.RobotBytes` | write to the robot link (the bytes as written) | the write |
+//! | `/agvd/camera/image` | `foxglove.CompressedImage` (PNG) | camera frame, sequence = frame number | delivery (publish time: capture) |
+//! | `/agvd/sim/truth` | `agvd.Truth` | ground-truth sample (simulation) | its stamp |
+//! | `/agvd/telemetry` | `agvd.Telemetry` | control tick, a field per CSV column | the tick |
+//!
+//! Attachments: `config.toml` (the resolved config, written first) and `telemetry.csv` (the run's
+//! telemetry file, written last: a replay's CSV compares to it byte for byte). Metadata `agvd`:
+//! `format` (this module's [`FORMAT_VERSION`]), the agvd version and the clock (`virtual`, `real`).
+//! Every time is the run's clock in nanoseconds since the run started (virtual time in simulation).
+
+pub mod reader;
+pub mod recover;
+pub mod replay;
+pub mod schema;
+pub mod tap;
+pub mod writer;
+
+pub use reader::{FrameStream, Recording, RecordingError};
+pub use recover::{RecoverError, Recovered, recover};
+pub use writer::{RecordError, Recorder, RecorderThread, RecordingReport};
+
+/// The name of the recording's metadata record.
+pub const METADATA_NAME: &str = "agvd";
+
+/// The recording format's version, in the `agvd` metadata's `format` key.
+pub const FORMAT_VERSION: &str = "1";
+
+/// The attachments' names.
+pub mod attachment {
+    /// The recorded run's resolved config (TOML).
+    pub const CONFIG: &str = "config.toml";
+    /// The recorded run's telemetry CSV, as written.
+    pub const TELEMETRY_CSV: &str = "telemetry.csv";
+}
+
+/// A channel of the recording.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Topic {
+    /// The robot's bytes, as read.
+    RobotRx = 0,
+    /// The bytes written to the robot.
+    RobotTx = 1,
+    /// The camera frames.
+    Camera = 2,
+    /// The simulator's ground truth.
+    Truth = 3,
+    /// The per-tick telemetry.
+    Telemetry = 4,
+}
+
+impl Topic {
+    /// Every channel, in the order the writer registers them.
+    pub const ALL: [Topic; 5] = [
+        Topic::RobotRx,
+        Topic::RobotTx,
+        Topic::Camera,
+        Topic::Truth,
+        Topic::Telemetry,
+    ];
+
+    /// The channel's topic name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Topic::RobotRx => "/agvd/robot/rx",
+            Topic::RobotTx => "/agvd/robot/tx",
+            Topic::Camera => "/agvd/camera/image",
+            Topic::Truth => "/agvd/sim/truth",
+            Topic::Telemetry => "/agvd/telemetry",
+        }
+    }
+
+    /// The channel's schema.
+    pub fn schema(self) -> schema::Schema {
+        match self {
+            Topic::RobotRx | Topic::RobotTx => schema::robot_bytes(),
+            Topic::Camera => schema::compressed_image(),
+            Topic::Truth => schema::truth(),
+            Topic::Telemetry => schema::telemetry(),
+        }
+    }
+
+    /// The channel named `name`.
+    pub fn from_name(name: &str) -> Option<Topic> {
+        Topic::ALL.into_iter().find(|t| t.name() == name)
+    }
+}

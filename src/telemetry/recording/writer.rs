@@ -1,0 +1,584 @@
+//! Writing a recording: one MCAP file per run, written by a thread of its own so that no stage ever
+//! waits on the disk.
+//!
+//! The stages hand their inputs to a [`Recorder`] (cheap to clone), which queues them, bounded, for the
+//! writer thread. Under the real clock a full queue drops the message and counts it
+//! (`faults.record.dropped`): control and the link never wait for the disk. Under the virtual clock the
+//! stage waits for room instead (virtual time stands still meanwhile), so a simulated recording is
+//! complete and, as every message is queued by one stage at a time, in an order that is a function of
+//! config and seed alone: two recordings of the same run are byte-identical.
+//!
+//! The file's opening (header, the `agvd` metadata, the resolved config as an attachment, every schema
+//! and channel in a first chunk of its own) is written and flushed before the run starts, so a path
+//! that cannot be written is an error before anything moves. A write that fails later (a full disk)
+//! stops the recording: the writer logs the error once, counts it (`faults.record.write_errors`) and
+//! every message after it (`faults.record.lost`), and the run goes on unrecorded; the end-of-run summary
+//! says so and the exit status is 3. What was written before (every complete chunk) stays readable
+//! (`agvd recording recover`).
+//!
+//! Chunks are zstd-compressed, in memory until complete (the writer never seeks, so a file cut by a
+//! crash ends in at most one torn chunk), and closed every [`CHUNK_PERIOD`] of log time or
+//! [`CHUNK_SIZE`] bytes, whichever comes first: a crash loses at most about a second of inputs.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use crossbeam_channel::{Receiver, Sender, TrySendError};
+use mcap::records::{MessageHeader, Metadata};
+use mcap::write::NoSeek;
+use mcap::{Attachment, Compression, WriteOptions};
+use prost::Message as _;
+
+use super::schema::{self, CompressedImage, RobotBytes, Timestamp, Truth};
+use super::{FORMAT_VERSION, METADATA_NAME, Topic, attachment};
+use crate::clock::{Clock, Time};
+use crate::pipeline::TruthSample;
+use crate::runtime::stats::Stats;
+use crate::telemetry::TelemetryRow;
+use crate::vision::GrayImage;
+
+/// A chunk is closed once it spans this much log time.
+pub const CHUNK_PERIOD: Duration = Duration::from_secs(1);
+
+/// A chunk is closed once it holds this many (uncompressed) bytes.
+pub const CHUNK_SIZE: u64 = 1024 * 1024;
+
+/// Messages the queue to the writer thread holds.
+pub const QUEUE: usize = 512;
+
+/// Names of the recorder's counters in the run's [`Stats`].
+pub mod counter {
+    /// Messages dropped because the writer's queue was full (real clock only).
+    pub const DROPPED: &str = "faults.record.dropped";
+    /// Write errors (the first one ends the recording).
+    pub const WRITE_ERRORS: &str = "faults.record.write_errors";
+    /// Messages not recorded: after a write error ended the recording, or a frame that could not be
+    /// encoded.
+    pub const LOST: &str = "faults.record.lost";
+}
+
+/// Why a recording could not be started or finished.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The file could not be created.
+    #[error("cannot create the recording {path}: {source}")]
+    Create {
+        /// The recording's path.
+        path: PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// Writing the file's opening failed.
+    #[error("cannot write the recording {path}: {source}")]
+    Write {
+        /// The recording's path.
+        path: PathBuf,
+        /// The MCAP writer's error.
+        source: mcap::McapError,
+    },
+    /// The writer thread could not be started.
+    #[error("cannot start the recording's writer thread: {0}")]
+    Thread(std::io::Error),
+}
+
+/// What one queued message carries; encoded by the writer thread.
+enum Payload {
+    Robot(Vec<u8>),
+    Frame(Arc<GrayImage>),
+    Truth(TruthSample),
+    Telemetry(Box<TelemetryRow>),
+}
+
+enum Item {
+    Message {
+        topic: Topic,
+        log_time: Time,
+        publish_time: Time,
+        /// The frame's sequence number (camera); the writer numbers the other channels itself.
+        sequence: Option<u32>,
+        payload: Payload,
+    },
+    Finish {
+        end: Time,
+        telemetry_csv: Option<Vec<u8>>,
+    },
+}
+
+/// The handle the stages record through. Cheap to clone; every clone feeds the same file.
+#[derive(Clone)]
+pub struct Recorder {
+    tx: Sender<Item>,
+    clock: Clock,
+    dropped: Arc<AtomicU64>,
+}
+
+/// How a recording ended, for the run summary.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RecordingReport {
+    /// The file.
+    pub path: PathBuf,
+    /// Messages written.
+    pub messages: u64,
+    /// The file's size at the end, bytes.
+    pub bytes: u64,
+    /// Messages dropped because the writer's queue was full.
+    pub dropped: u64,
+    /// Messages not recorded after a write error.
+    pub lost: u64,
+    /// The write error that ended the recording, if one did.
+    pub failure: Option<String>,
+}
+
+impl RecordingReport {
+    /// True when every input of the run was recorded and the file was finished.
+    pub fn complete(&self) -> bool {
+        self.failure.is_none() && self.dropped == 0 && self.lost == 0
+    }
+}
+
+impl std::fmt::Display for RecordingReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let p = self.path.display();
+        if self.complete() {
+            return write!(f, "{p} ({} messages, {} bytes)", self.messages, self.bytes);
+        }
+        write!(f, "{p} INCOMPLETE: {} messages recorded", self.messages)?;
+        if let Some(e) = &self.failure {
+            write!(
+                f,
+                "; a write failed ({e}) and the recording stopped there, {} messages not recorded \
+                 (`agvd recording recover` keeps every complete chunk)",
+                self.lost
+            )?;
+        }
+        if self.dropped > 0 {
+            write!(
+                f,
+                "; {} messages dropped (the writer's queue was full)",
+                self.dropped
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// The writer thread, to be finished once the run is over.
+pub struct RecorderThread {
+    handle: JoinHandle<RecordingReport>,
+    tx: Sender<Item>,
+    clock: Clock,
+    dropped: Arc<AtomicU64>,
+}
+
+impl RecorderThread {
+    /// Attaches the telemetry CSV (`telemetry_csv`'s bytes, when given), finishes the file (summary
+    /// and footer) and returns how the recording went.
+    pub fn finish(self, telemetry_csv: Option<Vec<u8>>) -> RecordingReport {
+        let end = self.clock.now();
+        let sent = self.tx.send(Item::Finish { end, telemetry_csv });
+        drop(self.tx);
+        let mut report = match self.handle.join() {
+            Ok(r) => r,
+            Err(_) => RecordingReport {
+                path: PathBuf::new(),
+                messages: 0,
+                bytes: 0,
+                dropped: 0,
+                lost: 0,
+                failure: Some("the recording's writer thread panicked".to_string()),
+            },
+        };
+        if sent.is_err() && report.failure.is_none() {
+            report.failure = Some("the recording's writer thread ended early".to_string());
+        }
+        report.dropped = self.dropped.load(Ordering::Relaxed);
+        report
+    }
+}
+
+/// What the MCAP writer writes into.
+type Sink = NoSeek<BufWriter<File>>;
+
+/// The options of every recording: zstd chunks, compressed in the writer thread, no seeking.
+fn write_options() -> WriteOptions {
+    WriteOptions::new()
+        .compression(Some(Compression::Zstd))
+        .compression_threads(0)
+        .chunk_size(Some(CHUNK_SIZE))
+        .disable_seeking(true)
+        .profile("")
+        .library(format!("agvd {}", env!("CARGO_PKG_VERSION")))
+}
+
+impl Recorder {
+    /// Creates the recording at `path`, writes its opening (the `agvd` metadata, `config_toml` as the
+    /// `config.toml` attachment, every channel) and starts the writer thread. `clock` stamps what is
+    /// recorded; `stats` receives the recorder's counters.
+    pub fn create(
+        path: &Path,
+        config_toml: &str,
+        clock: &Clock,
+        stats: &Stats,
+    ) -> Result<(Recorder, RecorderThread), RecordError> {
+        let file = File::create(path).map_err(|source| RecordError::Create {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let werr = |source| RecordError::Write {
+            path: path.to_path_buf(),
+            source,
+        };
+        let mut w = write_options()
+            .create(NoSeek::new(BufWriter::new(file)))
+            .map_err(werr)?;
+        let now = clock.now().as_nanos();
+        w.write_metadata(&Metadata {
+            name: METADATA_NAME.to_string(),
+            metadata: BTreeMap::from([
+                ("format".to_string(), FORMAT_VERSION.to_string()),
+                ("agvd".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+                (
+                    "clock".to_string(),
+                    if clock.is_virtual() {
+                        "virtual"
+                    } else {
+                        "real"
+                    }
+                    .to_string(),
+                ),
+            ]),
+        })
+        .map_err(werr)?;
+        w.attach(&Attachment {
+            log_time: now,
+            create_time: now,
+            name: attachment::CONFIG.to_string(),
+            media_type: "application/toml".to_string(),
+            data: config_toml.as_bytes().into(),
+        })
+        .map_err(werr)?;
+        let mut channels = [0u16; Topic::ALL.len()];
+        for topic in Topic::ALL {
+            let s = topic.schema();
+            let schema_id = w
+                .add_schema(s.name, schema::ENCODING, &s.data)
+                .map_err(werr)?;
+            channels[topic as usize] = w
+                .add_channel(schema_id, topic.name(), schema::ENCODING, &BTreeMap::new())
+                .map_err(werr)?;
+        }
+        // The channels in a chunk of their own, on disk before the run starts.
+        w.flush().map_err(werr)?;
+        let (tx, rx) = crossbeam_channel::bounded(QUEUE);
+        let state = WriterState {
+            path: path.to_path_buf(),
+            mcap: Some(w),
+            channels,
+            sequences: [0; Topic::ALL.len()],
+            chunk_start: None,
+            messages: 0,
+            lost: 0,
+            failure: None,
+            buf: Vec::with_capacity(4096),
+            write_errors: stats.counter(counter::WRITE_ERRORS),
+            lost_counter: stats.counter(counter::LOST),
+        };
+        let handle = std::thread::Builder::new()
+            .name("recording".to_string())
+            .spawn(move || state.run(rx))
+            .map_err(RecordError::Thread)?;
+        let dropped = stats.counter(counter::DROPPED);
+        Ok((
+            Recorder {
+                tx: tx.clone(),
+                clock: clock.clone(),
+                dropped: dropped.clone(),
+            },
+            RecorderThread {
+                handle,
+                tx,
+                clock: clock.clone(),
+                dropped,
+            },
+        ))
+    }
+
+    fn send(&self, item: Item) {
+        let sent = if self.clock.is_virtual() {
+            // Deterministic: wait for room (the writer thread needs no clock to drain the queue).
+            self.tx.send(item).map_err(|_| ())
+        } else {
+            match self.tx.try_send(item) {
+                Ok(()) => Ok(()),
+                Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => Err(()),
+            }
+        };
+        if sent.is_err() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Records the bytes one read of the robot link returned at `at`.
+    pub fn robot_rx(&self, at: Time, bytes: &[u8]) {
+        self.send(Item::Message {
+            topic: Topic::RobotRx,
+            log_time: at,
+            publish_time: at,
+            sequence: None,
+            payload: Payload::Robot(bytes.to_vec()),
+        });
+    }
+
+    /// Records the bytes written to the robot link at `at`.
+    pub fn robot_tx(&self, at: Time, bytes: &[u8]) {
+        self.send(Item::Message {
+            topic: Topic::RobotTx,
+            log_time: at,
+            publish_time: at,
+            sequence: None,
+            payload: Payload::Robot(bytes.to_vec()),
+        });
+    }
+
+    /// Records a camera frame delivered at `now` (its own stamp is the capture time).
+    pub fn frame(&self, now: Time, seq: u64, stamp: Time, image: &Arc<GrayImage>) {
+        self.send(Item::Message {
+            topic: Topic::Camera,
+            log_time: now,
+            publish_time: stamp,
+            // MCAP's sequence is 32 bits: the reader unwraps it (frames are in order).
+            sequence: Some(seq as u32),
+            payload: Payload::Frame(image.clone()),
+        });
+    }
+
+    /// Records a ground-truth sample (simulation), at its stamp.
+    pub fn truth(&self, t: &TruthSample) {
+        self.send(Item::Message {
+            topic: Topic::Truth,
+            log_time: t.stamp,
+            publish_time: t.stamp,
+            sequence: None,
+            payload: Payload::Truth(*t),
+        });
+    }
+
+    /// Records a telemetry row written at `now`.
+    pub fn telemetry(&self, now: Time, row: &TelemetryRow) {
+        self.send(Item::Message {
+            topic: Topic::Telemetry,
+            log_time: now,
+            publish_time: now,
+            sequence: None,
+            payload: Payload::Telemetry(Box::new(*row)),
+        });
+    }
+
+    /// The run's clock.
+    pub fn clock(&self) -> &Clock {
+        &self.clock
+    }
+}
+
+struct WriterState {
+    path: PathBuf,
+    mcap: Option<mcap::Writer<Sink>>,
+    channels: [u16; Topic::ALL.len()],
+    sequences: [u32; Topic::ALL.len()],
+    chunk_start: Option<Time>,
+    messages: u64,
+    lost: u64,
+    failure: Option<String>,
+    buf: Vec<u8>,
+    write_errors: Arc<AtomicU64>,
+    lost_counter: Arc<AtomicU64>,
+}
+
+impl WriterState {
+    fn run(mut self, rx: Receiver<Item>) -> RecordingReport {
+        let mut finished = false;
+        for item in rx.iter() {
+            match item {
+                Item::Message {
+                    topic,
+                    log_time,
+                    publish_time,
+                    sequence,
+                    payload,
+                } => self.message(topic, log_time, publish_time, sequence, payload),
+                Item::Finish { end, telemetry_csv } => {
+                    self.finish(end, telemetry_csv);
+                    finished = true;
+                    break;
+                }
+            }
+        }
+        if !finished && self.failure.is_none() {
+            // Every recorder was dropped without a finish: close the file all the same.
+            self.finish(Time::ZERO, None);
+        }
+        let bytes = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(0);
+        RecordingReport {
+            path: self.path,
+            messages: self.messages,
+            bytes,
+            dropped: 0,
+            lost: self.lost,
+            failure: self.failure,
+        }
+    }
+
+    fn fail(&mut self, e: &dyn std::fmt::Display) {
+        let message = e.to_string();
+        tracing::error!(
+            path = %self.path.display(),
+            error = %message,
+            recorded = self.messages,
+            "recording failed: nothing more is recorded; the run continues"
+        );
+        self.write_errors.fetch_add(1, Ordering::Relaxed);
+        self.failure = Some(message);
+        // The writer is abandoned: what is on disk ends at the last complete chunk.
+        if let Some(w) = self.mcap.take() {
+            drop(w.into_inner());
+        }
+    }
+
+    fn message(
+        &mut self,
+        topic: Topic,
+        log_time: Time,
+        publish_time: Time,
+        sequence: Option<u32>,
+        payload: Payload,
+    ) {
+        if self.failure.is_some() {
+            self.lost += 1;
+            self.lost_counter.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        let Some(w) = self.mcap.as_mut() else {
+            return;
+        };
+        if let Some(start) = self.chunk_start
+            && log_time.saturating_since(start) >= CHUNK_PERIOD
+        {
+            self.chunk_start = None;
+            if let Err(e) = w.flush() {
+                self.lost += 1;
+                self.lost_counter.fetch_add(1, Ordering::Relaxed);
+                return self.fail(&e);
+            }
+        }
+        self.buf.clear();
+        if let Err(e) = encode(&payload, publish_time, &mut self.buf) {
+            self.lost += 1;
+            self.lost_counter.fetch_add(1, Ordering::Relaxed);
+            tracing::error!(topic = topic.name(), error = %e, "a message could not be encoded; not recorded");
+            return;
+        }
+        let i = topic as usize;
+        let sequence = sequence.unwrap_or_else(|| {
+            self.sequences[i] = self.sequences[i].wrapping_add(1);
+            self.sequences[i]
+        });
+        let header = MessageHeader {
+            channel_id: self.channels[i],
+            sequence,
+            log_time: log_time.as_nanos(),
+            publish_time: publish_time.as_nanos(),
+        };
+        match w.write_to_known_channel(&header, &self.buf) {
+            Ok(()) => {
+                self.messages += 1;
+                self.chunk_start.get_or_insert(log_time);
+            }
+            Err(e) => {
+                self.lost += 1;
+                self.lost_counter.fetch_add(1, Ordering::Relaxed);
+                self.fail(&e);
+            }
+        }
+    }
+
+    fn finish(&mut self, end: Time, telemetry_csv: Option<Vec<u8>>) {
+        let Some(mut w) = self.mcap.take() else {
+            return;
+        };
+        let result = (|| {
+            if let Some(csv) = telemetry_csv {
+                w.attach(&Attachment {
+                    log_time: end.as_nanos(),
+                    create_time: end.as_nanos(),
+                    name: attachment::TELEMETRY_CSV.to_string(),
+                    media_type: "text/csv".to_string(),
+                    data: csv.into(),
+                })?;
+            }
+            w.finish()?;
+            Ok::<(), mcap::McapError>(())
+        })();
+        match result {
+            Ok(()) => {
+                let mut sink = w.into_inner();
+                if let Err(e) = sink.flush() {
+                    self.fail(&e);
+                }
+            }
+            Err(e) => {
+                self.mcap = Some(w);
+                self.fail(&e);
+            }
+        }
+    }
+}
+
+/// Encodes `payload` as its channel's protobuf message (a frame as PNG).
+fn encode(payload: &Payload, publish_time: Time, out: &mut Vec<u8>) -> Result<(), String> {
+    let full = |e: prost::EncodeError| e.to_string();
+    match payload {
+        Payload::Robot(bytes) => RobotBytes {
+            data: bytes.clone(),
+        }
+        .encode(out)
+        .map_err(full),
+        Payload::Frame(image) => CompressedImage {
+            timestamp: Some(Timestamp::from_nanos(publish_time.as_nanos())),
+            frame_id: "camera".to_string(),
+            data: png(image)?,
+            format: "png".to_string(),
+        }
+        .encode(out)
+        .map_err(full),
+        Payload::Truth(t) => Truth {
+            lateral_m: t.lateral_m,
+            heading_rad: t.heading_rad,
+            along_m: t.along_m,
+        }
+        .encode(out)
+        .map_err(full),
+        Payload::Telemetry(row) => {
+            row.encode_protobuf(out);
+            Ok(())
+        }
+    }
+}
+
+/// The frame as a PNG file's bytes.
+fn png(image: &GrayImage) -> Result<Vec<u8>, String> {
+    use opencv::core::Vector;
+    let mat = image.as_mat().map_err(|e| e.to_string())?;
+    let mut buf = Vector::<u8>::new();
+    let params = Vector::<i32>::from_slice(&[opencv::imgcodecs::IMWRITE_PNG_COMPRESSION, 6]);
+    match opencv::imgcodecs::imencode(".png", &mat, &mut buf, &params) {
+        Ok(true) => Ok(buf.as_slice().to_vec()),
+        Ok(false) => Err("OpenCV could not encode the frame as PNG".to_string()),
+        Err(e) => Err(format!("encoding the frame as PNG: {e}")),
+    }
+}

@@ -1,0 +1,168 @@
+"""An independent reader of an agvd recording: the Python `mcap` package and `protobuf`, decoding every
+message with the schemas the file itself carries (no agvd code). Checks every channel against the
+run's telemetry CSV and config, prints one line per channel, and exits 1 on the first disagreement.
+
+usage: recording_read.py RECORDING.mcap TELEMETRY.csv
+"""
+
+import csv
+import math
+import sys
+import tomllib
+
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.reader import make_reader
+
+
+def fail(msg):
+    print(f"FAIL: {msg}")
+    sys.exit(1)
+
+
+def message_class(schema):
+    fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+    pool = descriptor_pool.DescriptorPool()
+    for f in fds.file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+
+
+def same(cell, msg, field):
+    """Whether a CSV cell and a protobuf field hold the same value (empty cell: absent field)."""
+    kind = field.type
+    present = msg.HasField(field.name) if field.has_presence else True
+    if cell == "":
+        return not present
+    if not present:
+        return False
+    value = getattr(msg, field.name)
+    if kind == field.TYPE_BOOL:
+        return cell == ("1" if value else "0")
+    if kind == field.TYPE_UINT64:
+        return int(cell) == value
+    want = float(cell)
+    return (math.isnan(want) and math.isnan(value)) or want == value
+
+
+def main(path, csv_path):
+    with open(csv_path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        fail("the telemetry CSV has no rows")
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        if summary is None:
+            fail("no summary section: the file was not finished")
+        by_topic = {}
+        classes = {}
+        for schema, channel, message in reader.iter_messages():
+            if channel.id not in classes:
+                if channel.message_encoding != "protobuf" or schema.encoding != "protobuf":
+                    fail(f"{channel.topic}: encoding {channel.message_encoding}/{schema.encoding}")
+                classes[channel.id] = (schema.name, message_class(schema))
+            name, cls = classes[channel.id]
+            by_topic.setdefault(channel.topic, (name, []))[1].append(
+                (message.log_time, message.sequence, cls.FromString(message.data))
+            )
+        attachments = {a.name: a.data for a in reader.iter_attachments()}
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    print(f"library: {header.library!r}; chunks: {len(summary.chunk_indexes)}")
+    for topic, (name, msgs) in sorted(by_topic.items()):
+        print(f"channel {topic}: {name}, {len(msgs)} messages")
+    want_topics = {
+        "/agvd/robot/rx": "agvd.RobotBytes",
+        "/agvd/robot/tx": "agvd.RobotBytes",
+        "/agvd/camera/image": "foxglove.CompressedImage",
+        "/agvd/sim/truth": "agvd.Truth",
+        "/agvd/telemetry": "agvd.Telemetry",
+    }
+    for topic, name in want_topics.items():
+        if topic not in by_topic:
+            fail(f"no messages on {topic}")
+        if by_topic[topic][0] != name:
+            fail(f"{topic} has schema {by_topic[topic][0]}, want {name}")
+    declared = {c.topic for c in summary.channels.values()}
+    for topic in declared:
+        if summary.statistics.channel_message_counts.get(
+            next(i for i, c in summary.channels.items() if c.topic == topic), 0
+        ) != len(by_topic.get(topic, ("", []))[1]):
+            fail(f"{topic}: the summary's count disagrees with the messages read")
+
+    # The config, as metadata and attachment.
+    if metadata.get("agvd", {}).get("format") != "1":
+        fail(f"agvd metadata: {metadata.get('agvd')}")
+    cfg = tomllib.loads(attachments["config.toml"].decode())
+
+    # Telemetry: one message per CSV row, field for field, the first and the last compared whole.
+    _, tele = by_topic["/agvd/telemetry"]
+    if len(tele) != len(rows):
+        fail(f"{len(tele)} telemetry messages for {len(rows)} CSV rows")
+    fields = tele[0][2].DESCRIPTOR.fields
+    if [f.name for f in fields] != list(rows[0].keys()):
+        fail("the Telemetry fields are not the CSV columns in order")
+    for i in (0, len(rows) - 1):
+        for fd in fields:
+            if not same(rows[i][fd.name], tele[i][2], fd):
+                fail(f"telemetry row {i} column {fd.name}: CSV {rows[i][fd.name]!r}, "
+                     f"message {getattr(tele[i][2], fd.name)!r}")
+    ticks = [m.tick for _, _, m in tele]
+    if ticks != [int(r["tick"]) for r in rows]:
+        fail("the telemetry messages' ticks are not the CSV's")
+    print(f"telemetry: {len(tele)} rows agree; first time_s {tele[0][2].time_s}, "
+          f"last {tele[-1][2].time_s}")
+
+    # Truth: every row's truth is one of the recorded samples, the first row's is the first sample.
+    _, truth = by_topic["/agvd/sim/truth"]
+    samples = {(m.lateral_m, m.heading_rad, m.along_m) for _, _, m in truth}
+    for r in rows:
+        if r["true_lateral_m"] == "":
+            continue
+        key = (float(r["true_lateral_m"]), float(r["true_heading_rad"]), float(r["true_along_m"]))
+        if key not in samples:
+            fail(f"tick {r['tick']}: its truth {key} is no recorded truth sample")
+    first = truth[0][2]
+    if (first.lateral_m, first.heading_rad, first.along_m) != (
+        float(rows[0]["true_lateral_m"]), float(rows[0]["true_heading_rad"]),
+        float(rows[0]["true_along_m"])):
+        fail("the first truth sample is not the first row's truth")
+    last_t = float(rows[-1]["time_s"]) * 1e9
+    if truth[-1][0] < last_t - 50e6:
+        fail("the truth ends before the last telemetry row")
+    print(f"truth: {len(truth)} samples; every row's truth among them")
+
+    # Camera: PNGs of the configured size, in sequence, about fps per second.
+    _, frames = by_topic["/agvd/camera/image"]
+    w, h = cfg["vision"]["camera"]["image_width_px"], cfg["vision"]["camera"]["image_height_px"]
+    for log_time, seq, m in (frames[0], frames[-1]):
+        if m.format != "png" or m.data[:8] != b"\x89PNG\r\n\x1a\n":
+            fail(f"frame {seq}: not a PNG ({m.format})")
+        iw, ih = int.from_bytes(m.data[16:20], "big"), int.from_bytes(m.data[20:24], "big")
+        if (iw, ih) != (w, h):
+            fail(f"frame {seq}: {iw}x{ih}, the config says {w}x{h}")
+    if [s for _, s, _ in frames] != list(range(len(frames))):
+        fail("the frames' sequence numbers are not 0, 1, 2, ...")
+    span = float(rows[-1]["time_s"]) + cfg["run"]["tick_ms"] / 1000
+    want = span * cfg["camera"]["fps"]
+    if abs(len(frames) - want) > 2:
+        fail(f"{len(frames)} frames in {span} s at {cfg['camera']['fps']} fps")
+    print(f"camera: {len(frames)} frames of {w}x{h}, first stamp "
+          f"{frames[0][2].timestamp.seconds}.{frames[0][2].timestamp.nanos:09d}")
+
+    # The robot's bytes: P2OS packets (0xFA 0xFB) both ways; agvd opens with SYNC0.
+    rx = b"".join(m.data for _, _, m in by_topic["/agvd/robot/rx"][1])
+    tx = b"".join(m.data for _, _, m in by_topic["/agvd/robot/tx"][1])
+    if tx[:6] != bytes([0xFA, 0xFB, 3, 0, 0, 0]):
+        fail(f"the first bytes written are not SYNC0: {tx[:6].hex()}")
+    if rx[:2] != bytes([0xFA, 0xFB]) or rx.count(bytes([0xFA, 0xFB])) < len(rows):
+        fail("the bytes read are not a stream of P2OS packets")
+    print(f"robot: {len(rx)} bytes read, {len(tx)} bytes written")
+    with open(csv_path, "rb") as f:
+        if attachments["telemetry.csv"] != f.read():
+            fail("the attached telemetry.csv differs from the run's CSV")
+    print("OK")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2])
