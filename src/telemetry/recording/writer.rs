@@ -434,8 +434,8 @@ impl WriterState {
         }
     }
 
-    fn fail(&mut self, e: &dyn std::fmt::Display) {
-        let message = e.to_string();
+    fn fail(&mut self, e: &dyn std::error::Error) {
+        let message = with_sources(e);
         tracing::error!(
             path = %self.path.display(),
             error = %message,
@@ -537,6 +537,22 @@ impl WriterState {
             }
         }
     }
+}
+
+/// `e` and every error under it, `: `-separated (the MCAP writer's I/O error says only that it is one;
+/// its source says which: "No space left on device").
+fn with_sources(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut next = e.source();
+    while let Some(cause) = next {
+        let c = cause.to_string();
+        if !s.contains(&c) {
+            s.push_str(": ");
+            s.push_str(&c);
+        }
+        next = cause.source();
+    }
+    s
 }
 
 /// Encodes `payload` as its channel's protobuf message (a frame as PNG).
