@@ -307,14 +307,20 @@ fn init_logging(args: &LogArgs) {
         eprintln!("agvd: bad --log-level / RUST_LOG ({e}); using info");
         EnvFilter::new("info")
     });
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(log_colour(
-            std::io::IsTerminal::is_terminal(&std::io::stderr()),
-            std::env::var_os("NO_COLOR").is_some(),
-        ))
-        .with_target(false)
+    use tracing_subscriber::prelude::*;
+    // The same events go to stderr and, while a run records, into its recording (`/agvd/log`).
+    tracing_subscriber::registry()
+        .with(filter)
+        .with(
+            tracing_subscriber::fmt::layer()
+                .with_writer(std::io::stderr)
+                .with_ansi(log_colour(
+                    std::io::IsTerminal::is_terminal(&std::io::stderr()),
+                    std::env::var_os("NO_COLOR").is_some(),
+                ))
+                .with_target(false),
+        )
+        .with(agvd::telemetry::recording::log::LogLayer)
         .init();
 }
 

@@ -58,13 +58,22 @@ fn the_python_mcap_reader_reads_every_channel_back_as_the_csv_says() {
         "{stdout}\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    // The reader saw the five channels of a simulated run.
+    // The reader saw every channel of a simulated run.
     for topic in [
         "/agvd/robot/rx",
         "/agvd/robot/tx",
         "/agvd/camera/image",
         "/agvd/sim/truth",
         "/agvd/telemetry",
+        "/agvd/estimate/sonar",
+        "/agvd/estimate/vision",
+        "/agvd/estimate/flow",
+        "/agvd/estimate/fused",
+        "/agvd/command",
+        "/agvd/sonar/ranges",
+        "/agvd/camera/annotations",
+        "/tf",
+        "/agvd/log",
     ] {
         assert!(stdout.contains(&format!("channel {topic}:")), "{stdout}");
     }

@@ -77,6 +77,15 @@ def main(path, csv_path):
         "/agvd/camera/image": "foxglove.CompressedImage",
         "/agvd/sim/truth": "agvd.Truth",
         "/agvd/telemetry": "agvd.Telemetry",
+        "/agvd/estimate/sonar": "agvd.Estimate",
+        "/agvd/estimate/vision": "agvd.Estimate",
+        "/agvd/estimate/flow": "agvd.Estimate",
+        "/agvd/estimate/fused": "agvd.Estimate",
+        "/agvd/command": "agvd.Command",
+        "/agvd/sonar/ranges": "agvd.SonarRanges",
+        "/agvd/camera/annotations": "foxglove.ImageAnnotations",
+        "/tf": "foxglove.FrameTransform",
+        "/agvd/log": "foxglove.Log",
     }
     for topic, name in want_topics.items():
         if topic not in by_topic:
@@ -158,6 +167,84 @@ def main(path, csv_path):
     if rx[:2] != bytes([0xFA, 0xFB]) or rx.count(bytes([0xFA, 0xFB])) < len(rows):
         fail("the bytes read are not a stream of P2OS packets")
     print(f"robot: {len(rx)} bytes read, {len(tx)} bytes written")
+    # Each stage's estimate and the commands: one message per tick, the CSV's values.
+    columns = {
+        "/agvd/estimate/sonar": {"lateral_m": "sonar_lateral_m", "heading_rad": "sonar_heading_rad",
+                                 "lateral_var_m2": "sonar_lateral_var_m2", "fresh": "sonar_fresh",
+                                 "age_ms": "sonar_age_ms"},
+        "/agvd/estimate/vision": {"lateral_m": "vision_lateral_m", "heading_rad": "vision_heading_rad",
+                                  "pitch_rad": "vision_pitch_rad", "fresh": "vision_fresh"},
+        "/agvd/estimate/flow": {"flow_left_m_s": "flow_left_m_s", "flow_right_m_s": "flow_right_m_s",
+                                "fresh": "flow_fresh"},
+        "/agvd/estimate/fused": {"lateral_m": "fused_lateral_m", "heading_rad": "fused_heading_rad",
+                                 "heading_var_rad2": "fused_heading_var_rad2"},
+        "/agvd/command": {"omega_cmd_rad_s": "omega_cmd_rad_s", "speed_cmd_m_s": "speed_cmd_m_s",
+                          "omega_flow_rad_s": "omega_flow_rad_s", "weight_flow": "weight_flow",
+                          "saturated": "saturated", "stop": "stop"},
+    }
+    for topic, cols in columns.items():
+        _, msgs = by_topic[topic]
+        if len(msgs) != len(rows):
+            fail(f"{topic}: {len(msgs)} messages for {len(rows)} rows")
+        for i in range(len(rows)):
+            m = msgs[i][2]
+            for f, col in cols.items():
+                fd = m.DESCRIPTOR.fields_by_name[f]
+                cell = rows[i][col]
+                if fd.type == fd.TYPE_BOOL and cell == "0" and not m.HasField(f):
+                    continue  # false is the default: absent
+                if not same(cell, m, fd):
+                    fail(f"{topic} row {i} {f}: CSV {col}={cell!r}, message {getattr(m, f)!r}")
+        print(f"{topic}: {len(msgs)} messages agree with the CSV")
+
+    # The robot in the corridor: the true pose every tick (y = -lateral, yaw = -heading).
+    _, tfs = by_topic["/tf"]
+    true_tf = [m for _, _, m in tfs if m.child_frame_id == "robot"]
+    if len(true_tf) != len(rows) or any(m.parent_frame_id != "corridor" for m in true_tf):
+        fail(f"{len(true_tf)} true transforms for {len(rows)} rows")
+    for i in (0, len(rows) - 1):
+        t, r = true_tf[i], rows[i]
+        yaw = 2 * math.atan2(t.rotation.z, t.rotation.w)
+        if (t.translation.x, t.translation.y) != (float(r["true_along_m"]), -float(r["true_lateral_m"])) \
+                or abs(yaw + float(r["true_heading_rad"])) > 1e-12:
+            fail(f"tf row {i}: {t} vs the CSV's truth")
+    est_tf = [m for _, _, m in tfs if m.child_frame_id == "robot_estimate"]
+    fused = [r for r in rows if r["fused_lateral_m"] != ""]
+    if len(est_tf) != len(fused) or (fused and est_tf[-1].translation.y != -float(fused[-1]["fused_lateral_m"])):
+        fail("the estimate's transforms are not the fused estimates")
+    print(f"/tf: {len(true_tf)} true poses and {len(est_tf)} estimated ones agree with the CSV")
+
+    # The overlay: one per frame, with the vanishing point inside the image where vision was valid.
+    _, ann = by_topic["/agvd/camera/annotations"]
+    if len(ann) != len(frames):
+        fail(f"{len(ann)} annotations for {len(frames)} frames")
+    with_lines = 0
+    for _, _, a in ann:
+        for c in a.circles:
+            if not (0 <= c.position.x <= w and -h <= c.position.y <= 2 * h):
+                fail(f"vanishing point {c.position} far outside the {w}x{h} image")
+        with_lines += any(p.type == 4 and len(p.points) == 4 for p in a.points)
+    valid = sum(r["vision_new"] == "1" and r["vision_lateral_m"] != "" for r in rows)
+    if with_lines < valid:
+        fail(f"{with_lines} overlays with lines, {valid} ticks fused new vision posture")
+    print(f"annotations: {len(ann)}, {with_lines} with both lines")
+
+    # Sonar: 16 ranges per SIP, in metres.
+    _, sonar = by_topic["/agvd/sonar/ranges"]
+    if any(len(m.range_m) != 16 for _, _, m in sonar):
+        fail("a sonar message without 16 ranges")
+    finite = [x for _, _, m in sonar for x in m.range_m if not math.isnan(x)]
+    if not finite or not all(0 < x < 6 for x in finite):
+        fail(f"sonar ranges out of the robot's 0..5 m: {finite[:5]}")
+    print(f"sonar: {len(sonar)} SIPs")
+
+    # The log: agvd's own start message at INFO, the simulator's close last.
+    _, logs = by_topic["/agvd/log"]
+    if not any(m.message.startswith("agvd starting ") and m.level == 2 for _, _, m in logs) \
+            or not logs[-1][2].message.startswith("emulator: closed by the client"):
+        fail(f"no 'agvd starting' INFO log among {[m.message for _, _, m in logs]}")
+    print(f"log: {len(logs)} messages")
+
     with open(csv_path, "rb") as f:
         if attachments["telemetry.csv"] != f.read():
             fail("the attached telemetry.csv differs from the run's CSV")

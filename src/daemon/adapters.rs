@@ -302,12 +302,36 @@ impl Controller for ControlStage {
     }
 }
 
+pub use crate::telemetry::recording::tap::LinesObserver;
+
 /// The perspective-line detector behind the [`FrameEstimator`] port.
-pub struct LinesStage(pub LineDetector);
+pub struct LinesStage {
+    detector: LineDetector,
+    observer: Option<LinesObserver>,
+}
+
+impl LinesStage {
+    /// Wraps `detector`.
+    pub fn new(detector: LineDetector) -> LinesStage {
+        LinesStage {
+            detector,
+            observer: None,
+        }
+    }
+
+    /// Shows every frame's estimate to `observer` too.
+    pub fn with_observer(mut self, observer: LinesObserver) -> LinesStage {
+        self.observer = Some(observer);
+        self
+    }
+}
 
 impl FrameEstimator<PostureSample> for LinesStage {
     fn process(&mut self, frame: &Frame) -> PostureSample {
-        let e = self.0.process(frame);
+        let e = self.detector.process(frame);
+        if let Some(observe) = &mut self.observer {
+            observe(frame, &e);
+        }
         let m = e.measurement;
         PostureSample {
             stamp: e.stamp,

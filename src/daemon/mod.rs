@@ -28,7 +28,7 @@ use crate::sim::pipe::pipe;
 use crate::sim::world::World;
 use crate::telemetry::CsvWriter;
 use crate::telemetry::recording::replay::{self, ReplayCamera, ReplayTransport};
-use crate::telemetry::recording::tap::{RecordingCamera, RecordingSink, RecordingTransport};
+use crate::telemetry::recording::tap::{self, RecordingCamera, RecordingSink, RecordingTransport};
 use crate::telemetry::recording::{Recorder, Recording};
 use crate::vision::{
     CameraModel, FlowTracker, FrameSource, ImageDir, LineDetector, RenderSource, Renderer,
@@ -126,6 +126,9 @@ fn run_parts(
         _ => None,
     };
     let (recorder, recorder_thread) = recording.unzip();
+    if let Some(rec) = &recorder {
+        crate::telemetry::recording::log::attach(rec.clone());
+    }
     let tick_s = cfg.run.tick_ms as f64 / 1000.0;
     let csv: Box<dyn TelemetrySink> = Box::new(CsvWriter::create(&cfg.telemetry.csv)?);
     let csv = match &recorder {
@@ -157,6 +160,7 @@ fn run_parts(
             Err(e) => tracing::error!(error = %e, "cannot write the figures"),
         }
     }
+    crate::telemetry::recording::log::detach();
     let recording = recorder_thread.map(|thread| {
         let csv = std::fs::read(&cfg.telemetry.csv)
             .map_err(|e| {
@@ -341,7 +345,8 @@ pub fn assemble(
             &cfg.safety,
             Duration::from_millis(cfg.run.max_estimate_age_ms),
         )
-        .with_stats(&ctx.stats);
+        .with_stats(&ctx.stats)
+        .with_recorder(record.clone());
 
     let camera: Option<Box<dyn Camera>> = match replay_frames {
         Some(Some(frames)) if !frames.is_empty() && cfg.camera.source != CameraSourceKind::None => {
@@ -383,7 +388,16 @@ pub fn assemble(
     Ok(Parts {
         camera,
         flow: Box::new(FlowStage::new(flow, &cfg.vision.camera)),
-        lines: Box::new(LinesStage(lines)),
+        lines: Box::new(match &record {
+            Some(rec) => LinesStage::new(lines).with_observer(tap::annotations_observer(
+                rec.clone(),
+                (
+                    cfg.vision.camera.principal_x_px,
+                    cfg.vision.camera.principal_y_px,
+                ),
+            )),
+            None => LinesStage::new(lines),
+        }),
         robot: Box::new(robot),
         controller: Box::new(
             ControlStage::new(ctl, cfg.control.mode, cfg.control.forward_speed_m_s)

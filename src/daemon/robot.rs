@@ -184,6 +184,7 @@ pub struct LinkPort {
     max_age: Option<Duration>,
     stale_refused: u64,
     counters: Option<LinkCounters>,
+    recorder: Option<Recorder>,
 }
 
 impl LinkPort {
@@ -209,6 +210,7 @@ impl LinkPort {
             max_age: None,
             stale_refused: 0,
             counters: None,
+            recorder: None,
         }
     }
 
@@ -223,6 +225,12 @@ impl LinkPort {
     /// Motion commands refused (a stop sent instead) because they were older than their age limit.
     pub fn stale_refused(&self) -> u64 {
         self.stale_refused
+    }
+
+    /// Records each SIP's sonar ranges into `rec` (`--record`).
+    pub fn with_recorder(mut self, rec: Option<Recorder>) -> LinkPort {
+        self.recorder = rec;
+        self
     }
 
     /// Publishes the link's counters (decoder drops, SIPs, dropped commands...) as `link.*` in `stats`.
@@ -262,6 +270,9 @@ impl RobotPort for LinkPort {
                         out.push(LinkEvent::Lost(format!("{reason:?} at {at}")))
                     }
                     P2osEvent::Robot(u) => {
+                        if let Some(rec) = &self.recorder {
+                            crate::telemetry::recording::tap::sonar_ranges(rec, u.at, &u.sonar);
+                        }
                         let ring = &self.link.model().sonar;
                         let estimate = match sonar::estimate_robust_with_ring(
                             &u.sonar,

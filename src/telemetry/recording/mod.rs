@@ -19,16 +19,21 @@
 //! `format` (this module's [`FORMAT_VERSION`]), the agvd version and the clock (`virtual`, `real`).
 //! Every time is the run's clock in nanoseconds since the run started (virtual time in simulation).
 
+pub mod foxglove;
+pub mod log;
 pub mod reader;
 pub mod recover;
 pub mod replay;
+pub mod report;
 pub mod schema;
 pub mod tap;
+pub mod ticks;
 pub mod writer;
 
 pub use reader::{FrameStream, Recording, RecordingError};
 pub use recover::{RecoverError, Recovered, recover};
-pub use writer::{RecordError, Recorder, RecorderThread, RecordingReport};
+pub use report::{RecordError, RecordingReport};
+pub use writer::{Recorder, RecorderThread};
 
 /// The name of the recording's metadata record.
 pub const METADATA_NAME: &str = "agvd";
@@ -57,16 +62,43 @@ pub enum Topic {
     Truth = 3,
     /// The per-tick telemetry.
     Telemetry = 4,
+    /// The sonar stage's estimate at each tick.
+    SonarEstimate = 5,
+    /// The vision (lines) stage's estimate at each tick.
+    VisionEstimate = 6,
+    /// The optical-flow stage's estimate at each tick.
+    FlowEstimate = 7,
+    /// The fused estimate at each tick.
+    FusedEstimate = 8,
+    /// The commands at each tick.
+    Command = 9,
+    /// The sonar ranges of each SIP.
+    SonarRanges = 10,
+    /// The chosen lines and the vanishing point over each frame.
+    Annotations = 11,
+    /// The robot in the corridor.
+    Transform = 12,
+    /// agvd's log messages.
+    Log = 13,
 }
 
 impl Topic {
     /// Every channel, in the order the writer registers them.
-    pub const ALL: [Topic; 5] = [
+    pub const ALL: [Topic; 14] = [
         Topic::RobotRx,
         Topic::RobotTx,
         Topic::Camera,
         Topic::Truth,
         Topic::Telemetry,
+        Topic::SonarEstimate,
+        Topic::VisionEstimate,
+        Topic::FlowEstimate,
+        Topic::FusedEstimate,
+        Topic::Command,
+        Topic::SonarRanges,
+        Topic::Annotations,
+        Topic::Transform,
+        Topic::Log,
     ];
 
     /// The channel's topic name.
@@ -77,6 +109,15 @@ impl Topic {
             Topic::Camera => "/agvd/camera/image",
             Topic::Truth => "/agvd/sim/truth",
             Topic::Telemetry => "/agvd/telemetry",
+            Topic::SonarEstimate => "/agvd/estimate/sonar",
+            Topic::VisionEstimate => "/agvd/estimate/vision",
+            Topic::FlowEstimate => "/agvd/estimate/flow",
+            Topic::FusedEstimate => "/agvd/estimate/fused",
+            Topic::Command => "/agvd/command",
+            Topic::SonarRanges => "/agvd/sonar/ranges",
+            Topic::Annotations => "/agvd/camera/annotations",
+            Topic::Transform => "/tf",
+            Topic::Log => "/agvd/log",
         }
     }
 
@@ -87,6 +128,15 @@ impl Topic {
             Topic::Camera => schema::compressed_image(),
             Topic::Truth => schema::truth(),
             Topic::Telemetry => schema::telemetry(),
+            Topic::SonarEstimate
+            | Topic::VisionEstimate
+            | Topic::FlowEstimate
+            | Topic::FusedEstimate => schema::estimate(),
+            Topic::Command => schema::command(),
+            Topic::SonarRanges => schema::sonar_ranges(),
+            Topic::Annotations => foxglove::image_annotations(),
+            Topic::Transform => foxglove::frame_transform(),
+            Topic::Log => foxglove::log(),
         }
     }
 

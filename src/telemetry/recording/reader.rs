@@ -390,7 +390,7 @@ impl Recording {
                                 camera_records.push(loc.offset);
                             }
                         }
-                        Topic::Telemetry => {}
+                        _ => {}
                     }
                 }
                 _ => {}

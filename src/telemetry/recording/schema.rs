@@ -245,6 +245,171 @@ pub fn telemetry() -> Schema {
     }
 }
 
+/// `agvd.Estimate`: one stage's estimate as a control tick used it (absent fields: no valid value).
+#[derive(Clone, Copy, PartialEq, Message)]
+pub struct Estimate {
+    /// Lateral offset x̃, m.
+    #[prost(double, optional, tag = "1")]
+    pub lateral_m: Option<f64>,
+    /// Heading θ, rad.
+    #[prost(double, optional, tag = "2")]
+    pub heading_rad: Option<f64>,
+    /// Variance of x̃, m².
+    #[prost(double, optional, tag = "3")]
+    pub lateral_var_m2: Option<f64>,
+    /// Variance of θ, rad².
+    #[prost(double, optional, tag = "4")]
+    pub heading_var_rad2: Option<f64>,
+    /// Whether the estimate was fresh at the tick.
+    #[prost(bool, optional, tag = "5")]
+    pub fresh: Option<bool>,
+    /// Its age at the tick, ms.
+    #[prost(double, optional, tag = "6")]
+    pub age_ms: Option<f64>,
+    /// The camera's pitch from the vanishing point, rad (vision).
+    #[prost(double, optional, tag = "7")]
+    pub pitch_rad: Option<f64>,
+    /// Flow in window 1, sensor m/s (flow).
+    #[prost(double, optional, tag = "8")]
+    pub flow_left_m_s: Option<f64>,
+    /// Flow in window 2, sensor m/s (flow).
+    #[prost(double, optional, tag = "9")]
+    pub flow_right_m_s: Option<f64>,
+}
+
+/// `agvd.Command`: what a control tick decided and what the odometry measured.
+#[derive(Clone, Copy, PartialEq, Message)]
+pub struct Command {
+    /// The flow controller's ω_R1, rad/s.
+    #[prost(double, optional, tag = "1")]
+    pub omega_flow_rad_s: Option<f64>,
+    /// The posture controller's ω_R2, rad/s.
+    #[prost(double, optional, tag = "2")]
+    pub omega_posture_rad_s: Option<f64>,
+    /// The flow controller's weight.
+    #[prost(double, optional, tag = "3")]
+    pub weight_flow: Option<f64>,
+    /// The posture controller's weight.
+    #[prost(double, optional, tag = "4")]
+    pub weight_posture: Option<f64>,
+    /// The fused ω sent, rad/s.
+    #[prost(double, optional, tag = "5")]
+    pub omega_cmd_rad_s: Option<f64>,
+    /// The forward speed sent, m/s.
+    #[prost(double, optional, tag = "6")]
+    pub speed_cmd_m_s: Option<f64>,
+    /// Measured ω, rad/s.
+    #[prost(double, optional, tag = "7")]
+    pub omega_meas_rad_s: Option<f64>,
+    /// Measured forward speed, m/s.
+    #[prost(double, optional, tag = "8")]
+    pub speed_meas_m_s: Option<f64>,
+    /// Saturated to the robot's limits.
+    #[prost(bool, tag = "9")]
+    pub saturated: bool,
+    /// A stop was requested.
+    #[prost(bool, tag = "10")]
+    pub stop: bool,
+    /// No sensing source was valid.
+    #[prost(bool, tag = "11")]
+    pub blind: bool,
+    /// The blind recovery was turning.
+    #[prost(bool, tag = "12")]
+    pub recovering: bool,
+}
+
+/// `agvd.SonarRanges`: the 16 transducers' latest ranges when a SIP arrived.
+#[derive(Clone, PartialEq, Message)]
+pub struct SonarRanges {
+    /// Range of transducer `i`, m; NaN: no echo, or no reading yet.
+    #[prost(double, repeated, tag = "1")]
+    pub range_m: Vec<f64>,
+}
+
+fn proto2_message(name: &'static str, fields: Vec<(&str, Type, Label)>) -> Schema {
+    let fields = fields
+        .into_iter()
+        .enumerate()
+        .map(|(i, (n, ty, label))| field(n, i as i32 + 1, ty, label, None))
+        .collect();
+    let short = name.trim_start_matches("agvd.");
+    Schema {
+        name,
+        data: set(vec![file(
+            &format!("agvd/{short}.proto"),
+            "agvd",
+            "proto2",
+            vec![message(short, fields)],
+            vec![],
+        )]),
+    }
+}
+
+/// The schema of `agvd.Estimate`.
+pub fn estimate() -> Schema {
+    use Label::Optional as O;
+    use Type::{Bool, Double};
+    proto2_message(
+        "agvd.Estimate",
+        vec![
+            ("lateral_m", Double, O),
+            ("heading_rad", Double, O),
+            ("lateral_var_m2", Double, O),
+            ("heading_var_rad2", Double, O),
+            ("fresh", Bool, O),
+            ("age_ms", Double, O),
+            ("pitch_rad", Double, O),
+            ("flow_left_m_s", Double, O),
+            ("flow_right_m_s", Double, O),
+        ],
+    )
+}
+
+/// The schema of `agvd.Command`.
+pub fn command() -> Schema {
+    use Label::Optional as O;
+    use Type::{Bool, Double};
+    proto2_message(
+        "agvd.Command",
+        vec![
+            ("omega_flow_rad_s", Double, O),
+            ("omega_posture_rad_s", Double, O),
+            ("weight_flow", Double, O),
+            ("weight_posture", Double, O),
+            ("omega_cmd_rad_s", Double, O),
+            ("speed_cmd_m_s", Double, O),
+            ("omega_meas_rad_s", Double, O),
+            ("speed_meas_m_s", Double, O),
+            ("saturated", Bool, O),
+            ("stop", Bool, O),
+            ("blind", Bool, O),
+            ("recovering", Bool, O),
+        ],
+    )
+}
+
+/// The schema of `agvd.SonarRanges` (the ranges packed, as prost writes a repeated double).
+pub fn sonar_ranges() -> Schema {
+    let mut s = proto2_message(
+        "agvd.SonarRanges",
+        vec![("range_m", Type::Double, Label::Repeated)],
+    );
+    let mut set_ = FileDescriptorSet::decode(s.data.as_slice()).unwrap_or_default();
+    if let Some(f) = set_
+        .file
+        .first_mut()
+        .and_then(|f| f.message_type.first_mut())
+        .and_then(|m| m.field.first_mut())
+    {
+        f.options = Some(prost_types::FieldOptions {
+            packed: Some(true),
+            ..Default::default()
+        });
+    }
+    s.data = set_.encode_to_vec();
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -35,6 +35,7 @@ use mcap::write::NoSeek;
 use mcap::{Attachment, Compression, WriteOptions};
 use prost::Message as _;
 
+use super::report::{RecordError, RecordingReport, counter};
 use super::schema::{self, CompressedImage, RobotBytes, Timestamp, Truth};
 use super::{FORMAT_VERSION, METADATA_NAME, Topic, attachment};
 use crate::clock::{Clock, Time};
@@ -49,43 +50,11 @@ pub const CHUNK_PERIOD: Duration = Duration::from_secs(1);
 /// A chunk is closed once it holds this many (uncompressed) bytes.
 pub const CHUNK_SIZE: u64 = 1024 * 1024;
 
+/// The writer thread's name.
+pub const THREAD_NAME: &str = "recording";
+
 /// Messages the queue to the writer thread holds.
 pub const QUEUE: usize = 512;
-
-/// Names of the recorder's counters in the run's [`Stats`].
-pub mod counter {
-    /// Messages dropped because the writer's queue was full (real clock only).
-    pub const DROPPED: &str = "faults.record.dropped";
-    /// Write errors (the first one ends the recording).
-    pub const WRITE_ERRORS: &str = "faults.record.write_errors";
-    /// Messages not recorded: after a write error ended the recording, or a frame that could not be
-    /// encoded.
-    pub const LOST: &str = "faults.record.lost";
-}
-
-/// Why a recording could not be started or finished.
-#[derive(Debug, thiserror::Error)]
-pub enum RecordError {
-    /// The file could not be created.
-    #[error("cannot create the recording {path}: {source}")]
-    Create {
-        /// The recording's path.
-        path: PathBuf,
-        /// The operating system's error.
-        source: std::io::Error,
-    },
-    /// Writing the file's opening failed.
-    #[error("cannot write the recording {path}: {source}")]
-    Write {
-        /// The recording's path.
-        path: PathBuf,
-        /// The MCAP writer's error.
-        source: mcap::McapError,
-    },
-    /// The writer thread could not be started.
-    #[error("cannot start the recording's writer thread: {0}")]
-    Thread(std::io::Error),
-}
 
 /// What one queued message carries; encoded by the writer thread.
 enum Payload {
@@ -93,6 +62,8 @@ enum Payload {
     Frame(Arc<GrayImage>),
     Truth(TruthSample),
     Telemetry(Box<TelemetryRow>),
+    /// A message encoded by the sender (small ones).
+    Encoded(Vec<u8>),
 }
 
 enum Item {
@@ -116,56 +87,6 @@ pub struct Recorder {
     tx: Sender<Item>,
     clock: Clock,
     dropped: Arc<AtomicU64>,
-}
-
-/// How a recording ended, for the run summary.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct RecordingReport {
-    /// The file.
-    pub path: PathBuf,
-    /// Messages written.
-    pub messages: u64,
-    /// The file's size at the end, bytes.
-    pub bytes: u64,
-    /// Messages dropped because the writer's queue was full.
-    pub dropped: u64,
-    /// Messages not recorded after a write error.
-    pub lost: u64,
-    /// The write error that ended the recording, if one did.
-    pub failure: Option<String>,
-}
-
-impl RecordingReport {
-    /// True when every input of the run was recorded and the file was finished.
-    pub fn complete(&self) -> bool {
-        self.failure.is_none() && self.dropped == 0 && self.lost == 0
-    }
-}
-
-impl std::fmt::Display for RecordingReport {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let p = self.path.display();
-        if self.complete() {
-            return write!(f, "{p} ({} messages, {} bytes)", self.messages, self.bytes);
-        }
-        write!(f, "{p} INCOMPLETE: {} messages recorded", self.messages)?;
-        if let Some(e) = &self.failure {
-            write!(
-                f,
-                "; a write failed ({e}) and the recording stopped there, {} messages not recorded \
-                 (`agvd recording recover` keeps every complete chunk)",
-                self.lost
-            )?;
-        }
-        if self.dropped > 0 {
-            write!(
-                f,
-                "; {} messages dropped (the writer's queue was full)",
-                self.dropped
-            )?;
-        }
-        Ok(())
-    }
 }
 
 /// The writer thread, to be finished once the run is over.
@@ -290,7 +211,7 @@ impl Recorder {
             lost_counter: stats.counter(counter::LOST),
         };
         let handle = std::thread::Builder::new()
-            .name("recording".to_string())
+            .name(THREAD_NAME.to_string())
             .spawn(move || state.run(rx))
             .map_err(RecordError::Thread)?;
         let dropped = stats.counter(counter::DROPPED);
@@ -377,6 +298,24 @@ impl Recorder {
             publish_time: now,
             sequence: None,
             payload: Payload::Telemetry(Box::new(*row)),
+        });
+    }
+
+    /// Records `msg`, a message of `topic`'s schema, at `log_time` (capture or sample time
+    /// `publish_time`). For the small messages: it is encoded here, by the caller.
+    pub fn publish(
+        &self,
+        topic: Topic,
+        log_time: Time,
+        publish_time: Time,
+        msg: &impl prost::Message,
+    ) {
+        self.send(Item::Message {
+            topic,
+            log_time,
+            publish_time,
+            sequence: None,
+            payload: Payload::Encoded(msg.encode_to_vec()),
         });
     }
 
@@ -581,6 +520,10 @@ fn encode(payload: &Payload, publish_time: Time, out: &mut Vec<u8>) -> Result<()
         .map_err(full),
         Payload::Telemetry(row) => {
             row.encode_protobuf(out);
+            Ok(())
+        }
+        Payload::Encoded(bytes) => {
+            out.extend_from_slice(bytes);
             Ok(())
         }
     }
