@@ -56,6 +56,11 @@ struct RunArgs {
     /// config; ground truth in simulation), for Foxglove and for `agvd replay FILE.mcap`.
     #[arg(long, value_name = "FILE.mcap")]
     record: Option<PathBuf>,
+    /// Serve a live view for Foxglove (WebSocket, foxglove.websocket.v1) on ADDR while the run goes
+    /// on: the recording's channels. Off by default; without ADDR, 127.0.0.1:8765 (loopback only).
+    /// No authentication: anyone who can reach ADDR sees the camera, telemetry and log.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    live: Option<String>,
     #[command(flatten)]
     log: LogArgs,
 }
@@ -848,7 +853,13 @@ fn run(args: &RunArgs) -> ExitCode {
         Some(dir) => agvd::daemon::Inputs::Record(dir.clone()),
         None => agvd::daemon::Inputs::Live,
     };
-    finish(agvd::daemon::run(&cfg, inputs))
+    if let Some(addr) = &args.live
+        && addr.parse::<std::net::SocketAddr>().is_err()
+    {
+        eprintln!("agvd: --live {addr}: not an address (HOST:PORT, e.g. 127.0.0.1:8765)");
+        return ExitCode::from(EXIT_CONFIG);
+    }
+    finish(agvd::daemon::run_live(&cfg, inputs, args.live.as_deref()))
 }
 
 fn plot(

@@ -27,6 +27,7 @@ use crate::sim::faults::{FaultPlan, FaultyCamera, FaultyTransport, SonarFaults};
 use crate::sim::pipe::pipe;
 use crate::sim::world::World;
 use crate::telemetry::CsvWriter;
+use crate::telemetry::live::LiveServer;
 use crate::telemetry::recording::replay::{self, ReplayCamera, ReplayTransport};
 use crate::telemetry::recording::tap::{self, RecordingCamera, RecordingSink, RecordingTransport};
 use crate::telemetry::recording::{Recorder, Recording};
@@ -78,13 +79,19 @@ pub fn run(cfg: &Config, inputs: Inputs) -> Result<Summary, String> {
 
 /// [`run`], also returning the run's counters (every channel and named counter) for inspection.
 pub fn run_with_stats(cfg: &Config, inputs: Inputs) -> Result<(Summary, Stats), String> {
-    run_parts(cfg, inputs, None, |_| {})
+    run_parts(cfg, inputs, None, None, |_| {})
+}
+
+/// [`run`] with the live view (`--live`): a Foxglove WebSocket server on `live` publishing the
+/// recording's channels while the run goes on (see [`crate::telemetry::live`]).
+pub fn run_live(cfg: &Config, inputs: Inputs, live: Option<&str>) -> Result<Summary, String> {
+    run_parts(cfg, inputs, None, live, |_| {}).map(|(s, _)| s)
 }
 
 /// [`run`] stopped by `stop` instead of its own SIGINT/SIGTERM handlers (which it does not install):
 /// one of the runs of `agvd experiment`, whose [`signals::RunGroup`] stops them all.
 pub fn run_stopped_by(cfg: &Config, inputs: Inputs, stop: StopSignal) -> Result<Summary, String> {
-    run_parts(cfg, inputs, Some(stop), |_| {}).map(|(s, _)| s)
+    run_parts(cfg, inputs, Some(stop), None, |_| {}).map(|(s, _)| s)
 }
 
 /// [`run`] with the graph's parts changed by `adapt` before it starts (another controller: `agvd
@@ -94,7 +101,7 @@ pub fn run_with(
     inputs: Inputs,
     adapt: impl FnOnce(&mut Parts),
 ) -> Result<Summary, String> {
-    run_parts(cfg, inputs, None, adapt).map(|(s, _)| s)
+    run_parts(cfg, inputs, None, None, adapt).map(|(s, _)| s)
 }
 
 /// Runs the graph; with `stop` given the run uses it and installs no signal handlers of its own.
@@ -102,6 +109,7 @@ fn run_parts(
     cfg: &Config,
     inputs: Inputs,
     stop: Option<StopSignal>,
+    live: Option<&str>,
     adapt: impl FnOnce(&mut Parts),
 ) -> Result<(Summary, Stats), String> {
     let virtual_clock = cfg.uses_virtual_clock() || matches!(inputs, Inputs::Replay(_));
@@ -126,6 +134,15 @@ fn run_parts(
         _ => None,
     };
     let (recorder, recorder_thread) = recording.unzip();
+    let live = live
+        .map(|addr| LiveServer::start(addr, &ctx.stats))
+        .transpose()
+        .map_err(|e| e.to_string())?;
+    let recorder = match (recorder, &live) {
+        (Some(rec), Some(l)) => Some(rec.with_live(l.publisher())),
+        (None, Some(l)) => Some(Recorder::live_only(&clock, l.publisher())),
+        (rec, None) => rec,
+    };
     if let Some(rec) = &recorder {
         crate::telemetry::recording::log::attach(rec.clone());
     }
@@ -161,6 +178,20 @@ fn run_parts(
         }
     }
     crate::telemetry::recording::log::detach();
+    if let Some(l) = live {
+        let n = |c| ctx.stats.get(c);
+        outputs.push(format!(
+            "live view on ws://{} ({} viewer connections, {} messages sent, {} dropped, {} frames \
+             decimated)",
+            l.addr(),
+            n(crate::telemetry::live::counter::CLIENTS),
+            n(crate::telemetry::live::counter::SENT),
+            n(crate::telemetry::live::counter::DROPPED)
+                + n(crate::telemetry::live::counter::CLIENT_DROPPED),
+            n(crate::telemetry::live::counter::FRAMES_DECIMATED),
+        ));
+        l.stop();
+    }
     let recording = recorder_thread.map(|thread| {
         let csv = std::fs::read(&cfg.telemetry.csv)
             .map_err(|e| {

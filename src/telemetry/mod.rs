@@ -7,6 +7,7 @@
 //! byte-identical files.
 
 mod csv;
+pub mod live;
 pub mod plot;
 pub mod recording;
 

@@ -42,6 +42,7 @@ use crate::clock::{Clock, Time};
 use crate::pipeline::TruthSample;
 use crate::runtime::stats::Stats;
 use crate::telemetry::TelemetryRow;
+use crate::telemetry::live::LivePublisher;
 use crate::vision::GrayImage;
 
 /// A chunk is closed once it spans this much log time.
@@ -56,8 +57,9 @@ pub const THREAD_NAME: &str = "recording";
 /// Messages the queue to the writer thread holds.
 pub const QUEUE: usize = 512;
 
-/// What one queued message carries; encoded by the writer thread.
-enum Payload {
+/// What one queued message carries; encoded by the writer thread (and the live view's).
+#[derive(Clone)]
+pub(crate) enum Payload {
     Robot(Vec<u8>),
     Frame(Arc<GrayImage>),
     Truth(TruthSample),
@@ -81,12 +83,14 @@ enum Item {
     },
 }
 
-/// The handle the stages record through. Cheap to clone; every clone feeds the same file.
+/// The handle the stages record through. Cheap to clone; every clone feeds the same file and the
+/// same live view (`--live`): either may be absent.
 #[derive(Clone)]
 pub struct Recorder {
-    tx: Sender<Item>,
+    tx: Option<Sender<Item>>,
     clock: Clock,
     dropped: Arc<AtomicU64>,
+    live: Option<LivePublisher>,
 }
 
 /// The writer thread, to be finished once the run is over.
@@ -217,9 +221,10 @@ impl Recorder {
         let dropped = stats.counter(counter::DROPPED);
         Ok((
             Recorder {
-                tx: tx.clone(),
+                tx: Some(tx.clone()),
                 clock: clock.clone(),
                 dropped: dropped.clone(),
+                live: None,
             },
             RecorderThread {
                 handle,
@@ -230,12 +235,45 @@ impl Recorder {
         ))
     }
 
+    /// A recorder that feeds only the live view `live` (`--live` without `--record`).
+    pub fn live_only(clock: &Clock, live: LivePublisher) -> Recorder {
+        Recorder {
+            tx: None,
+            clock: clock.clone(),
+            dropped: Arc::new(AtomicU64::new(0)),
+            live: Some(live),
+        }
+    }
+
+    /// Feeds the live view `live` too.
+    pub fn with_live(mut self, live: LivePublisher) -> Recorder {
+        self.live = Some(live);
+        self
+    }
+
     fn send(&self, item: Item) {
+        if let (
+            Some(live),
+            Item::Message {
+                topic,
+                log_time,
+                publish_time,
+                payload,
+                ..
+            },
+        ) = (&self.live, &item)
+        {
+            // Never waits: a full live queue drops and counts (the view is best-effort).
+            live.offer(*topic, *log_time, *publish_time, payload);
+        }
+        let Some(tx) = &self.tx else {
+            return;
+        };
         let sent = if self.clock.is_virtual() {
             // Deterministic: wait for room (the writer thread needs no clock to drain the queue).
-            self.tx.send(item).map_err(|_| ())
+            tx.send(item).map_err(|_| ())
         } else {
-            match self.tx.try_send(item) {
+            match tx.try_send(item) {
                 Ok(()) => Ok(()),
                 Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => Err(()),
             }
@@ -495,7 +533,11 @@ fn with_sources(e: &dyn std::error::Error) -> String {
 }
 
 /// Encodes `payload` as its channel's protobuf message (a frame as PNG).
-fn encode(payload: &Payload, publish_time: Time, out: &mut Vec<u8>) -> Result<(), String> {
+pub(crate) fn encode(
+    payload: &Payload,
+    publish_time: Time,
+    out: &mut Vec<u8>,
+) -> Result<(), String> {
     let full = |e: prost::EncodeError| e.to_string();
     match payload {
         Payload::Robot(bytes) => RobotBytes {
