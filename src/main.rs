@@ -805,7 +805,12 @@ fn replay(file: &std::path::Path, telemetry: &std::path::Path, log: &LogArgs) ->
             return ExitCode::from(EXIT_CONFIG);
         }
     };
-    let name = file.join(agvd::telemetry::recording::attachment::CONFIG);
+    // Config errors name the recording and its attachment.
+    let name = PathBuf::from(format!(
+        "{} (attachment {})",
+        file.display(),
+        agvd::telemetry::recording::attachment::CONFIG
+    ));
     let sets = vec![format!(
         "telemetry.csv={}",
         toml_string(&telemetry.display().to_string())

@@ -150,3 +150,34 @@ fn a_recording_without_a_channel_replay_needs_is_refused_naming_it() {
     let _ = std::fs::remove_file(whole);
     let _ = std::fs::remove_file(csv);
 }
+
+#[test]
+fn two_recordings_of_the_same_simulated_run_are_byte_identical() {
+    // The config names the telemetry file, and the config is in the recording: one path for both.
+    let csv = tmp("same.csv");
+    let files = [tmp("a.mcap"), tmp("b.mcap")];
+    for f in &files {
+        let out = agvd(&[
+            "--config".as_ref(),
+            "config/sim-fixture.toml".as_ref(),
+            "--telemetry".as_ref(),
+            csv.as_os_str(),
+            "--record".as_ref(),
+            f.as_os_str(),
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let a = std::fs::read(&files[0]).unwrap();
+    assert!(a.len() > 100_000, "{} bytes", a.len());
+    assert!(
+        a == std::fs::read(&files[1]).unwrap(),
+        "the two recordings differ"
+    );
+    for f in files.iter().chain([&csv]) {
+        let _ = std::fs::remove_file(f);
+    }
+}

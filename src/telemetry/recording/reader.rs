@@ -256,7 +256,6 @@ pub struct Recording {
 /// One channel as the file declares it.
 struct ChannelInfo {
     topic: String,
-    schema_id: u16,
 }
 
 impl Recording {
@@ -311,13 +310,7 @@ impl Recording {
                         ours.insert(c.id, topic);
                     }
                     counts.entry(c.topic.clone()).or_insert(0);
-                    channels.insert(
-                        c.id,
-                        ChannelInfo {
-                            topic: c.topic,
-                            schema_id: c.schema_id,
-                        },
-                    );
+                    channels.insert(c.id, ChannelInfo { topic: c.topic });
                 }
                 Record::Attachment { header, data, .. } => match header.name.as_str() {
                     attachment::CONFIG => {
@@ -344,7 +337,6 @@ impl Recording {
                             ),
                         });
                     };
-                    let _ = info.schema_id;
                     let count = counts.entry(info.topic.clone()).or_insert(0);
                     let index = *count;
                     *count += 1;
