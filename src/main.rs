@@ -811,10 +811,22 @@ fn replay(file: &std::path::Path, telemetry: &std::path::Path, log: &LogArgs) ->
         file.display(),
         agvd::telemetry::recording::attachment::CONFIG
     ));
-    let sets = vec![format!(
+    let mut sets = vec![format!(
         "telemetry.csv={}",
         toml_string(&telemetry.display().to_string())
     )];
+    // A recording whose run did not end normally (one recovered after a cut) replays up to its last
+    // recorded read, not on into a silent robot.
+    if rec.telemetry_csv.is_none()
+        && let Some((end, _)) = rec.robot.last()
+    {
+        let end_s = end.as_secs_f64();
+        tracing::warn!(
+            "the recording has no telemetry.csv (its run did not end normally): replaying up to its \
+             last recorded read, {end_s:.3} s"
+        );
+        sets.push(format!("run.duration_s={end_s}"));
+    }
     // The recorded devices need not exist here: their rules are not checked.
     let cfg = match config::from_text_ignoring(&name, &rec.config_toml, &sets, config::MACHINE_KEYS)
     {

@@ -2,7 +2,8 @@
 //!
 //! - SIGKILL mid-run: the file ends in a torn chunk without a footer. `agvd replay` refuses it (exit 2)
 //!   and names the recovery command; `agvd recording recover` keeps exactly the messages of every
-//!   complete chunk, counted here by walking the cut file's records with the `mcap` crate itself.
+//!   complete chunk, counted here by walking the cut file's records with the `mcap` crate itself, and
+//!   the recovered file replays up to its end (exit 0).
 //! - A full disk (a 1 MiB tmpfs; needs root to mount, skipped with the reason otherwise): the write
 //!   failure is counted, warned about and shown in the summary, the run ends degraded (exit 3) with its
 //!   telemetry complete and the robot stopped as usual, and what was written before is recoverable.
@@ -130,6 +131,26 @@ fn a_recording_cut_by_sigkill_keeps_every_complete_chunk() {
     assert!(String::from_utf8_lossy(&out.stdout).contains("cut at byte"));
     // Exactly the complete chunks' messages, in a file any MCAP reader opens whole.
     assert_eq!(messages(&fixed), want);
+    // And it replays, up to its last recorded read (not on into a silent robot): exit 0.
+    let csv = tmp("kill", "recovered-replay.csv");
+    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
+        .arg("replay")
+        .arg(&fixed)
+        .arg("--telemetry")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("replaying up to its last recorded read"),
+        "{stderr}"
+    );
+    let rows = std::fs::read_to_string(&csv).unwrap().lines().count() as u64 - 1;
+    assert!(
+        rows >= want["/agvd/telemetry"] - 2,
+        "{rows} rows replayed: {want:?}"
+    );
     let _ = std::fs::remove_dir_all(file.parent().unwrap());
 }
 
