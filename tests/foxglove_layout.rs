@@ -55,7 +55,11 @@ fn the_layout_names_only_published_channels_and_fields() {
         scene["followTf"],
         agvd::telemetry::recording::ticks::ROBOT_FRAME
     );
-    for (t, _) in scene["topics"].as_object().unwrap() {
-        assert_eq!(topic(t), Topic::Transform);
-    }
+    let shown: Vec<Topic> = scene["topics"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(|t| topic(t))
+        .collect();
+    assert_eq!(shown, [Topic::Scene, Topic::Transform]);
 }

@@ -74,6 +74,7 @@ fn the_python_mcap_reader_reads_every_channel_back_as_the_csv_says() {
         "/agvd/camera/annotations",
         "/tf",
         "/agvd/log",
+        "/agvd/scene",
     ] {
         assert!(stdout.contains(&format!("channel {topic}:")), "{stdout}");
     }

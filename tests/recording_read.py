@@ -86,6 +86,7 @@ def main(path, csv_path):
         "/agvd/camera/annotations": "foxglove.ImageAnnotations",
         "/tf": "foxglove.FrameTransform",
         "/agvd/log": "foxglove.Log",
+        "/agvd/scene": "foxglove.SceneUpdate",
     }
     for topic, name in want_topics.items():
         if topic not in by_topic:
@@ -237,6 +238,21 @@ def main(path, csv_path):
     if not finite or not all(0 < x < 6 for x in finite):
         fail(f"sonar ranges out of the robot's 0..5 m: {finite[:5]}")
     print(f"sonar: {len(sonar)} SIPs")
+
+    # The scene: the corridor's walls as wide apart as the config says, the robot's body in its frames,
+    # published again every second of run time.
+    _, scene = by_topic["/agvd/scene"]
+    width, length = cfg["world"]["corridor"]["width_m"], cfg["world"]["corridor"]["length_m"]
+    walls = [e for e in scene[0][2].entities if e.id == "walls"][0]
+    ys = sorted(c.pose.position.y for c in walls.cubes)
+    gap = ys[1] - ys[0] - walls.cubes[0].size.y
+    if walls.frame_id != "corridor" or abs(gap - width) > 1e-9 or walls.cubes[0].size.x != length:
+        fail(f"walls {ys} for a corridor {width} m wide, {length} m long")
+    if sorted(e.frame_id for e in scene[0][2].entities if e.frame_locked) != ["robot", "robot_estimate"]:
+        fail("the robot's body is not in its frames")
+    if abs(len(scene) - span) > 1.5:
+        fail(f"{len(scene)} scene updates in {span} s")
+    print(f"scene: {len(scene)} updates, walls {width} m apart")
 
     # The log: agvd's own start message at INFO, the simulator's close last.
     _, logs = by_topic["/agvd/log"]

@@ -149,7 +149,14 @@ fn run_parts(
     let tick_s = cfg.run.tick_ms as f64 / 1000.0;
     let csv: Box<dyn TelemetrySink> = Box::new(CsvWriter::create(&cfg.telemetry.csv)?);
     let csv = match &recorder {
-        Some(rec) => Box::new(RecordingSink::new(csv, rec.clone())),
+        Some(rec) => {
+            // The simulator's corridor, or, on the robot, the configured width over 50 m.
+            let corridor = match cfg.link.kind {
+                LinkKind::Sim => (cfg.world.corridor.length_m, cfg.world.corridor.width_m),
+                _ => (50.0, cfg.sonar.corridor_width_m),
+            };
+            Box::new(RecordingSink::new(csv, rec.clone(), Some(corridor)))
+        }
         None => csv,
     };
     let (sink, totals) = SummarySink::new(csv, tick_s);

@@ -25,6 +25,7 @@ pub mod reader;
 pub mod recover;
 pub mod replay;
 pub mod report;
+pub mod scene;
 pub mod schema;
 pub mod tap;
 pub mod ticks;
@@ -80,11 +81,13 @@ pub enum Topic {
     Transform = 12,
     /// agvd's log messages.
     Log = 13,
+    /// The corridor's walls and the robot's body.
+    Scene = 14,
 }
 
 impl Topic {
     /// Every channel, in the order the writer registers them.
-    pub const ALL: [Topic; 14] = [
+    pub const ALL: [Topic; 15] = [
         Topic::RobotRx,
         Topic::RobotTx,
         Topic::Camera,
@@ -99,6 +102,7 @@ impl Topic {
         Topic::Annotations,
         Topic::Transform,
         Topic::Log,
+        Topic::Scene,
     ];
 
     /// The channel's topic name.
@@ -118,6 +122,7 @@ impl Topic {
             Topic::Annotations => "/agvd/camera/annotations",
             Topic::Transform => "/tf",
             Topic::Log => "/agvd/log",
+            Topic::Scene => "/agvd/scene",
         }
     }
 
@@ -137,6 +142,7 @@ impl Topic {
             Topic::Annotations => foxglove::image_annotations(),
             Topic::Transform => foxglove::frame_transform(),
             Topic::Log => foxglove::log(),
+            Topic::Scene => scene::scene_update(),
         }
     }
 

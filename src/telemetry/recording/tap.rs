@@ -87,13 +87,18 @@ pub struct RecordingSink {
 }
 
 impl RecordingSink {
-    /// Records the rows written to `inner` into `rec`.
-    pub fn new(inner: Box<dyn TelemetrySink>, rec: Recorder) -> RecordingSink {
-        RecordingSink {
-            inner,
-            rec,
-            ticks: TickPublisher::default(),
-        }
+    /// Records the rows written to `inner` into `rec`; with `corridor` (length, width, m) the
+    /// corridor is drawn on `/agvd/scene` too.
+    pub fn new(
+        inner: Box<dyn TelemetrySink>,
+        rec: Recorder,
+        corridor: Option<(f64, f64)>,
+    ) -> RecordingSink {
+        let ticks = match corridor {
+            Some((length, width)) => TickPublisher::with_corridor(length, width),
+            None => TickPublisher::default(),
+        };
+        RecordingSink { inner, rec, ticks }
     }
 }
 

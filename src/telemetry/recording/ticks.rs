@@ -26,6 +26,9 @@ pub const ESTIMATE_FRAME: &str = "robot_estimate";
 pub struct TickPublisher {
     along_m: f64,
     last_time_s: Option<f64>,
+    /// The corridor drawn on `/agvd/scene` (length, width, m), and when it was last published.
+    corridor: Option<(f64, f64)>,
+    scene_at_s: Option<f64>,
 }
 
 fn transform(
@@ -48,13 +51,33 @@ fn transform(
     }
 }
 
+/// The scene is published again this often (s of run time), for a live viewer that joins late.
+const SCENE_PERIOD_S: f64 = 1.0;
+
 impl TickPublisher {
+    /// Also draws the corridor, `length_m` long and `width_m` wide, on `/agvd/scene`.
+    pub fn with_corridor(length_m: f64, width_m: f64) -> TickPublisher {
+        TickPublisher {
+            corridor: Some((length_m, width_m)),
+            ..TickPublisher::default()
+        }
+    }
+
     /// Publishes what `row`, written at `now`, says beside itself.
     pub fn publish(&mut self, rec: &Recorder, now: Time, row: &TelemetryRow) {
         if let (Some(prev), Some(v)) = (self.last_time_s, row.speed_meas_m_s) {
             self.along_m += v * (row.time_s - prev).max(0.0);
         }
         self.last_time_s = Some(row.time_s);
+        if let Some((length, width)) = self.corridor
+            && self
+                .scene_at_s
+                .is_none_or(|t| row.time_s - t >= SCENE_PERIOD_S)
+        {
+            self.scene_at_s = Some(row.time_s);
+            let scene = super::scene::corridor(now, length, width);
+            rec.publish(Topic::Scene, now, now, &scene);
+        }
         let r = row;
         let estimates = [
             (
