@@ -7,6 +7,8 @@ use std::path::{Path, PathBuf};
 
 #[path = "../fuzz/checks/config_loader.rs"]
 mod config_loader;
+#[path = "../fuzz/checks/recording_reader.rs"]
+mod recording_reader;
 #[path = "../fuzz/checks/sip_decoder.rs"]
 mod sip_decoder;
 #[path = "../fuzz/checks/stream_decoder.rs"]
@@ -56,4 +58,9 @@ fn the_sip_decoder_corpus_passes_the_targets_checks() {
 #[test]
 fn the_config_loader_corpus_passes_the_targets_checks() {
     replay("config_loader", config_loader::run);
+}
+
+#[test]
+fn the_recording_reader_corpus_passes_the_targets_checks() {
+    replay("recording_reader", recording_reader::run);
 }

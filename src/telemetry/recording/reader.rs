@@ -8,7 +8,7 @@ use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use mcap::records::Record;
+use mcap::records::{ChunkHeader, Record};
 use prost::Message as _;
 
 use super::schema::{self, CompressedImage, RobotBytes, Truth};
@@ -86,6 +86,61 @@ pub enum RecordingError {
         /// What is wrong.
         reason: String,
     },
+}
+
+/// The largest uncompressed chunk a reader accepts, bytes: a chunk is closed at
+/// [`super::writer::CHUNK_SIZE`] plus at most one message, and the largest message is a camera frame
+/// within the pixel limit (40 MP of 8-bit grey, well under this as PNG).
+pub const MAX_CHUNK_BYTES: u64 = 256 * 1024 * 1024;
+
+/// A chunk's records, decompressed and checked: the declared size within [`MAX_CHUNK_BYTES`] before
+/// anything is allocated, the size and CRC of what decompresses. Why not `mcap::read::ChunkReader`:
+/// it allocates whatever a record inside the chunk claims (a fuzzed file asked for 2⁵⁹ bytes).
+pub(super) fn chunk_bytes(header: &ChunkHeader, compressed: &[u8]) -> Result<Vec<u8>, String> {
+    if header.uncompressed_size > MAX_CHUNK_BYTES {
+        return Err(format!(
+            "it claims {} uncompressed bytes, more than any recording holds ({MAX_CHUNK_BYTES})",
+            header.uncompressed_size
+        ));
+    }
+    let size = header.uncompressed_size as usize;
+    let bytes = match header.compression.as_str() {
+        "" => compressed.to_vec(),
+        "zstd" => zstd::bulk::decompress(compressed, size).map_err(|e| format!("zstd: {e}"))?,
+        other => return Err(format!("compression {other:?} (agvd writes zstd)")),
+    };
+    if bytes.len() != size {
+        return Err(format!(
+            "{} bytes decompressed, {size} declared",
+            bytes.len()
+        ));
+    }
+    if header.uncompressed_crc != 0 && crc32fast::hash(&bytes) != header.uncompressed_crc {
+        return Err("its CRC does not match".into());
+    }
+    Ok(bytes)
+}
+
+/// The records of a decompressed chunk, each framed as opcode, length, body with the length checked
+/// against what is left.
+pub(super) fn chunk_records(bytes: &[u8]) -> Result<Vec<Record<'_>>, String> {
+    let mut out = Vec::new();
+    let mut rest = bytes;
+    while !rest.is_empty() {
+        let (head, tail) = rest
+            .split_at_checked(9)
+            .ok_or("a record header cut short")?;
+        let mut n = [0u8; 8];
+        n.copy_from_slice(&head[1..]);
+        let len = u64::from_le_bytes(n);
+        let (body, next) = usize::try_from(len)
+            .ok()
+            .and_then(|l| tail.split_at_checked(l))
+            .ok_or_else(|| format!("a record claims {len} bytes, {} are left", tail.len()))?;
+        out.push(mcap::parse_record(head[0], body).map_err(|e| e.to_string())?);
+        rest = next;
+    }
+    Ok(out)
 }
 
 /// Where a record was found.
@@ -190,13 +245,16 @@ pub fn walk<E>(
                 header,
                 data: chunk,
             } => {
-                // Check the whole chunk before handing any of its records on.
-                let inner: Result<Vec<Record<'_>>, _> =
-                    match mcap::read::ChunkReader::new(header, &chunk) {
-                        Ok(r) => r.collect(),
-                        Err(e) => Err(e),
-                    };
-                let inner = match inner {
+                // Check the whole chunk before handing any of its records on: its size (bounded
+                // before anything is allocated), its CRC and every record's framing.
+                let bytes = match chunk_bytes(&header, &chunk) {
+                    Ok(b) => b,
+                    Err(e) => {
+                        w.cut = Some((at as u64, format!("a damaged chunk: {e}")));
+                        return Ok(w);
+                    }
+                };
+                let inner = match chunk_records(&bytes) {
                     Ok(v) => v,
                     Err(e) => {
                         w.cut = Some((at as u64, format!("a damaged chunk: {e}")));
@@ -579,10 +637,9 @@ impl FrameStream {
                     header,
                     data: chunk,
                 } => {
-                    let reader =
-                        mcap::read::ChunkReader::new(header, &chunk).map_err(|e| e.to_string())?;
-                    for r in reader {
-                        take(r.map_err(|e| e.to_string())?)?;
+                    let bytes = chunk_bytes(&header, &chunk)?;
+                    for r in chunk_records(&bytes)? {
+                        take(r)?;
                     }
                 }
                 other @ Record::Message { .. } => take(other)?,
