@@ -104,6 +104,24 @@ def main(path, csv_path):
     if metadata.get("agvd", {}).get("format") != "1":
         fail(f"agvd metadata: {metadata.get('agvd')}")
     cfg = tomllib.loads(attachments["config.toml"].decode())
+    # Every leaf of the attached config is a `config` metadata entry under its dotted path, and the
+    # entry's value is that leaf (read back as TOML), with nothing else in the record.
+    leaves = {}
+    def flatten(prefix, v):
+        if isinstance(v, dict):
+            for k, x in v.items():
+                flatten(f"{prefix}.{k}" if prefix else k, x)
+        else:
+            leaves[prefix] = v
+    flatten("", cfg)
+    meta_cfg = metadata.get("config", {})
+    if set(meta_cfg) != set(leaves):
+        fail(f"config metadata keys differ from the attachment's: "
+             f"{sorted(set(meta_cfg) ^ set(leaves))[:5]}")
+    for k, v in leaves.items():
+        got = meta_cfg[k] if isinstance(v, str) else tomllib.loads(f"x = {meta_cfg[k]}")["x"]
+        if got != v:
+            fail(f"config metadata {k} = {meta_cfg[k]!r}, the attachment says {v!r}")
 
     # Telemetry: one message per CSV row, field for field, the first and the last compared whole.
     _, tele = by_topic["/agvd/telemetry"]

@@ -16,7 +16,8 @@
 //!
 //! Attachments: `config.toml` (the resolved config, written first) and `telemetry.csv` (the run's
 //! telemetry file, written last: a replay's CSV compares to it byte for byte). Metadata `agvd`:
-//! `format` (this module's [`FORMAT_VERSION`]), the agvd version and the clock (`virtual`, `real`).
+//! `format` (this module's [`FORMAT_VERSION`]), the agvd version and the clock (`virtual`, `real`);
+//! metadata `config` ([`CONFIG_METADATA_NAME`]): the resolved config again, one entry per key.
 //! Every time is the run's clock in nanoseconds since the run started (virtual time in simulation).
 
 pub mod foxglove;
@@ -38,6 +39,41 @@ pub use writer::{Recorder, RecorderThread};
 
 /// The name of the recording's metadata record.
 pub const METADATA_NAME: &str = "agvd";
+
+/// The name of the metadata record that holds the resolved config, one entry per key (dotted path
+/// to its TOML value, `vision.camera.lambda_m` → `0.004`), so that a viewer lists it; the
+/// [`attachment::CONFIG`] attachment holds the same config as one TOML file, which replay reads.
+pub const CONFIG_METADATA_NAME: &str = "config";
+
+/// The resolved config `toml_text` as [`CONFIG_METADATA_NAME`]'s entries: every leaf of the document
+/// under its dotted path, its value as TOML writes it. Text that does not parse gives none.
+pub fn config_metadata(toml_text: &str) -> std::collections::BTreeMap<String, String> {
+    fn walk(prefix: &str, v: &toml::Value, out: &mut std::collections::BTreeMap<String, String>) {
+        match v {
+            toml::Value::Table(t) => {
+                for (k, v) in t {
+                    let key = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
+                    walk(&key, v, out);
+                }
+            }
+            toml::Value::String(s) => {
+                out.insert(prefix.to_string(), s.clone());
+            }
+            other => {
+                out.insert(prefix.to_string(), other.to_string());
+            }
+        }
+    }
+    let mut out = std::collections::BTreeMap::new();
+    if let Ok(doc) = toml_text.parse::<toml::Table>() {
+        walk("", &toml::Value::Table(doc), &mut out);
+    }
+    out
+}
 
 /// The recording format's version, in the `agvd` metadata's `format` key.
 pub const FORMAT_VERSION: &str = "1";

@@ -180,6 +180,11 @@ impl Recorder {
             ]),
         })
         .map_err(werr)?;
+        w.write_metadata(&Metadata {
+            name: super::CONFIG_METADATA_NAME.to_string(),
+            metadata: super::config_metadata(config_toml),
+        })
+        .map_err(werr)?;
         w.attach(&Attachment {
             log_time: now,
             create_time: now,
