@@ -66,6 +66,13 @@ fn fixtures_are_reproducible_and_small() {
         let old = read_truth(&committed).unwrap();
         assert_eq!(old.len(), FRAMES as usize);
         assert_eq!(fresh[..], old[..2]);
+        // Written by the csv crate, the file is the committed one line for line (header included).
+        let text = |dir: &std::path::Path| std::fs::read_to_string(dir.join("truth.csv")).unwrap();
+        let (fresh_text, old_text) = (text(&d), text(&committed));
+        assert_eq!(
+            fresh_text.lines().collect::<Vec<_>>(),
+            old_text.lines().take(3).collect::<Vec<_>>()
+        );
         for row in &fresh {
             assert_eq!(
                 GrayImage::load(&d.join(&row.file)).unwrap(),

@@ -11,7 +11,6 @@
 //! `z_left_m, z_right_m` and what is seen there, `seen_left, seen_right` (`textured`, `plain`, `door`,
 //! `floor`, `ceiling`, `end`).
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use crate::vision::VisionError;
@@ -123,9 +122,13 @@ pub fn record_fixtures(
             source,
         })?;
         let r = Renderer::new(&s.scene, camera)?;
-        let mut csv = String::from(
-            "seq,file,t_s,x_m,y_m,theta_rad,x_tilde_m,v_m_s,omega_rad_s,z_left_m,z_right_m,seen_left,seen_right\n",
-        );
+        let p = sdir.join("truth.csv");
+        let io = |p: &Path, e: csv::Error| VisionError::Codec {
+            path: p.to_path_buf(),
+            what: e.to_string(),
+        };
+        let mut csv = csv::Writer::from_path(&p).map_err(|e| io(&p, e))?;
+        csv.write_record(TRUTH_COLUMNS).map_err(|e| io(&p, e))?;
         for k in 0..frames {
             let t = f64::from(k) * interval_s;
             let (pose, omega) = stretch_pose(&s, t);
@@ -135,22 +138,27 @@ pub fn record_fixtures(
                 r.hit_at(&pose, centres[0].0, centres[0].1)?,
                 r.hit_at(&pose, centres[1].0, centres[1].1)?,
             ];
-            let _ = writeln!(
-                csv,
-                "{k},{file},{t:.3},{:.6},{:.6},{:.6},{:.6},{:.3},{omega:.6},{:.4},{:.4},{},{}",
-                pose.x,
-                pose.y,
-                pose.theta,
-                pose.x - s.scene.width_m / 2.0,
-                s.v_m_s,
-                hits[0].depth_m,
-                hits[1].depth_m,
-                seen(hits[0].kind, hits[0].surface),
-                seen(hits[1].kind, hits[1].surface),
-            );
+            csv.write_record([
+                k.to_string(),
+                file,
+                format!("{t:.3}"),
+                format!("{:.6}", pose.x),
+                format!("{:.6}", pose.y),
+                format!("{:.6}", pose.theta),
+                format!("{:.6}", pose.x - s.scene.width_m / 2.0),
+                format!("{:.3}", s.v_m_s),
+                format!("{omega:.6}"),
+                format!("{:.4}", hits[0].depth_m),
+                format!("{:.4}", hits[1].depth_m),
+                seen(hits[0].kind, hits[0].surface).to_string(),
+                seen(hits[1].kind, hits[1].surface).to_string(),
+            ])
+            .map_err(|e| io(&p, e))?;
         }
-        let p = sdir.join("truth.csv");
-        std::fs::write(&p, csv).map_err(|source| VisionError::Io { path: p, source })?;
+        csv.flush().map_err(|source| VisionError::Io {
+            path: p.clone(),
+            source,
+        })?;
         out.push(sdir);
     }
     Ok(out)
@@ -179,42 +187,83 @@ pub struct TruthRow {
     pub seen: [String; 2],
 }
 
+/// The columns of `truth.csv`, in order.
+pub const TRUTH_COLUMNS: [&str; 13] = [
+    "seq",
+    "file",
+    "t_s",
+    "x_m",
+    "y_m",
+    "theta_rad",
+    "x_tilde_m",
+    "v_m_s",
+    "omega_rad_s",
+    "z_left_m",
+    "z_right_m",
+    "seen_left",
+    "seen_right",
+];
+
+/// One `truth.csv` line as the csv crate reads it (by header name).
+#[derive(serde::Deserialize)]
+struct TruthRecord {
+    seq: u64,
+    file: String,
+    t_s: f64,
+    x_m: f64,
+    y_m: f64,
+    theta_rad: f64,
+    x_tilde_m: f64,
+    v_m_s: f64,
+    omega_rad_s: f64,
+    z_left_m: f64,
+    z_right_m: f64,
+    seen_left: String,
+    seen_right: String,
+}
+
 /// Reads a stretch's `truth.csv`.
 pub fn read_truth(stretch_dir: &Path) -> Result<Vec<TruthRow>, VisionError> {
     let p = stretch_dir.join("truth.csv");
-    let text = std::fs::read_to_string(&p).map_err(|source| VisionError::Io {
+    let bad = |e: csv::Error| VisionError::Codec {
         path: p.clone(),
-        source,
-    })?;
-    let bad = |line: usize, what: &str| VisionError::Codec {
-        path: p.clone(),
-        what: format!("line {line}: {what}"),
+        what: e.to_string(),
     };
-    let mut rows = Vec::new();
-    for (i, line) in text.lines().enumerate().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 13 {
-            return Err(bad(i + 1, "expected 13 fields"));
-        }
-        let num = |j: usize| -> Result<f64, VisionError> {
-            f[j].parse::<f64>()
-                .map_err(|_| bad(i + 1, &format!("field {} is not a number", j + 1)))
-        };
-        rows.push(TruthRow {
-            seq: f[0].parse().map_err(|_| bad(i + 1, "bad seq"))?,
-            file: f[1].to_string(),
-            t_s: num(2)?,
-            pose: RobotPose {
-                x: num(3)?,
-                y: num(4)?,
-                theta: num(5)?,
-            },
-            x_tilde_m: num(6)?,
-            v_m_s: num(7)?,
-            omega_rad_s: num(8)?,
-            z_m: [num(9)?, num(10)?],
-            seen: [f[11].to_string(), f[12].to_string()],
+    let mut reader = csv::Reader::from_path(&p).map_err(|e| match e.into_kind() {
+        csv::ErrorKind::Io(source) => VisionError::Io {
+            path: p.clone(),
+            source,
+        },
+        other => VisionError::Codec {
+            path: p.clone(),
+            what: format!("{other:?}"),
+        },
+    })?;
+    if reader.headers().map_err(bad)?.iter().ne(TRUTH_COLUMNS) {
+        return Err(VisionError::Codec {
+            path: p.clone(),
+            what: format!("the header is not {}", TRUTH_COLUMNS.join(",")),
         });
     }
-    Ok(rows)
+    reader
+        .deserialize::<TruthRecord>()
+        .map(|r| {
+            let r = r.map_err(bad)?;
+            Ok(TruthRow {
+                seq: r.seq,
+                file: r.file,
+                t_s: r.t_s,
+                pose: RobotPose {
+                    x: r.x_m,
+                    y: r.y_m,
+                    theta: r.theta_rad,
+                },
+                x_tilde_m: r.x_tilde_m,
+                v_m_s: r.v_m_s,
+                omega_rad_s: r.omega_rad_s,
+                z_m: [r.z_left_m, r.z_right_m],
+                seen: [r.seen_left, r.seen_right],
+            })
+        })
+        .collect()
 }
