@@ -79,6 +79,18 @@ enum Wait {
     Done,
 }
 
+/// The condition variables to signal once the scheduler's lock is released.
+#[must_use]
+struct Wakeup(Vec<Arc<Condvar>>);
+
+impl Wakeup {
+    fn notify(self) {
+        for c in self.0 {
+            c.notify_one();
+        }
+    }
+}
+
 /// What [`State::pick`] found.
 enum Pick {
     /// This participant runs next.
@@ -154,21 +166,26 @@ impl State {
         }
     }
 
-    /// Gives the token to the next participant (or halts the run when there is none) and wakes it
-    /// (or, on a halt, everyone).
-    fn hand_off(&mut self) {
+    /// Gives the token to the next participant (or halts the run when there is none); the caller
+    /// wakes it (or, on a halt, everyone) with the returned [`Wakeup`] once it has let go of the
+    /// lock, so that the woken thread does not run only to block on the lock the waker still holds
+    /// (on this machine that doubled the context switches of a mission).
+    fn hand_off(&mut self) -> Wakeup {
         self.choose();
-        self.wake();
+        self.wake()
     }
 
-    /// Wakes the token's holder; after a halt, every participant.
-    fn wake(&self) {
+    /// Whom to wake: the token's holder; after a halt, every participant.
+    fn wake(&self) -> Wakeup {
         if self.halted {
-            for p in &self.parts {
-                p.turn.notify_one();
-            }
-        } else if let Some(i) = self.running {
-            self.parts[i].turn.notify_one();
+            Wakeup(self.parts.iter().map(|p| Arc::clone(&p.turn)).collect())
+        } else {
+            Wakeup(
+                self.running
+                    .map(|i| Arc::clone(&self.parts[i].turn))
+                    .into_iter()
+                    .collect(),
+            )
         }
     }
 
@@ -230,7 +247,9 @@ impl Scheduler {
         });
         let pid = st.parts.len() - 1;
         if st.released && st.running.is_none() && !st.halted {
-            st.hand_off();
+            let w = st.hand_off();
+            drop(st);
+            w.notify();
         }
         pid
     }
@@ -248,17 +267,21 @@ impl Scheduler {
     pub(super) fn release(&self) {
         let mut st = self.lock();
         st.released = true;
-        if st.running.is_none() && !st.halted {
-            st.hand_off();
+        let w = if st.running.is_none() && !st.halted {
+            st.hand_off()
         } else {
-            st.wake();
-        }
+            st.wake()
+        };
+        drop(st);
+        w.notify();
     }
 
     pub(super) fn halt(&self) {
         let mut st = self.lock();
         st.halted = true;
-        st.wake();
+        let w = st.wake();
+        drop(st);
+        w.notify();
     }
 
     /// Opens a compute section for the calling participant, which must hold the token: gives the token
@@ -277,7 +300,9 @@ impl Scheduler {
         }
         st.parts[pid].wait = Wait::Section { finished: false };
         IN_SECTION.with(|c| c.set(true));
-        st.hand_off();
+        let w = st.hand_off();
+        drop(st);
+        w.notify();
         true
     }
 
@@ -295,7 +320,10 @@ impl Scheduler {
             *finished = true;
         }
         if st.running.is_none() && !st.halted {
-            st.hand_off();
+            let w = st.hand_off();
+            drop(st);
+            w.notify();
+            st = self.lock();
         }
         let turn = Arc::clone(&st.parts[pid].turn);
         while st.running != Some(pid) && !st.halted {
@@ -327,7 +355,10 @@ impl Scheduler {
             part.conds.extend(conds.iter().map(|c| Arc::clone(c)));
             part.wait = Wait::Blocked { deadline };
         }
-        st.hand_off();
+        let w = st.hand_off();
+        drop(st);
+        w.notify();
+        let mut st = self.lock();
         let turn = Arc::clone(&st.parts[pid].turn);
         while st.running != Some(pid) && !st.halted {
             st = turn.wait(st).unwrap_or_else(|e| e.into_inner());
@@ -349,7 +380,9 @@ impl Scheduler {
         st.parts[pid].wait = Wait::Done;
         st.parts[pid].conds.clear();
         if st.running == Some(pid) {
-            st.hand_off();
+            let w = st.hand_off();
+            drop(st);
+            w.notify();
         }
     }
 }
