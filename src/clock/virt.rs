@@ -79,14 +79,24 @@ enum Wait {
     Done,
 }
 
-/// The condition variables to signal once the scheduler's lock is released.
+/// The condition variables to signal once the scheduler's lock is released: the next holder's, or
+/// every participant's on a halt (rare). No allocation on the hand-off path.
 #[must_use]
-struct Wakeup(Vec<Arc<Condvar>>);
+enum Wakeup {
+    /// Nobody (no holder yet).
+    Nobody,
+    /// The next holder.
+    One(Arc<Condvar>),
+    /// Everyone (the run halted).
+    All(Vec<Arc<Condvar>>),
+}
 
 impl Wakeup {
     fn notify(self) {
-        for c in self.0 {
-            c.notify_one();
+        match self {
+            Wakeup::Nobody => {}
+            Wakeup::One(c) => c.notify_one(),
+            Wakeup::All(cs) => cs.iter().for_each(|c| c.notify_one()),
         }
     }
 }
@@ -178,14 +188,12 @@ impl State {
     /// Whom to wake: the token's holder; after a halt, every participant.
     fn wake(&self) -> Wakeup {
         if self.halted {
-            Wakeup(self.parts.iter().map(|p| Arc::clone(&p.turn)).collect())
+            Wakeup::All(self.parts.iter().map(|p| Arc::clone(&p.turn)).collect())
         } else {
-            Wakeup(
-                self.running
-                    .map(|i| Arc::clone(&self.parts[i].turn))
-                    .into_iter()
-                    .collect(),
-            )
+            match self.running {
+                Some(i) => Wakeup::One(Arc::clone(&self.parts[i].turn)),
+                None => Wakeup::Nobody,
+            }
         }
     }
 
