@@ -236,6 +236,21 @@ impl Scheduler {
         }))
     }
 
+    /// Waits on the participant's condition variable, with the lock `st` released meanwhile, until
+    /// participant `pid` holds the token or the run halts; returns the lock. The waker signals after
+    /// releasing the lock; the check and the sleep are under it, so no wake-up is lost.
+    fn await_turn<'a>(
+        &'a self,
+        pid: usize,
+        mut st: MutexGuard<'a, State>,
+    ) -> MutexGuard<'a, State> {
+        let turn = Arc::clone(&st.parts[pid].turn);
+        while st.running != Some(pid) && !st.halted {
+            st = turn.wait(st).unwrap_or_else(|e| e.into_inner());
+        }
+        st
+    }
+
     fn lock(&self) -> MutexGuard<'_, State> {
         self.0.state.lock().unwrap_or_else(|e| e.into_inner())
     }
@@ -265,11 +280,8 @@ impl Scheduler {
     /// Called first thing on a participant's own thread: waits for its first turn.
     pub(super) fn enter(&self, pid: usize) {
         CURRENT.with(|c| c.set(Some(pid)));
-        let mut st = self.lock();
-        let turn = Arc::clone(&st.parts[pid].turn);
-        while st.running != Some(pid) && !st.halted {
-            st = turn.wait(st).unwrap_or_else(|e| e.into_inner());
-        }
+        let st = self.lock();
+        drop(self.await_turn(pid, st));
     }
 
     pub(super) fn release(&self) {
@@ -333,10 +345,7 @@ impl Scheduler {
             w.notify();
             st = self.lock();
         }
-        let turn = Arc::clone(&st.parts[pid].turn);
-        while st.running != Some(pid) && !st.halted {
-            st = turn.wait(st).unwrap_or_else(|e| e.into_inner());
-        }
+        drop(self.await_turn(pid, st));
     }
 
     pub(super) fn wait(&self, conds: &[&Arc<dyn Ready>], deadline: Option<Time>) -> Wake {
@@ -366,11 +375,8 @@ impl Scheduler {
         let w = st.hand_off();
         drop(st);
         w.notify();
-        let mut st = self.lock();
-        let turn = Arc::clone(&st.parts[pid].turn);
-        while st.running != Some(pid) && !st.halted {
-            st = turn.wait(st).unwrap_or_else(|e| e.into_inner());
-        }
+        let st = self.lock();
+        let mut st = self.await_turn(pid, st);
         let part = &mut st.parts[pid];
         let ready = part.conds.iter().any(|c| c.is_ready());
         part.conds.clear();
