@@ -17,8 +17,8 @@
 
 use std::time::Duration;
 
+use crate::check::Checker;
 use crate::clock::Time;
-use crate::config::Checker;
 use crate::p2os::robot::{P2DX_SONAR_RING, SONAR_COUNT, SonarPose};
 
 /// Front-left, rear-left, front-right, rear-right transducer numbers.

@@ -540,7 +540,7 @@ fn a_bad_scene_or_parameter_is_refused() {
     };
     let e = agvd::telemetry::plot::plot_with(&csv, &dir.join("o"), None, &p).unwrap_err();
     assert!(e.to_string().contains("plot.width_px"), "{e}");
-    let mut c = agvd::config::Checker::default();
+    let mut c = agvd::check::Checker::default();
     PlotParams {
         wall_band_fraction: 0.9,
         panel_height_px: 100,

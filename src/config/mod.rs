@@ -13,7 +13,9 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use toml_edit::Document;
 
-pub use error::{Checker, ConfigError, Origin, Violation};
+pub use error::{ConfigError, Origin};
+
+use crate::check::{Checker, Violation};
 
 /// The embedded default configuration: the simulated corridor mission (`config/sim.toml`).
 pub const SIM_TOML: &str = include_str!("../../config/sim.toml");

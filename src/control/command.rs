@@ -44,7 +44,7 @@
 use nalgebra::{Matrix1, Vector1};
 use serde::{Deserialize, Serialize};
 
-use crate::config::Checker;
+use crate::check::Checker;
 use crate::fusion::{FusionError, Information, Observation, RecursiveVariance, combine};
 
 /// How stage 2 weighs the two controllers (`controllers.command.weighting`).

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::Checker;
+use crate::check::Checker;
 
 /// The identified model `ω̈ + b ω̇ + a ω = k a ω_R` from the commanded reference `ω_R` to the measured
 /// angular velocity `ω` (paper eq. 2). Note the static gain `k`: a constant command reaches only `k` of

@@ -8,7 +8,7 @@ use super::dynamics::{InnerLoop, InnerMode, RobotDynamics, RobustParams};
 use super::flow::FlowGains;
 use super::posture::PostureGains;
 use super::rate::RateParams;
-use crate::config::Checker;
+use crate::check::Checker;
 
 /// How the forward speed is lowered when the fused posture is uncertain ("smooth and cautious
 /// navigation", section I): full speed up to `full_speed_std_x`, then linearly down to

@@ -7,7 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::Checker;
+use crate::check::Checker;
 
 use super::dynamics::{AngularRates, DesiredRotation, InnerLoop, LoopGains};
 

@@ -11,8 +11,8 @@ use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
 use super::dynamics::AngularRates;
+use crate::check::Checker;
 use crate::clock::Time;
-use crate::config::Checker;
 use crate::fusion::FusionError;
 
 /// Standard deviation of the initial `ω̇` (rad/s²) when the filter (re)starts: uninformative, so the

@@ -16,8 +16,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::check::Checker;
 use crate::clock::Time;
-use crate::config::Checker;
 
 /// `[safety.recovery]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -36,8 +36,8 @@ use super::flow::{FlowCommand, FlowMeasurement};
 use super::params::ControllerParams;
 use super::rate::{RateError, RateEstimator};
 use super::trace::OdometryTrace;
+use crate::check::{Checker, Violation};
 use crate::clock::Time;
-use crate::config::{Checker, Violation};
 use crate::fusion::{
     FusionError, FusionParams, PostureMeasurement, StateFusion, StateFusionOutput,
 };

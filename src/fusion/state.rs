@@ -21,7 +21,7 @@
 use nalgebra::{Matrix1, Matrix2, RowVector2, Vector1, Vector2};
 use serde::{Deserialize, Serialize};
 
-use crate::config::Checker;
+use crate::check::Checker;
 
 use super::info::{Estimate, FusionError, Information, Observation, combine};
 use super::variance::RecursiveVariance;

@@ -17,8 +17,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
+use crate::check::Checker;
 use crate::clock::{Clock, Time};
-use crate::config::Checker;
 use crate::runtime::delay::DelayLine;
 
 use super::command::{Command, num};

@@ -423,7 +423,7 @@ mod tests {
     #[test]
     fn every_model_passes_the_config_checks_and_names_its_file() {
         for m in MODELS {
-            let mut c = crate::config::Checker::default();
+            let mut c = crate::check::Checker::default();
             m.params.check("robot", &mut c);
             assert!(c.violations.is_empty(), "{}: {:?}", m.name, c.violations);
             assert!(

@@ -64,7 +64,7 @@ impl RobotParams {
     }
 
     /// Pushes a violation for every bad range, keys prefixed by `prefix`.
-    pub fn check(&self, prefix: &str, c: &mut crate::config::Checker) {
+    pub fn check(&self, prefix: &str, c: &mut crate::check::Checker) {
         for (name, v) in [
             ("angle_conv_factor", self.angle_conv_factor),
             ("dist_conv_factor", self.dist_conv_factor),
@@ -213,7 +213,7 @@ impl RobotConfig {
     }
 
     /// Pushes a violation for an unknown model or any bad value, keys prefixed by `prefix`.
-    pub fn check(&self, prefix: &str, c: &mut crate::config::Checker) {
+    pub fn check(&self, prefix: &str, c: &mut crate::check::Checker) {
         c.check(
             self.model.eq_ignore_ascii_case(AUTO_MODEL)
                 || super::model::find(&self.model).is_some(),
@@ -312,7 +312,7 @@ mod tests {
 
     #[test]
     fn params_check_names_keys() {
-        let mut c = crate::config::Checker::default();
+        let mut c = crate::check::Checker::default();
         RobotParams::default().check("robot", &mut c);
         assert!(c.violations.is_empty());
         let bad = RobotParams {
@@ -363,7 +363,7 @@ mod tests {
 
     #[test]
     fn robot_config_check_names_the_bad_model_and_values() {
-        let mut c = crate::config::Checker::default();
+        let mut c = crate::check::Checker::default();
         RobotConfig::default().check("robot", &mut c);
         assert!(c.violations.is_empty());
         let bad = RobotConfig {

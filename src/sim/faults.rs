@@ -12,8 +12,8 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
+use crate::check::Checker;
 use crate::clock::{Clock, Time};
-use crate::config::Checker;
 use crate::p2os::transport::{Transport, TransportError};
 use crate::pipeline::{Camera, CameraFault};
 use crate::runtime::stats::Stats;

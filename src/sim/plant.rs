@@ -140,7 +140,7 @@ impl PlantConfig {
     }
 
     /// Pushes a violation for every bad field, keys under `prefix`.
-    pub fn check(&self, prefix: &str, c: &mut crate::config::Checker) {
+    pub fn check(&self, prefix: &str, c: &mut crate::check::Checker) {
         let k = |f: &str| format!("{prefix}.{f}");
         c.check(
             self.static_gain.is_finite() && self.static_gain > 0.0 && self.static_gain <= 10.0,

@@ -9,7 +9,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::Checker;
+use crate::check::Checker;
 use crate::p2os::robot::SonarPose;
 use crate::vision::RobotPose;
 use crate::vision::render::SplitMix64;

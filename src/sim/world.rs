@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::Checker;
+use crate::check::Checker;
 use crate::p2os::emulator::EmulatorParams;
 use crate::p2os::model::{self, RobotModel};
 use crate::p2os::robot::SONAR_COUNT;

@@ -17,7 +17,7 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use serde::{Deserialize, Serialize};
 
-use crate::config::Checker;
+use crate::check::Checker;
 use crate::vision::CorridorScene;
 use crate::vision::scene::{Side, Surface, WallSection};
 

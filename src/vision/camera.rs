@@ -70,7 +70,7 @@ impl Default for CameraParams {
 
 impl CameraParams {
     /// Pushes a violation for every field out of its range (keys `{prefix}.field`).
-    pub fn check(&self, prefix: &str, c: &mut crate::config::Checker) {
+    pub fn check(&self, prefix: &str, c: &mut crate::check::Checker) {
         c.positive(&format!("{prefix}.alpha_x_px_per_m"), self.alpha_x_px_per_m);
         c.positive(&format!("{prefix}.alpha_y_px_per_m"), self.alpha_y_px_per_m);
         c.positive(&format!("{prefix}.lambda_m"), self.lambda_m);

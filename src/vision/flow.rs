@@ -16,8 +16,8 @@ use opencv::core::{Mat, Point2f, Rect, Size, TermCriteria, Vector};
 use opencv::{imgproc, video};
 use serde::{Deserialize, Serialize};
 
+use crate::check::Checker;
 use crate::clock::Time;
-use crate::config::Checker;
 use crate::vision::camera::CameraModel;
 use crate::vision::{Frame, GrayImage, VisionError};
 

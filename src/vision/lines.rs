@@ -31,8 +31,8 @@
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
+use crate::check::Checker;
 use crate::clock::Time;
-use crate::config::Checker;
 use crate::vision::camera::{CameraModel, ImageLine};
 use crate::vision::vanishing::{
     VanishingParams, VanishingPointFinder, VanishingResult, VanishingStatus,

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::Checker;
+use crate::check::Checker;
 use crate::vision::camera::CameraParams;
 use crate::vision::flow::FlowParams;
 use crate::vision::image::DEFAULT_MAX_IMAGE_PIXELS;

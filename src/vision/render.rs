@@ -936,7 +936,7 @@ impl Renderer {
         mut self,
         vibration: &crate::vision::scene::Vibration,
     ) -> Result<Renderer, VisionError> {
-        let mut c = crate::config::Checker::default();
+        let mut c = crate::check::Checker::default();
         vibration.check("vibration", &mut c);
         if let Some(v) = c.violations.first() {
             return Err(VisionError::Invalid(format!(

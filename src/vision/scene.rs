@@ -6,7 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::Checker;
+use crate::check::Checker;
 use crate::vision::VisionError;
 use crate::vision::render::{SplitMix64, mix64};
 

@@ -19,8 +19,8 @@ use opencv::prelude::*;
 use opencv::videoio;
 use serde::{Deserialize, Serialize};
 
+use crate::check::Checker;
 use crate::clock::Time;
-use crate::config::Checker;
 use crate::vision::camera::RobotPose;
 use crate::vision::render::{Renderer, mix64};
 use crate::vision::{Frame, GrayImage, VisionError};

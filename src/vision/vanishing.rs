@@ -44,7 +44,7 @@ use nalgebra::{Matrix2, Matrix3, SymmetricEigen, Vector2, Vector3};
 use opencv::core::Mat;
 use serde::{Deserialize, Serialize};
 
-use crate::config::Checker;
+use crate::check::Checker;
 use crate::vision::camera::CameraModel;
 use crate::vision::resample::AreaResampler;
 use crate::vision::segments::{SegmentDetector, SegmentParams};

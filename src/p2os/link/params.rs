@@ -1,6 +1,6 @@
 //! The link's timing parameters (`[link.timing]`) and its counters.
 
-use crate::config::Checker;
+use crate::check::Checker;
 use crate::p2os::packet::DecodeStats;
 
 /// Timing of the link.
