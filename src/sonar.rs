@@ -2,18 +2,23 @@
 //! heading θ₁ from the side transducer pairs S0/S15 (left) and S7/S8 (right), with a validity verdict.
 //!
 //! Owns [`SonarParams`], the per-transducer table of latest readings ([`SonarTable`]) that the link fills
-//! from SIPs, and [`estimate`]. Frames are the project's (`method.md`): the corridor runs along +y, x̃ is
-//! positive right of the centreline, θ is positive heading toward the right wall.
+//! from SIPs, and the estimate ([`estimate`], [`estimate_with_ring`] for another sub-model's ring). Frames
+//! are the project's (`method.md`): the corridor runs along +y, x̃ is positive right of the centreline, θ
+//! is positive heading toward the right wall.
 //!
-//! Geometry (exact for flat walls, derived from the transducer poses rather than the paper's small-angle
-//! forms). A side transducer at (xᵢ, yᵢ) on the robot (x forward, y left) whose beam is perpendicular to
-//! the robot's axis sees the left wall at range rᵢ with rᵢ + |yᵢ| = x_L / cos θ + xᵢ tan θ, and the right
-//! wall with rᵢ + |yᵢ| = x_R / cos θ − xᵢ tan θ, where x_L and x_R are the perpendicular distances from the
-//! robot centre to each wall. Hence, with the pair baseline L = x_front − x_rear (226 mm on the P2DX),
-//! `tan θ = ((w0 − w15) − (w7 − w8)) / (2L)` (`method.md`'s difference, with atan instead of its asin:
-//! the range difference grows as tan θ, and asin is off by 0.54° at 15°), and
-//! `x̃ = (x_L − x_R)/2` with x_L = cos θ (w̄_left − x̄_left tan θ), x_R = cos θ (w̄_right + x̄_right tan θ),
-//! x̄ the pair's mean forward offset (−44 mm: the pairs' centre lies behind the robot centre).
+//! Echo model: specular. A flat wall returns a ping only along its normal, so a side transducer whose
+//! beam (±`beam_half_angle_deg` about its axis) holds the wall's normal hears the perpendicular foot
+//! first and reads its perpendicular distance rᵢ to the wall. A left transducer at (xᵢ, yᵢ) on the robot
+//! (x forward, y left) then reads rᵢ = X_L + xᵢ sin θ − |yᵢ| cos θ, a right one
+//! rᵢ = X_R − xᵢ sin θ − |yᵢ| cos θ, where X_L and X_R are the perpendicular distances from the robot
+//! centre to each wall. Per side, with the pair's baseline L = x_front − x_rear (226 mm on the P2DX):
+//! sin θ = (r_front − r_rear)/L on the left and (r_rear − r_front)/L on the right (`method.md`'s
+//! θ₁ = asin(diff/L)), and X = r̄ + |y| cos θ ∓ x̄ sin θ (− left, + right; x̄ the pair's mean forward
+//! offset, −44 mm on the P2DX). Both sides: θ is the mean of the two, x̃ = (X_L − X_R)/2. When one side
+//! cannot be used (an open door beyond it, a missing, stale or no-echo reading, a heading outside its
+//! beam) or the two imply a corridor of the wrong width (the farther side is then the one seeing through
+//! an opening: an opening only lengthens a range), x̃ comes from the other wall and the configured width,
+//! so a sonar-only robot passing a door keeps its estimate.
 
 use std::time::Duration;
 
@@ -42,8 +47,9 @@ pub struct SonarParams {
     /// Half-width of the beam within which a wall's normal must lie to echo, degrees (in (0, 45]).
     /// Default 17 (the paper's figure for this robot).
     pub beam_half_angle_deg: f64,
-    /// Allowed mismatch between the measured corridor width (x_L + x_R) and `corridor_width_m`, metres
-    /// (> 0, < `corridor_width_m`). A reading beyond the corridor (an open door) breaks it. Default 0.15.
+    /// Allowed mismatch between the measured corridor width (X_L + X_R) and `corridor_width_m`, metres
+    /// (> 0, < `corridor_width_m`). Beyond it one side sees into an opening and only the nearer wall is
+    /// used. Default 0.15.
     pub width_tolerance_m: f64,
 }
 
@@ -139,8 +145,10 @@ pub struct SonarPosture {
     pub x_tilde_m: f64,
     /// Heading θ₁, radians, positive toward the right wall.
     pub theta_rad: f64,
-    /// The corridor width the four readings imply, metres (x_L + x_R).
-    pub measured_width_m: f64,
+    /// The corridor width the four readings imply, metres (X_L + X_R); `None` when one side was used.
+    pub measured_width_m: Option<f64>,
+    /// Which walls the estimate comes from.
+    pub sides: Sides,
     /// When the estimate was taken: the mean time of the readings it uses (they are up to 320 ms
     /// apart, one disc per 40 ms per array).
     pub at: Time,
@@ -195,14 +203,6 @@ pub enum SonarInvalid {
         /// The heading the readings imply, degrees (NaN when no angle fits them).
         theta_deg: f64,
     },
-    /// The readings imply a corridor of the wrong width (one side sees through a door).
-    #[error("the readings imply a {measured_m:.3} m wide corridor, not {expected_m:.3} m")]
-    WidthMismatch {
-        /// Measured width, m.
-        measured_m: f64,
-        /// Configured width, m.
-        expected_m: f64,
-    },
 }
 
 /// One reading usable for the estimate: the wall distance from the robot's centreline (range plus the
@@ -233,60 +233,6 @@ fn wall_distance(
     Ok((wall_m, s.at))
 }
 
-/// The sonar posture estimate at `now` from the latest readings, with the P2DX ring.
-pub fn estimate(
-    table: &SonarTable,
-    now: Time,
-    p: &SonarParams,
-) -> Result<SonarPosture, SonarInvalid> {
-    estimate_with_ring(table, now, p, &P2DX_SONAR_RING)
-}
-
-/// [`estimate`] with explicit transducer poses (the four side transducers must look sideways: heading
-/// ±90°).
-pub fn estimate_with_ring(
-    table: &SonarTable,
-    now: Time,
-    p: &SonarParams,
-    ring: &[SonarPose; SONAR_COUNT],
-) -> Result<SonarPosture, SonarInvalid> {
-    let [lf, lr, rf, rr] = [LEFT_FRONT, LEFT_REAR, RIGHT_FRONT, RIGHT_REAR].map(|i| ring[i]);
-    let (w0, t0) = wall_distance(table, LEFT_FRONT, &lf, now, p)?;
-    let (w15, t15) = wall_distance(table, LEFT_REAR, &lr, now, p)?;
-    let (w7, t7) = wall_distance(table, RIGHT_FRONT, &rf, now, p)?;
-    let (w8, t8) = wall_distance(table, RIGHT_REAR, &rr, now, p)?;
-    // Forward offsets in metres; the baseline is the mean of the two pairs' (226 mm on the P2DX).
-    let base_l = (lf.x_mm - lr.x_mm) / 1000.0;
-    let base_r = (rf.x_mm - rr.x_mm) / 1000.0;
-    let tan_th = ((w0 - w15) / base_l - (w7 - w8) / base_r) / 2.0;
-    let theta = tan_th.atan();
-    let limit = p.beam_half_angle_deg.to_radians();
-    if theta.is_nan() || theta.abs() > limit {
-        return Err(SonarInvalid::BeamLimit {
-            theta_deg: theta.to_degrees(),
-        });
-    }
-    let xbar_l = (lf.x_mm + lr.x_mm) / 2000.0;
-    let xbar_r = (rf.x_mm + rr.x_mm) / 2000.0;
-    let c = theta.cos();
-    let x_left = c * ((w0 + w15) / 2.0 - xbar_l * tan_th);
-    let x_right = c * ((w7 + w8) / 2.0 + xbar_r * tan_th);
-    let measured = x_left + x_right;
-    let mismatch = (measured - p.corridor_width_m).abs();
-    if mismatch.is_nan() || mismatch > p.width_tolerance_m {
-        return Err(SonarInvalid::WidthMismatch {
-            measured_m: measured,
-            expected_m: p.corridor_width_m,
-        });
-    }
-    Ok(SonarPosture {
-        x_tilde_m: (x_left - x_right) / 2.0,
-        theta_rad: theta,
-        measured_width_m: measured,
-        at: mean_time(&[t0, t15, t7, t8]),
-    })
-}
-
 /// Which walls an estimate used.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Sides {
@@ -298,12 +244,9 @@ pub enum Sides {
     Right,
 }
 
-/// One side's pair under the specular echo model: a transducer whose beam holds the wall's normal hears
-/// the perpendicular foot first, so it reads its perpendicular distance to the wall. The front and rear
-/// readings then differ by L·sin θ (L the pair's baseline, `method.md`'s θ₁ = asin(diff/L)), and the
-/// robot centre's distance to the wall is the mean reading plus the transducers' lateral offset
-/// projected by cos θ, minus their mean forward offset projected by sin θ.
-/// Returns (θ, distance from the robot's centre to this wall, oldest reading time).
+/// One side's pair under the specular echo model (module doc): θ from the front–rear difference,
+/// the robot centre's perpendicular distance to this wall from the mean reading.
+/// Returns (θ, distance from the robot's centre to this wall, mean reading time).
 fn one_side(
     table: &SonarTable,
     now: Time,
@@ -337,7 +280,7 @@ fn one_side(
     let lateral = (f.y_mm.abs() + r.y_mm.abs()) / 2000.0;
     let xbar = (f.x_mm + r.x_mm) / 2000.0;
     let mean = (rf + rr) / 2.0;
-    // Left wall: X = r + |y| cos θ − x sin θ; right wall: d − X = r + |y| cos θ + x sin θ.
+    // Left wall: X = r + |y| cos θ − x sin θ; right wall: X = r + |y| cos θ + x sin θ.
     let dist = if left {
         mean + lateral * theta.cos() - xbar * sin_th
     } else {
@@ -346,39 +289,37 @@ fn one_side(
     Ok((theta, dist, mean_time(&[tf, tr])))
 }
 
-/// The sonar posture estimate the daemon uses: both lateral pairs under the specular echo model (see
-/// `one_side`), falling back to one side when the other cannot be used (an open door, a missing or
-/// stale reading on that side, or two sides that imply the wrong corridor width): the lateral offset then
-/// comes from the one wall and the configured corridor width. Passing a door on one side keeps the
-/// estimate alive instead of stopping a sonar-only robot beside the door.
+/// The sonar posture estimate at `now` from the latest readings, with the P2DX ring: both side pairs,
+/// or one of them and the configured corridor width when the other cannot be used (module doc).
 ///
-/// When both sides are readable but disagree on the width, the side reading the nearer wall is kept: an
-/// open door or a niche only ever lengthens a range.
-pub fn estimate_robust(
+/// When both sides are readable but imply the wrong width, the side reading the nearer wall is kept.
+/// When neither side is usable, the left side's reason is returned.
+pub fn estimate(
     table: &SonarTable,
     now: Time,
     p: &SonarParams,
-) -> Result<(SonarPosture, Sides), SonarInvalid> {
-    estimate_robust_with_ring(table, now, p, &P2DX_SONAR_RING)
+) -> Result<SonarPosture, SonarInvalid> {
+    estimate_with_ring(table, now, p, &P2DX_SONAR_RING)
 }
 
-/// [`estimate_robust`] with the sonar ring of another sub-model ([`crate::p2os::model`]).
-pub fn estimate_robust_with_ring(
+/// [`estimate`] with the sonar ring of another sub-model ([`crate::p2os::model`]); its side transducers
+/// 0/15 and 7/8 must look sideways (heading ±90°).
+pub fn estimate_with_ring(
     table: &SonarTable,
     now: Time,
     p: &SonarParams,
     ring: &[SonarPose; SONAR_COUNT],
-) -> Result<(SonarPosture, Sides), SonarInvalid> {
+) -> Result<SonarPosture, SonarInvalid> {
     let half = p.corridor_width_m / 2.0;
     let make = |(theta, dist, at): (f64, f64, Time), left: bool| {
         let x = if left { dist - half } else { half - dist };
-        let posture = SonarPosture {
+        SonarPosture {
             x_tilde_m: x,
             theta_rad: theta,
-            measured_width_m: f64::NAN,
+            measured_width_m: None,
+            sides: if left { Sides::Left } else { Sides::Right },
             at,
-        };
-        (posture, if left { Sides::Left } else { Sides::Right })
+        }
     };
     match (
         one_side(table, now, p, ring, true),
@@ -387,13 +328,13 @@ pub fn estimate_robust_with_ring(
         (Ok(l), Ok(r)) => {
             let width = l.1 + r.1;
             if (width - p.corridor_width_m).abs() <= p.width_tolerance_m {
-                let posture = SonarPosture {
+                Ok(SonarPosture {
                     x_tilde_m: (l.1 - r.1) / 2.0,
                     theta_rad: (l.0 + r.0) / 2.0,
-                    measured_width_m: width,
+                    measured_width_m: Some(width),
+                    sides: Sides::Both,
                     at: mean_time(&[l.2, r.2]),
-                };
-                Ok((posture, Sides::Both))
+                })
             } else if l.1 <= r.1 {
                 Ok(make(l, true))
             } else {
@@ -410,6 +351,7 @@ pub fn estimate_robust_with_ring(
 mod tests {
     use super::*;
 
+    /// A table with S0, S15, S7, S8 reading `r` (mm, in that order), all taken at `at`.
     fn table(r: [f64; 4], at: Time) -> SonarTable {
         let mut t = SonarTable::default();
         for (i, n) in [0, 15, 7, 8].iter().enumerate() {
@@ -424,11 +366,50 @@ mod tests {
         let t = table([864.0; 4], Time::ZERO);
         let e = estimate(&t, Time::from_millis(100), &SonarParams::default()).unwrap();
         assert!(e.x_tilde_m.abs() < 1e-12 && e.theta_rad.abs() < 1e-12);
-        assert!((e.measured_width_m - 2.0).abs() < 1e-12);
+        assert_eq!(e.sides, Sides::Both);
+        assert!((e.measured_width_m.unwrap() - 2.0).abs() < 1e-12);
         // 0.1 m right of centre, straight: left walls 1.1 m, right 0.9 m.
         let t = table([964.0, 964.0, 764.0, 764.0], Time::ZERO);
         let e = estimate(&t, Time::ZERO, &SonarParams::default()).unwrap();
         assert!((e.x_tilde_m - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_worked_example_by_hand() {
+        // P2DX ring: S0 (69, 136), S15 (−157, 136), S7 (69, −136), S8 (−157, −136) mm; baseline
+        // L = 69 − (−157) = 226 mm, mean forward offset x̄ = (69 − 157)/2 = −44 mm.
+        // Readings S0 1100, S15 1077.4, S7 700, S8 722.6 mm.
+        // Left: sin θ = (1100 − 1077.4)/226 = 0.1; right: sin θ = (722.6 − 700)/226 = 0.1.
+        // θ = asin 0.1 = 0.100167421 rad (5.739°), cos θ = 0.994987437.
+        // X_L = 1088.7 + 136 cos θ − (−44)(0.1) = 1088.7 + 135.318291 + 4.4 = 1228.418291 mm.
+        // X_R = 711.3 + 135.318291 + (−44)(0.1) = 842.218291 mm.
+        // x̃ = (X_L − X_R)/2 = 193.1 mm (the cos θ terms cancel); width X_L + X_R = 2070.636583 mm,
+        // within 2000 ± 150: both sides are used.
+        let p = SonarParams::default();
+        let t = table([1100.0, 1077.4, 700.0, 722.6], Time::from_millis(40));
+        let e = estimate(&t, Time::from_millis(100), &p).unwrap();
+        assert_eq!(e.sides, Sides::Both);
+        assert!((e.theta_rad - 0.100_167_421).abs() < 1e-9, "{e:?}");
+        assert!((e.x_tilde_m - 0.193_1).abs() < 1e-9, "{e:?}");
+        assert!(
+            (e.measured_width_m.unwrap() - 2.070_636_583).abs() < 1e-9,
+            "{e:?}"
+        );
+        assert_eq!(e.at, Time::from_millis(40));
+        // The right pair sees through a door (4 m): 4.136 m is beyond the farthest a wall can be along a
+        // beam, (2 + 0.15)/cos 17° = 2.248 m, so the left pair alone gives x̃ = X_L − 1000 = 228.418 mm.
+        let t = table([1100.0, 1077.4, 4000.0, 4000.0], Time::ZERO);
+        let e = estimate(&t, Time::ZERO, &p).unwrap();
+        assert_eq!((e.sides, e.measured_width_m), (Sides::Left, None));
+        assert!((e.x_tilde_m - 0.228_418_291).abs() < 1e-9, "{e:?}");
+        assert!((e.theta_rad - 0.100_167_421).abs() < 1e-9, "{e:?}");
+        // A recess on the right: S7 1000, S8 1022.6 give X_R = 1011.3 + 135.318 − 4.4 = 1142.218 mm, a
+        // 2370.6 mm corridor. The nearer wall is kept, here the right one (1142 < 1228):
+        // x̃ = 1000 − 1142.218 = −142.218 mm.
+        let t = table([1100.0, 1077.4, 1000.0, 1022.6], Time::ZERO);
+        let e = estimate(&t, Time::ZERO, &p).unwrap();
+        assert_eq!(e.sides, Sides::Right);
+        assert!((e.x_tilde_m + 0.142_218_291).abs() < 1e-9, "{e:?}");
     }
 
     #[test]

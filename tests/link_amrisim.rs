@@ -1,7 +1,8 @@
 //! The link against a third-party robot: the AMRISim byte capture (`fixtures/p2os/amrisim-idle-sips.bin`,
 //! described in `/work/shared/data/amrisim/README.md`) replayed behind AMRISim's handshake replies, over
 //! the mock transport. It must connect unchanged (SIP type always 0x32, 16 readings per SIP, trailing
-//! fields), decode every SIP, and its sonar estimate must match the capture's corridor.
+//! fields), decode every SIP, and its sonar estimate must match the capture's corridor: the walls that
+//! the capture's other transducers (at ±30°, ±50°, ±130°) put around the robot.
 
 use std::time::Duration;
 
@@ -11,7 +12,7 @@ use agvd::p2os::link::{Link, LinkEvent, LinkParams};
 use agvd::p2os::packet::StreamDecoder;
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::{Transport, mock_pair};
-use agvd::sonar::{SonarParams, estimate};
+use agvd::sonar::{Sides, SonarParams, SonarTable, estimate_with_ring};
 
 #[test]
 fn amrisim_capture_through_the_link() {
@@ -108,7 +109,7 @@ fn amrisim_capture_through_the_link() {
     assert_eq!(updates.len(), 49);
     let st = link.stats();
     assert_eq!((st.sips, st.decode.dropped(), st.bad_sips), (49, 0, 0));
-    let u = updates[48];
+    let u = &updates[48];
     assert_eq!(u.sip.kind, 0x32);
     assert!((u.state.battery_v - 13.0).abs() < 1e-12);
     assert!(u.state.motors_enabled);
@@ -116,11 +117,66 @@ fn amrisim_capture_through_the_link() {
         (u.state.x_mm, u.state.y_mm, u.state.v_mm_s),
         (0.0, 0.0, 0.0)
     );
-    // Sonar 0/15 read 864 mm, 7/8 read 844 mm: walls 1.000 m left and 0.980 m right of the centreline.
-    let e = estimate(&u.sonar, u.at, &SonarParams::default()).expect("sonar valid");
-    assert!((e.x_tilde_m - 0.010).abs() < 0.0005, "{e:?}");
-    assert!(e.theta_rad.abs() < 1e-3, "{e:?}");
-    assert!((e.measured_width_m - 1.98).abs() < 0.001, "{e:?}");
+    // The capture's ground truth. The robot stands still: every SIP has the pose at the origin and both
+    // wheels at 0 mm/s, so every SIP sees the same walls. The README describes a 2 m corridor "with walls
+    // 1 m to each side", rounded: the ranges put the right wall 20 mm nearer, and not only the side pair
+    // the estimate uses. AMRISim casts each beam along its axis (S2 at 30° and S1 at 50° read 1844 and
+    // 1150 mm, both 1000 mm from the centreline only along their axes; a specular echo would never reach
+    // a 50° transducer), so each of the six diagonal transducers gives a wall's distance from the
+    // centreline, |y + r sin φ| (heading 0): the left wall from S1, S2, S14 and the right from S5, S6, S9,
+    // independently of S0/S15/S7/S8. The estimate must find those walls within 2 mm, the worst case of
+    // the capture's own errors: a range is quantised to 0.268 mm and AMRISim's jitter by up to 4 units
+    // (1.07 mm) from SIP to SIP, which is up to 0.82 mm (through sin 50°) on a diagonal wall distance and
+    // up to 0.54 + 44 × 1.07 / 226 = 0.75 mm on the estimate's wall (its pair's mean and the x̄ sin θ
+    // term), 1.7 mm with the quantisation; 20 mm, the README's rounding, is ten times that. The heading
+    // is 0: the pairs' difference is off by at most one jitter over the 226 mm baseline, 4.8 mrad.
+    let ring = link.model().sonar;
+    let p = SonarParams::default();
+    let wall_mm = |t: &SonarTable, i: usize| {
+        let s = ring[i];
+        let r = t.get(i).and_then(|s| s.range_mm).expect("diagonal reading");
+        (s.y_mm + r * s.heading_deg.to_radians().sin()).abs()
+    };
+    for (k, u) in updates.iter().enumerate() {
+        let e = estimate_with_ring(&u.sonar, u.at, &p, &ring).expect("sonar valid");
+        assert_eq!(e.sides, Sides::Both, "SIP {k}: {e:?}");
+        let width_mm = e.measured_width_m.unwrap() * 1000.0;
+        let (left_mm, right_mm) = (
+            width_mm / 2.0 + e.x_tilde_m * 1000.0,
+            width_mm / 2.0 - e.x_tilde_m * 1000.0,
+        );
+        let mut sums = [0.0; 2];
+        for (side, est, ids) in [(0, left_mm, [1, 2, 14]), (1, right_mm, [5, 6, 9])] {
+            for i in ids {
+                let w = wall_mm(&u.sonar, i);
+                assert!(
+                    (w - est).abs() < 2.0,
+                    "SIP {k} S{i}: wall {w} mm, estimate {est} mm"
+                );
+                sums[side] += w / 3.0;
+            }
+            assert!(
+                (sums[side] - est).abs() < 2.0,
+                "SIP {k}: walls {sums:?} mm, estimate {left_mm} / {right_mm} mm"
+            );
+        }
+        // The README's corridor, with the right wall where every right-facing transducer puts it.
+        assert!(
+            (sums[0] - 1000.0).abs() < 2.0 && (sums[1] - 980.0).abs() < 2.0,
+            "{sums:?}"
+        );
+        assert!(e.theta_rad.abs() < 4.8e-3, "SIP {k}: {e:?}");
+    }
+    // The last SIP, by hand: S0 and S15 read 3224 × 0.268 = 864.032 mm, S7 and S8 3149 × 0.268 =
+    // 843.932 mm: walls 1000.032 and 979.932 mm from the centreline (136 mm offsets), θ = 0,
+    // x̃ = (1000.032 − 979.932)/2 = 10.05 mm, width 1979.964 mm.
+    let e = estimate_with_ring(&updates[48].sonar, updates[48].at, &p, &ring).unwrap();
+    assert!((e.x_tilde_m - 0.010_05).abs() < 1e-9, "{e:?}");
+    assert!(e.theta_rad.abs() < 1e-12, "{e:?}");
+    assert!(
+        (e.measured_width_m.unwrap() - 1.979_964).abs() < 1e-9,
+        "{e:?}"
+    );
     // The stream stopped after 49 SIPs: the link notices within its loss timeout.
     assert!(
         events.iter().any(|e| matches!(e, LinkEvent::Lost { .. })),

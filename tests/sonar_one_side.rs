@@ -1,10 +1,12 @@
-//! The one-sided sonar fallback, against the simulator's ray geometry: beside an open door the
-//! estimate comes from the other wall, and it is as accurate as the two-sided one.
+//! The one-sided sonar fallback against the simulator's own echo model (`sim::sonar`, the ranges every
+//! simulated run feeds the estimate): beside an open door the estimate comes from the other wall, and it
+//! is as accurate as the two-sided one. `sonar_geometry.rs` checks the estimate against independent
+//! ray-cast geometry.
 
 use agvd::clock::Time;
 use agvd::p2os::robot::P2DX_SONAR_RING;
 use agvd::sim::sonar::SonarModel;
-use agvd::sonar::{Sides, SonarParams, SonarTable, estimate, estimate_robust};
+use agvd::sonar::{Sides, SonarParams, SonarTable, estimate};
 use agvd::vision::RobotPose;
 use agvd::vision::scene::{CorridorScene, Door, Side};
 
@@ -42,18 +44,13 @@ fn beside_a_door_the_estimate_uses_the_other_wall() {
                 y: 10.0,
                 theta: f64::to_radians(theta_deg),
             };
-            let t = table_at(&scene, &pose);
-            assert!(
-                estimate(&t, Time::ZERO, &p).is_err(),
-                "the door must spoil the two-sided estimate"
-            );
-            let (e, used) = estimate_robust(&t, Time::ZERO, &p).unwrap();
+            let e = estimate(&table_at(&scene, &pose), Time::ZERO, &p).unwrap();
             let want = if side == Side::Left {
                 Sides::Right
             } else {
                 Sides::Left
             };
-            assert_eq!(used, want);
+            assert_eq!(e.sides, want, "the door must leave only the other wall");
             assert!(
                 (e.x_tilde_m - x_tilde).abs() < 0.005,
                 "{side:?} {x_tilde} {theta_deg}: x̃ {}",
@@ -72,8 +69,8 @@ fn beside_a_door_the_estimate_uses_the_other_wall() {
         y: 20.0,
         theta: 0.05,
     };
-    let (e, used) = estimate_robust(&table_at(&scene, &pose), Time::ZERO, &p).unwrap();
-    assert_eq!(used, Sides::Both);
+    let e = estimate(&table_at(&scene, &pose), Time::ZERO, &p).unwrap();
+    assert_eq!(e.sides, Sides::Both);
     assert!((e.x_tilde_m - 0.2).abs() < 0.005 && (e.theta_rad - 0.05).abs() < 0.5f64.to_radians());
 }
 
@@ -106,7 +103,7 @@ fn with_both_sides_unusable_it_stays_invalid() {
             theta: 0.0,
         },
     );
-    assert!(estimate_robust(&t, Time::ZERO, &SonarParams::default()).is_err());
+    assert!(estimate(&t, Time::ZERO, &SonarParams::default()).is_err());
     // Beyond the beam limit (20°) no side is usable either.
     let t = table_at(
         &scene,
@@ -116,7 +113,7 @@ fn with_both_sides_unusable_it_stays_invalid() {
             theta: 0.35,
         },
     );
-    assert!(estimate_robust(&t, Time::ZERO, &SonarParams::default()).is_err());
+    assert!(estimate(&t, Time::ZERO, &SonarParams::default()).is_err());
 }
 
 #[test]
@@ -137,8 +134,8 @@ fn both_sides_recover_the_true_pose_within_5_mm_and_half_a_degree() {
                 y: 15.0,
                 theta: theta_deg.to_radians(),
             };
-            let (e, used) = estimate_robust(&table_at(&scene, &pose), Time::ZERO, &p).unwrap();
-            assert_eq!(used, Sides::Both, "{x_tilde} {theta_deg}");
+            let e = estimate(&table_at(&scene, &pose), Time::ZERO, &p).unwrap();
+            assert_eq!(e.sides, Sides::Both, "{x_tilde} {theta_deg}");
             worst.0 = worst.0.max((e.x_tilde_m - x_tilde).abs());
             worst.1 = worst.1.max((e.theta_rad.to_degrees() - theta_deg).abs());
         }

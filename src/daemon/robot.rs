@@ -274,18 +274,14 @@ impl RobotPort for LinkPort {
                             crate::telemetry::recording::tap::sonar_ranges(rec, u.at, &u.sonar);
                         }
                         let ring = &self.link.model().sonar;
-                        let estimate = match sonar::estimate_robust_with_ring(
-                            &u.sonar,
-                            u.at,
-                            &self.sonar,
-                            ring,
-                        ) {
-                            Ok((p, _)) => Some(p),
-                            Err(why) => {
-                                tracing::trace!(%why, "sonar estimate invalid");
-                                None
-                            }
-                        };
+                        let estimate =
+                            match sonar::estimate_with_ring(&u.sonar, u.at, &self.sonar, ring) {
+                                Ok(p) => Some(p),
+                                Err(why) => {
+                                    tracing::trace!(%why, "sonar estimate invalid");
+                                    None
+                                }
+                            };
                         // A SIP that brought no new lateral reading repeats the last estimate: it
                         // keeps its sequence number, so that it is fused once.
                         let key = estimate.map(|p| (p.x_tilde_m, p.theta_rad, p.at));

@@ -264,7 +264,7 @@ mod tests {
     use crate::clock::Time;
     use crate::p2os::packet::StreamDecoder;
     use crate::p2os::sip::{RobotPacket, sonar_range_mm};
-    use crate::sonar::{SonarParams, SonarTable, estimate_with_ring};
+    use crate::sonar::{Sides, SonarParams, SonarTable, estimate_with_ring};
     use std::f64::consts::PI;
 
     #[test]
@@ -318,17 +318,14 @@ mod tests {
         }
     }
 
-    /// Range (mm) along transducer `s`'s beam axis to a wall of a corridor `width` m wide, robot centre
-    /// `x_tilde` m right of the centreline, heading `theta` rad toward the right wall.
-    fn ray_mm(s: SonarPose, x_tilde: f64, theta: f64, width: f64) -> f64 {
-        // Corridor frame: x across to the right (left wall at 0), y along the corridor.
-        let fwd = (theta.sin(), theta.cos());
-        let left = (-theta.cos(), theta.sin());
-        let px = width / 2.0 + x_tilde + (s.x_mm * fwd.0 + s.y_mm * left.0) / 1000.0;
-        let phi = s.heading_deg.to_radians();
-        let dx = phi.cos() * fwd.0 + phi.sin() * left.0;
-        let wall = if dx < 0.0 { 0.0 } else { width };
-        (wall - px) / dx * 1000.0
+    /// Specular echo (mm) of side transducer `s` in a corridor `width` m wide, robot centre `x_tilde` m
+    /// right of the centreline, heading `theta` rad toward the right wall: the perpendicular distance
+    /// from the transducer to the wall it faces.
+    fn echo_mm(s: SonarPose, x_tilde: f64, theta: f64, width: f64) -> f64 {
+        // Corridor frame: x across to the right (left wall at 0); the robot's left axis is (−cos θ, sin θ).
+        let px = width / 2.0 + x_tilde + (s.x_mm * theta.sin() - s.y_mm * theta.cos()) / 1000.0;
+        let facing_left = s.heading_deg > 0.0;
+        (if facing_left { px } else { width - px }) * 1000.0
     }
 
     #[test]
@@ -341,11 +338,12 @@ mod tests {
                     let theta = theta_deg.to_radians();
                     let mut t = SonarTable::default();
                     for i in [0, 15, 7, 8] {
-                        let raw = (ray_mm(m.sonar[i], x_tilde, theta, 2.0) / unit).round();
+                        let raw = (echo_mm(m.sonar[i], x_tilde, theta, 2.0) / unit).round();
                         t.record(i, raw * unit, m.params.sonar_max_range_mm, Time::ZERO);
                     }
                     let e = estimate_with_ring(&t, Time::ZERO, &p, &m.sonar)
                         .unwrap_or_else(|e| panic!("{} x̃ {x_tilde} θ {theta_deg}: {e}", m.name));
+                    assert_eq!(e.sides, Sides::Both, "{}: {e:?}", m.name);
                     assert!((e.x_tilde_m - x_tilde).abs() < 0.002, "{}: {e:?}", m.name);
                     assert!((e.theta_rad - theta).abs() < 0.005, "{}: {e:?}", m.name);
                 }
