@@ -403,7 +403,7 @@ fn experiment(a: &ExperimentArgs) -> ExitCode {
         eprintln!("agvd experiment: {e}");
         ExitCode::from(EXIT_CONFIG)
     };
-    let axes: Result<Vec<_>, String> = a.sweep.iter().map(|s| exp::parse_axis(s)).collect();
+    let axes: Result<Vec<_>, exp::AxisError> = a.sweep.iter().map(|s| exp::parse_axis(s)).collect();
     let axes = match axes {
         Ok(x) => x,
         Err(e) => return usage(format!("--sweep {e}")),
@@ -420,23 +420,20 @@ fn experiment(a: &ExperimentArgs) -> ExitCode {
             exp::MODES.to_vec()
         }
     } else {
-        let parsed: Result<Vec<_>, String> = a
-            .modes
-            .iter()
-            .map(|m| {
-                exp::MODES
-                    .into_iter()
-                    .find(|x| x.as_str() == m.trim())
-                    .ok_or_else(|| {
-                        let known: Vec<&str> = exp::MODES.iter().map(|x| x.as_str()).collect();
-                        format!("--modes: unknown `{m}` (one of {})", known.join(", "))
-                    })
-            })
-            .collect();
-        match parsed {
-            Ok(m) => m,
-            Err(e) => return usage(e),
+        let mut modes = Vec::with_capacity(a.modes.len());
+        for m in a.modes {
+            match exp::MODES.into_iter().find(|x| x.as_str() == m.trim()) {
+                Some(mode) => modes.push(mode),
+                None => {
+                    let known: Vec<&str> = exp::MODES.iter().map(|x| x.as_str()).collect();
+                    return usage(format!(
+                        "--modes: unknown `{m}` (one of {})",
+                        known.join(", ")
+                    ));
+                }
+            }
         }
+        modes
     };
     if !(a.max_rms_mm.is_finite() && a.max_rms_mm > 0.0) {
         return usage(format!("--max-rms-mm {}: must be > 0", a.max_rms_mm));
@@ -773,24 +770,23 @@ fn recording(cmd: RecordingCmd) -> ExitCode {
             }
         },
         RecordingCmd::Telemetry { input, output } => {
-            let csv = Recording::open(&input)
-                .map_err(|e| e.to_string())
-                .and_then(|r| {
-                    r.telemetry_csv.ok_or_else(|| {
-                        format!(
-                            "{}: no telemetry CSV attached (the recorded run did not end normally)",
-                            input.display()
-                        )
-                    })
-                });
-            match csv.and_then(|c| {
-                std::fs::write(&output, c).map_err(|e| format!("{}: {e}", output.display()))
-            }) {
+            let fail = |e: &dyn std::fmt::Display| {
+                eprintln!("agvd: {e}");
+                ExitCode::from(EXIT_CONFIG)
+            };
+            let csv = match Recording::open(&input) {
+                Ok(r) => r.telemetry_csv,
+                Err(e) => return fail(&e),
+            };
+            let Some(csv) = csv else {
+                return fail(&format_args!(
+                    "{}: no telemetry CSV attached (the recorded run did not end normally)",
+                    input.display()
+                ));
+            };
+            match std::fs::write(&output, csv) {
                 Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("agvd: {e}");
-                    ExitCode::from(EXIT_CONFIG)
-                }
+                Err(e) => fail(&format_args!("{}: {e}", output.display())),
             }
         }
     }
@@ -846,7 +842,7 @@ fn replay(file: &std::path::Path, telemetry: &std::path::Path, log: &LogArgs) ->
     ))
 }
 
-fn finish(result: Result<agvd::daemon::Summary, String>) -> ExitCode {
+fn finish(result: Result<agvd::daemon::Summary, agvd::daemon::DaemonError>) -> ExitCode {
     match result {
         Ok(summary) => {
             print!("{summary}");
@@ -904,15 +900,26 @@ fn plot(
     }
 }
 
+/// A `--center` that is not `CX,CY` with two finite numbers.
+#[derive(Debug, thiserror::Error)]
+enum CenterError {
+    /// No comma.
+    #[error("expected CX,CY, e.g. 320,240")]
+    NoComma,
+    /// A coordinate that is not a finite number (as given).
+    #[error("`{0}` is not a number")]
+    NotANumber(String),
+}
+
 /// Parses `CX,CY`.
-fn parse_center(s: &str) -> Result<[f64; 2], String> {
-    let (x, y) = s.split_once(',').ok_or("expected CX,CY, e.g. 320,240")?;
+fn parse_center(s: &str) -> Result<[f64; 2], CenterError> {
+    let (x, y) = s.split_once(',').ok_or(CenterError::NoComma)?;
     let p = |v: &str| {
         v.trim()
             .parse::<f64>()
             .ok()
             .filter(|v| v.is_finite())
-            .ok_or(format!("`{v}` is not a number"))
+            .ok_or_else(|| CenterError::NotANumber(v.to_string()))
     };
     Ok([p(x)?, p(y)?])
 }

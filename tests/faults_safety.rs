@@ -85,7 +85,7 @@ impl Rig {
     /// deg/s counter-clockwise).
     fn send(&mut self, at: Time, cmd: Command) -> (f64, f64) {
         self.t = at;
-        self.port.command(at, &cmd).unwrap();
+        self.port.command(at, &cmd);
         self.deliver();
         let s = self.emu.status();
         (s.target_v_mm_s, s.target_w_deg_s)

@@ -7,12 +7,13 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use agvd::clock::{Clock, Time};
+use agvd::pipeline::RobotPortError;
 use agvd::pipeline::{
     Command, Controller, FlowSample, FrameEstimator, LinkEvent, Parts, PostureSample, RobotPort,
     RobotSample, Settings, TelemetrySink, TickInputs, run,
 };
 use agvd::runtime::stage::Ctx;
-use agvd::telemetry::TelemetryRow;
+use agvd::telemetry::{TelemetryError, TelemetryRow};
 use agvd::vision::Frame;
 
 struct NoFlow;
@@ -47,7 +48,12 @@ struct Robot {
 }
 
 impl RobotPort for Robot {
-    fn poll(&mut self, clock: &Clock, until: Time, ev: &mut Vec<LinkEvent>) -> Result<(), String> {
+    fn poll(
+        &mut self,
+        clock: &Clock,
+        until: Time,
+        ev: &mut Vec<LinkEvent>,
+    ) -> Result<(), RobotPortError> {
         clock.sleep_until(self.next.min(until));
         let now = clock.now();
         if now >= self.next {
@@ -71,11 +77,10 @@ impl RobotPort for Robot {
         }
         Ok(())
     }
-    fn command(&mut self, now: Time, c: &Command) -> Result<(), String> {
+    fn command(&mut self, now: Time, c: &Command) {
         self.log.lock().unwrap().push((now, *c));
-        Ok(())
     }
-    fn shutdown(&mut self, _now: Time) -> Result<(), String> {
+    fn shutdown(&mut self, _now: Time) -> Result<(), RobotPortError> {
         Ok(())
     }
 }
@@ -105,10 +110,10 @@ impl Controller for SlowController {
 
 struct Sink;
 impl TelemetrySink for Sink {
-    fn write(&mut self, _r: &TelemetryRow) -> Result<(), String> {
+    fn write(&mut self, _r: &TelemetryRow) -> Result<(), TelemetryError> {
         Ok(())
     }
-    fn flush(&mut self) -> Result<(), String> {
+    fn flush(&mut self) -> Result<(), TelemetryError> {
         Ok(())
     }
 }

@@ -16,12 +16,13 @@ use agvd::clock::{Clock, Time};
 use agvd::control::{ControlLoop, ControlMode, ControllerParams, FlowMeasurement, RecoveryParams};
 use agvd::daemon::adapters::ControlStage;
 use agvd::fusion::{FusionParams, PostureMeasurement};
+use agvd::pipeline::RobotPortError;
 use agvd::pipeline::{
     Camera, CameraFault, Command, Controller, FlowSample, FrameEstimator, LinkEvent, Parts,
     PostureSample, RobotPort, RobotSample, Settings, TelemetrySink, TickInputs, run,
 };
 use agvd::runtime::stage::Ctx;
-use agvd::telemetry::TelemetryRow;
+use agvd::telemetry::{TelemetryError, TelemetryRow};
 use agvd::vision::{Frame, GrayImage};
 use proptest::prelude::*;
 
@@ -133,7 +134,7 @@ impl RobotPort for Robot {
         clock: &Clock,
         until: Time,
         events: &mut Vec<LinkEvent>,
-    ) -> Result<(), String> {
+    ) -> Result<(), RobotPortError> {
         if !self.connected {
             self.connected = true;
             events.push(LinkEvent::Connected);
@@ -166,11 +167,10 @@ impl RobotPort for Robot {
         clock.sleep_until(until.min(self.next_sip));
         Ok(())
     }
-    fn command(&mut self, _now: Time, command: &Command) -> Result<(), String> {
+    fn command(&mut self, _now: Time, command: &Command) {
         self.wire.lock().unwrap().push(*command);
-        Ok(())
     }
-    fn shutdown(&mut self, _now: Time) -> Result<(), String> {
+    fn shutdown(&mut self, _now: Time) -> Result<(), RobotPortError> {
         Ok(())
     }
 }
@@ -264,11 +264,11 @@ impl Controller for Control {
 struct Rows(Arc<Mutex<Vec<TelemetryRow>>>);
 
 impl TelemetrySink for Rows {
-    fn write(&mut self, row: &TelemetryRow) -> Result<(), String> {
+    fn write(&mut self, row: &TelemetryRow) -> Result<(), TelemetryError> {
         self.0.lock().unwrap().push(*row);
         Ok(())
     }
-    fn flush(&mut self) -> Result<(), String> {
+    fn flush(&mut self) -> Result<(), TelemetryError> {
         Ok(())
     }
 }

@@ -11,12 +11,13 @@ use std::time::Duration;
 use agvd::clock::{Clock, Time};
 use agvd::control::FlowMeasurement;
 use agvd::fusion::PostureMeasurement;
+use agvd::pipeline::RobotPortError;
 use agvd::pipeline::{
     Camera, CameraFault, Command, Controller, FlowSample, FrameEstimator, LinkEvent, Parts,
     PostureSample, RobotPort, RobotSample, RunReport, Settings, TickInputs, run,
 };
 use agvd::runtime::stage::{Ctx, StopReason};
-use agvd::telemetry::{COLUMNS, CsvWriter, TelemetryRow};
+use agvd::telemetry::{COLUMNS, CsvWriter, TelemetryError, TelemetryRow};
 use agvd::vision::{Frame, GrayImage};
 
 /// Sleeps the OS thread for a random few microseconds (fresh OS entropy each run), to perturb the
@@ -190,7 +191,7 @@ impl RobotPort for FakeRobot {
         clock: &Clock,
         until: Time,
         events: &mut Vec<LinkEvent>,
-    ) -> Result<(), String> {
+    ) -> Result<(), RobotPortError> {
         self.jitter.poke();
         let t = self.next_sip.min(until);
         clock.sleep_until(t);
@@ -218,16 +219,15 @@ impl RobotPort for FakeRobot {
         }
         Ok(())
     }
-    fn command(&mut self, now: Time, command: &Command) -> Result<(), String> {
+    fn command(&mut self, now: Time, command: &Command) {
         self.advance(now);
         self.cmd = *command;
         self.log.lock().unwrap().push(format!(
             "{} cmd stamp={} v={} w={}",
             now, command.stamp, command.speed_m_s, command.omega_rad_s
         ));
-        Ok(())
     }
-    fn shutdown(&mut self, now: Time) -> Result<(), String> {
+    fn shutdown(&mut self, now: Time) -> Result<(), RobotPortError> {
         self.log.lock().unwrap().push(format!("{now} shutdown"));
         Ok(())
     }
@@ -288,13 +288,13 @@ struct SlowSink {
 }
 
 impl agvd::pipeline::TelemetrySink for SlowSink {
-    fn write(&mut self, row: &TelemetryRow) -> Result<(), String> {
+    fn write(&mut self, row: &TelemetryRow) -> Result<(), TelemetryError> {
         if let Some(c) = self.cost {
             self.clock.sleep(c);
         }
         self.inner.write(row)
     }
-    fn flush(&mut self) -> Result<(), String> {
+    fn flush(&mut self) -> Result<(), TelemetryError> {
         self.inner.flush()
     }
 }
@@ -389,16 +389,16 @@ impl RobotPort for SlowPort {
         clock: &Clock,
         until: Time,
         events: &mut Vec<LinkEvent>,
-    ) -> Result<(), String> {
+    ) -> Result<(), RobotPortError> {
         self.inner.poll(clock, until, events)
     }
-    fn command(&mut self, now: Time, command: &Command) -> Result<(), String> {
+    fn command(&mut self, now: Time, command: &Command) {
         if let Some(c) = self.inner.faults.command_cost {
             self.clock.sleep(c);
         }
         self.inner.command(now, command)
     }
-    fn shutdown(&mut self, now: Time) -> Result<(), String> {
+    fn shutdown(&mut self, now: Time) -> Result<(), RobotPortError> {
         self.inner.shutdown(now)
     }
 }

@@ -15,6 +15,7 @@ use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams, EmulatorStat
 use agvd::p2os::link::{Link, LinkParams};
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::Transport;
+use agvd::pipeline::RobotPortError;
 use agvd::pipeline::graph::priority;
 use agvd::pipeline::{
     Camera, CameraFault, Command, Controller, ExtraStage, FlowSample, FrameEstimator, LinkEvent,
@@ -23,7 +24,7 @@ use agvd::pipeline::{
 use agvd::runtime::stage::{Ctx, StopReason};
 use agvd::sim::pipe::pipe;
 use agvd::sonar::SonarParams;
-use agvd::telemetry::TelemetryRow;
+use agvd::telemetry::{TelemetryError, TelemetryRow};
 use agvd::vision::{Frame, GrayImage};
 
 mod p2os_wire;
@@ -137,7 +138,7 @@ impl Controller for StandInControl {
 struct StandInSink(Where);
 
 impl agvd::pipeline::TelemetrySink for StandInSink {
-    fn write(&mut self, row: &TelemetryRow) -> Result<(), String> {
+    fn write(&mut self, row: &TelemetryRow) -> Result<(), TelemetryError> {
         if due(
             self.0,
             Where::Telemetry,
@@ -147,7 +148,7 @@ impl agvd::pipeline::TelemetrySink for StandInSink {
         }
         Ok(())
     }
-    fn flush(&mut self) -> Result<(), String> {
+    fn flush(&mut self) -> Result<(), TelemetryError> {
         Ok(())
     }
 }
@@ -164,7 +165,7 @@ impl RobotPort for PanickingPort {
         clock: &Clock,
         until: Time,
         events: &mut Vec<LinkEvent>,
-    ) -> Result<(), String> {
+    ) -> Result<(), RobotPortError> {
         if due(self.panic, Where::LinkPoll, clock.now())
             || due(self.panic, Where::LinkTwice, clock.now())
         {
@@ -172,7 +173,7 @@ impl RobotPort for PanickingPort {
         }
         self.inner.poll(clock, until, events)
     }
-    fn command(&mut self, now: Time, command: &Command) -> Result<(), String> {
+    fn command(&mut self, now: Time, command: &Command) {
         if due(self.panic, Where::LinkCommand, now) {
             // Once: the port is still usable for the final stop.
             self.panic = Where::Extra;
@@ -180,7 +181,7 @@ impl RobotPort for PanickingPort {
         }
         self.inner.command(now, command)
     }
-    fn shutdown(&mut self, now: Time) -> Result<(), String> {
+    fn shutdown(&mut self, now: Time) -> Result<(), RobotPortError> {
         if due(self.panic, Where::LinkTwice, now) {
             panic!("injected: the link port panics again on the final stop");
         }
@@ -251,7 +252,6 @@ fn run_with_panic_in(at: Where) -> Outcome {
                 }
             }
             robot_log.lock().unwrap().end = Some(emu.status());
-            Ok(())
         }),
     };
     let mut extra = vec![robot];

@@ -22,7 +22,7 @@ use agvd::p2os::transport::{MockTransport, Transport, mock_pair};
 use agvd::pipeline::{Command, Controller, Parts, RobotSample, Settings, TickInputs, run};
 use agvd::runtime::stage::{Ctx, StopReason};
 use agvd::sonar::SonarParams;
-use agvd::telemetry::TelemetryRow;
+use agvd::telemetry::{TelemetryError, TelemetryRow};
 
 mod p2os_wire;
 use p2os_wire as wire;
@@ -242,10 +242,10 @@ where
 struct NoSink;
 
 impl agvd::pipeline::TelemetrySink for NoSink {
-    fn write(&mut self, _row: &TelemetryRow) -> Result<(), String> {
+    fn write(&mut self, _row: &TelemetryRow) -> Result<(), TelemetryError> {
         Ok(())
     }
-    fn flush(&mut self) -> Result<(), String> {
+    fn flush(&mut self) -> Result<(), TelemetryError> {
         Ok(())
     }
 }

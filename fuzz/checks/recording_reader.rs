@@ -50,7 +50,7 @@ pub fn run(data: &[u8]) {
                         }
                         Ok(None) => break,
                         Err(e) => {
-                            assert!(!e.is_empty());
+                            assert!(!e.to_string().is_empty());
                             break;
                         }
                     }

@@ -3,6 +3,8 @@
 use std::fmt;
 use std::path::PathBuf;
 
+use super::locate::OverrideError;
+
 /// Where a configuration value came from.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Origin {
@@ -54,7 +56,7 @@ pub enum ConfigError {
         /// The argument as given.
         arg: String,
         /// Why it was rejected.
-        reason: String,
+        reason: OverrideError,
     },
 }
 

@@ -104,15 +104,38 @@ pub fn key_at(doc: &Document<&str>, pos: usize) -> Option<String> {
     walk(doc.as_table(), "", pos)
 }
 
+/// Why `--set` overrides could not be applied.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum OverrideError {
+    /// An argument is not of the form `KEY=VALUE`.
+    #[error("expected KEY=VALUE, e.g. control.mode=flow")]
+    NotKeyValue,
+    /// The config text itself is not TOML.
+    #[error("{0}")]
+    Toml(#[from] toml_edit::TomlError),
+    /// The key is empty.
+    #[error("empty key in `{0}`")]
+    EmptyKey(String),
+    /// The key is not a dotted path of plain tables (an empty part, an array index).
+    #[error("`{0}` is not a dotted key of plain tables")]
+    NotDotted(String),
+    /// A part of the key names a value, not a table.
+    #[error("`{part}` in `{key}` is not a table")]
+    NotATable {
+        /// The part that is not a table.
+        part: String,
+        /// The whole key.
+        key: String,
+    },
+}
+
 /// Applies `KEY=VALUE` overrides to TOML `text`, returning the new text. A VALUE that is not valid
 /// TOML is taken as a string, so `--set control.mode=flow` needs no quotes.
-pub fn apply_overrides(text: &str, sets: &[(String, String)]) -> Result<String, String> {
+pub fn apply_overrides(text: &str, sets: &[(String, String)]) -> Result<String, OverrideError> {
     if sets.is_empty() {
         return Ok(text.to_string());
     }
-    let mut doc: toml_edit::DocumentMut = text
-        .parse()
-        .map_err(|e: toml_edit::TomlError| e.to_string())?;
+    let mut doc: toml_edit::DocumentMut = text.parse()?;
     for (key, raw) in sets {
         let value: Value = match raw.trim().parse::<Value>() {
             Ok(v) => v,
@@ -120,10 +143,10 @@ pub fn apply_overrides(text: &str, sets: &[(String, String)]) -> Result<String, 
         };
         let parts: Vec<&str> = key.split('.').collect();
         let Some((last, tables)) = parts.split_last() else {
-            return Err(format!("empty key in `{key}`"));
+            return Err(OverrideError::EmptyKey(key.clone()));
         };
         if last.is_empty() || tables.iter().any(|p| p.is_empty() || p.contains('[')) {
-            return Err(format!("`{key}` is not a dotted key of plain tables"));
+            return Err(OverrideError::NotDotted(key.clone()));
         }
         let mut table: &mut Table = doc.as_table_mut();
         for p in tables {
@@ -134,7 +157,10 @@ pub fn apply_overrides(text: &str, sets: &[(String, String)]) -> Result<String, 
             });
             table = entry
                 .as_table_mut()
-                .ok_or_else(|| format!("`{p}` in `{key}` is not a table"))?;
+                .ok_or_else(|| OverrideError::NotATable {
+                    part: p.to_string(),
+                    key: key.clone(),
+                })?;
         }
         table.insert(last, Item::Value(value));
     }

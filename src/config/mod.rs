@@ -450,7 +450,7 @@ pub fn from_text_ignoring(
             _ => {
                 return Err(vec![ConfigError::BadOverride {
                     arg: s.clone(),
-                    reason: "expected KEY=VALUE, e.g. control.mode=flow".to_string(),
+                    reason: locate::OverrideError::NotKeyValue,
                 }]);
             }
         }

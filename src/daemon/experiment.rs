@@ -17,12 +17,97 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use crate::config::{Config, ControlMode};
+use crate::config::{Config, ControlMode, Violation};
 use crate::runtime::stage::StopReason;
+use crate::telemetry::PlotError;
 use crate::telemetry::plot::TelemetryTable;
 
 use super::signals::RunGroup;
-use super::{Inputs, run_stopped_by};
+use super::{DaemonError, Inputs, run_stopped_by};
+
+/// Why an experiment (or one of its runs) produced no result.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    /// A run's config (the base with its mode and seed) does not validate.
+    #[error("experiment config: {0:?}")]
+    Config(Vec<Violation>),
+    /// A run could not start.
+    #[error(transparent)]
+    Run(#[from] DaemonError),
+    /// A signal cut a run short.
+    #[error("{} seed {seed} interrupted by signal {signal}", mode.as_str())]
+    Interrupted {
+        /// The run's controller set.
+        mode: ControlMode,
+        /// Its seed.
+        seed: u64,
+        /// The signal.
+        signal: i32,
+    },
+    /// The interrupted run's partial telemetry could not be removed.
+    #[error("removing the interrupted run's telemetry {}: {source}", path.display())]
+    RemoveTelemetry {
+        /// The telemetry file.
+        path: PathBuf,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A run's telemetry could not be read back.
+    #[error(transparent)]
+    Telemetry(#[from] PlotError),
+    /// A run's telemetry lacks a column the results need.
+    #[error("telemetry lacks {0}")]
+    MissingColumn(&'static str),
+    /// An output directory could not be created.
+    #[error("{}: {source}", path.display())]
+    CreateDir {
+        /// The directory.
+        path: PathBuf,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A run of a sweep point failed; the point's overrides.
+    #[error("{label}: {source}")]
+    Point {
+        /// The point's overrides, `KEY=VALUE, ...`.
+        label: String,
+        /// The run's error.
+        #[source]
+        source: Box<ExperimentError>,
+    },
+    /// A worker thread panicked.
+    #[error("a run panicked")]
+    Panicked,
+    /// A signal stopped the experiment.
+    #[error(
+        "interrupted by signal {signal}: {done} of {total} runs completed (the interrupted runs' \
+         telemetry removed); no results"
+    )]
+    Stopped {
+        /// The signal.
+        signal: i32,
+        /// Runs completed.
+        done: usize,
+        /// Runs there were to run.
+        total: usize,
+    },
+    /// A run's result is missing (its worker ended early).
+    #[error("a run did not complete")]
+    Incomplete,
+}
+
+/// A malformed `--sweep` or `--each` argument (as given).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum AxisError {
+    /// No `=` in it.
+    #[error("`{0}`: expected KEY=V1,V2,...")]
+    NoEquals(String),
+    /// An empty key or value.
+    #[error("`{0}`: expected KEY=V1,V2,... with no empty key or value")]
+    Empty(String),
+}
 
 /// The controller sets the paper compares.
 pub const MODES: [ControlMode; 4] = [
@@ -87,7 +172,7 @@ pub fn run_one(
     seed: u64,
     work: &Path,
     group: &RunGroup,
-) -> Result<RunResult, String> {
+) -> Result<RunResult, ExperimentError> {
     let mut cfg = base.clone();
     cfg.control.mode = mode;
     cfg.run.seed = seed;
@@ -95,29 +180,26 @@ pub fn run_one(
     cfg.run.realtime = false;
     cfg.telemetry.figures = PathBuf::new();
     cfg.telemetry.csv = work.join(format!("{}-seed{seed}.csv", mode.as_str()));
-    cfg.validate()
-        .map_err(|v| format!("experiment config: {v:?}"))?;
+    cfg.validate().map_err(ExperimentError::Config)?;
     let member = group.enter();
     let summary = run_stopped_by(&cfg, Inputs::Live, member.stop())?;
     drop(member);
     if let Some(StopReason::Signal(sig)) = summary.report.reason {
-        std::fs::remove_file(&cfg.telemetry.csv).map_err(|e| {
-            format!(
-                "removing the interrupted run's telemetry {}: {e}",
-                cfg.telemetry.csv.display()
-            )
+        std::fs::remove_file(&cfg.telemetry.csv).map_err(|source| {
+            ExperimentError::RemoveTelemetry {
+                path: cfg.telemetry.csv.clone(),
+                source,
+            }
         })?;
-        return Err(format!(
-            "{} seed {seed} interrupted by signal {sig}",
-            mode.as_str()
-        ));
+        return Err(ExperimentError::Interrupted {
+            mode,
+            seed,
+            signal: sig,
+        });
     }
-    let table = TelemetryTable::read(&cfg.telemetry.csv).map_err(|e| e.to_string())?;
-    let col = |n: &str| -> Result<Vec<Option<f64>>, String> {
-        table
-            .column(n)
-            .map_err(|e| e.to_string())?
-            .ok_or_else(|| format!("telemetry lacks {n}"))
+    let table = TelemetryTable::read(&cfg.telemetry.csv)?;
+    let col = |n: &'static str| -> Result<Vec<Option<f64>>, ExperimentError> {
+        table.column(n)?.ok_or(ExperimentError::MissingColumn(n))
     };
     let (lat, along, stop, speed, weight) = (
         col("true_lateral_m")?,
@@ -173,7 +255,7 @@ pub fn run_all(
     seeds: &[u64],
     work: &Path,
     group: &RunGroup,
-) -> Result<Vec<RunResult>, String> {
+) -> Result<Vec<RunResult>, ExperimentError> {
     let points = [Point {
         label: String::new(),
         config: base.clone(),
@@ -195,16 +277,14 @@ pub struct Point {
 
 /// Parses a `--sweep`/`--each` argument, `KEY=V1,V2,...`, into its key and values (a value cannot hold a
 /// comma).
-pub fn parse_axis(arg: &str) -> Result<(String, Vec<String>), String> {
+pub fn parse_axis(arg: &str) -> Result<(String, Vec<String>), AxisError> {
     let (key, values) = arg
         .split_once('=')
-        .ok_or_else(|| format!("`{arg}`: expected KEY=V1,V2,..."))?;
+        .ok_or_else(|| AxisError::NoEquals(arg.to_string()))?;
     let key = key.trim();
     let values: Vec<String> = values.split(',').map(|v| v.trim().to_string()).collect();
     if key.is_empty() || values.iter().any(String::is_empty) {
-        return Err(format!(
-            "`{arg}`: expected KEY=V1,V2,... with no empty key or value"
-        ));
+        return Err(AxisError::Empty(arg.to_string()));
     }
     Ok((key.to_string(), values))
 }
@@ -247,7 +327,7 @@ pub fn run_points(
     work: &Path,
     jobs: usize,
     group: &RunGroup,
-) -> Result<Vec<(usize, RunResult)>, String> {
+) -> Result<Vec<(usize, RunResult)>, ExperimentError> {
     // Every (point, mode, seed); the first of each identical config is run, the rest point at it.
     let mut tasks: Vec<(usize, ControlMode, u64)> = Vec::new();
     let mut same_as: Vec<usize> = Vec::new();
@@ -266,10 +346,11 @@ pub fn run_points(
     let unique: Vec<usize> = (0..tasks.len()).filter(|&t| same_as[t] == t).collect();
     for i in 0..points.len() {
         let dir = point_dir(work, points.len(), i);
-        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        std::fs::create_dir_all(&dir)
+            .map_err(|source| ExperimentError::CreateDir { path: dir, source })?;
     }
-    let results: Mutex<Vec<Option<Result<RunResult, String>>>> =
-        Mutex::new(vec![None; tasks.len()]);
+    let results: Mutex<Vec<Option<Result<RunResult, ExperimentError>>>> =
+        Mutex::new((0..tasks.len()).map(|_| None).collect());
     let next = AtomicUsize::new(0);
     let worker = || {
         loop {
@@ -288,7 +369,10 @@ pub fn run_points(
             )
             .map_err(|e| match points[i].label.as_str() {
                 "" => e,
-                l => format!("{l}: {e}"),
+                l => ExperimentError::Point {
+                    label: l.to_string(),
+                    source: Box::new(e),
+                },
             });
             let failed = r.is_err();
             if let Ok(mut slots) = results.lock() {
@@ -306,23 +390,27 @@ pub fn run_points(
         }
         worker();
     });
-    let slots = results
+    let mut slots = results
         .into_inner()
-        .map_err(|_| "a run panicked".to_string())?;
+        .map_err(|_| ExperimentError::Panicked)?;
     if let Some(sig) = group.signalled() {
         let done = slots.iter().filter(|r| matches!(r, Some(Ok(_)))).count();
-        return Err(format!(
-            "interrupted by signal {sig}: {done} of {} runs completed (the interrupted runs' \
-             telemetry removed); no results",
-            unique.len()
-        ));
+        return Err(ExperimentError::Stopped {
+            signal: sig,
+            done,
+            total: unique.len(),
+        });
     }
     let mut out = Vec::with_capacity(tasks.len());
     for (t, &(i, _, _)) in tasks.iter().enumerate() {
-        match &slots[same_as[t]] {
-            Some(Ok(r)) => out.push((i, r.clone())),
-            Some(Err(e)) => return Err(e.clone()),
-            None => return Err("a run did not complete".to_string()),
+        let slot = &mut slots[same_as[t]];
+        match slot.take() {
+            Some(Ok(r)) => {
+                out.push((i, r.clone()));
+                *slot = Some(Ok(r));
+            }
+            Some(Err(e)) => return Err(e),
+            None => return Err(ExperimentError::Incomplete),
         }
     }
     Ok(out)

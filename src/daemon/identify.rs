@@ -380,7 +380,7 @@ pub fn identify(cfg: &Config, params: &IdentifyParams) -> Result<Identification,
     let summary = super::run_with(&cfg, Inputs::Live, |parts| {
         parts.controller = Box::new(controller);
     })
-    .map_err(IdentifyError::Run)?;
+    .map_err(|e| IdentifyError::Run(e.to_string()))?;
     let record = record.lock().unwrap_or_else(|e| e.into_inner()).clone();
     if let Some(f) = record.fault {
         return Err(IdentifyError::Run(format!(

@@ -16,21 +16,24 @@ use std::time::Duration;
 
 use crate::clock::Clock;
 use crate::config::{CameraSourceKind, Config, LinkKind};
-use crate::control::ControlLoop;
+use crate::control::{ControlError, ControlLoop};
 use crate::p2os::link::Link;
 use crate::p2os::transport::{SerialTransport, TcpTransport, Transport, TransportError};
-use crate::pipeline::{self, Camera, ExtraStage, Parts, Settings, TelemetrySink, TruthSample};
+use crate::pipeline::{
+    self, Camera, ExtraStage, GraphError, Parts, Settings, TelemetrySink, TruthSample,
+};
 use crate::runtime::chan::{Policy, Receiver, channel};
 use crate::runtime::stage::{Ctx, StopSignal};
 use crate::runtime::stats::Stats;
 use crate::sim::faults::{FaultPlan, FaultyCamera, FaultyTransport, SonarFaults};
 use crate::sim::pipe::pipe;
-use crate::sim::world::World;
-use crate::telemetry::CsvWriter;
-use crate::telemetry::live::LiveServer;
+use crate::sim::world::{World, WorldError};
+use crate::telemetry::live::{LiveError, LiveServer};
 use crate::telemetry::recording::replay::{self, ReplayCamera, ReplayTransport};
+use crate::telemetry::recording::report::RecordError;
 use crate::telemetry::recording::tap::{self, RecordingCamera, RecordingSink, RecordingTransport};
 use crate::telemetry::recording::{Recorder, Recording};
+use crate::telemetry::{CsvWriter, TelemetryError};
 use crate::vision::{
     CameraModel, FlowTracker, FrameSource, ImageDir, LineDetector, RenderSource, Renderer,
     Undistorter, V4l2Camera, VideoFile, VisionError,
@@ -38,8 +41,67 @@ use crate::vision::{
 
 use adapters::{ControlStage, FlowStage, LinesStage, SourceCamera, UndistortCamera};
 use robot::{LinkPort, SharedPose, SimRobot};
+use signals::SignalError;
 
 pub use summary::{Outcome, Summary, SummarySink, Totals};
+
+/// Why a run could not start (a run that starts and then fails is a [`Summary`] with its stop reason).
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// The signal handlers could not be installed.
+    #[error(transparent)]
+    Signals(#[from] SignalError),
+    /// The recording (`--record`) could not be created.
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    /// The live view (`--live`) could not start.
+    #[error(transparent)]
+    Live(#[from] LiveError),
+    /// The telemetry file could not be created.
+    #[error(transparent)]
+    Telemetry(#[from] TelemetryError),
+    /// The simulated world refused its config.
+    #[error(transparent)]
+    World(#[from] WorldError),
+    /// A vision component refused its section (`key`: `vision.camera`, `vision.lines`, ...).
+    #[error("{key}: {source}")]
+    Vision {
+        /// The config section.
+        key: &'static str,
+        /// The component's error.
+        #[source]
+        source: VisionError,
+    },
+    /// The robot's serial port or TCP address is unusable (`key`: `link.serial_port`, ...).
+    #[error("{key}: {source}")]
+    Link {
+        /// The config key.
+        key: &'static str,
+        /// The transport's error.
+        #[source]
+        source: TransportError,
+    },
+    /// Fusion and control refused their parameters.
+    #[error(transparent)]
+    Control(#[from] ControlError),
+    /// The simulated camera needs the simulated robot (its pose).
+    #[error("camera.source = \"sim\" needs link.kind = \"sim\"")]
+    SimCameraWithoutSimRobot,
+    /// The camera could not be opened, and `camera.allow_missing` is not set.
+    #[error(
+        "camera.source = {kind:?}: {source} (set camera.allow_missing = true to run on sonar alone)"
+    )]
+    Camera {
+        /// The configured source.
+        kind: CameraSourceKind,
+        /// Why it did not open.
+        #[source]
+        source: VisionError,
+    },
+    /// The stage graph could not start.
+    #[error(transparent)]
+    Graph(#[from] GraphError),
+}
 
 /// The graph's timing from the config.
 pub fn settings(cfg: &Config) -> Settings {
@@ -73,24 +135,28 @@ pub enum Inputs {
 }
 
 /// Runs the daemon described by `cfg` until it stops; returns the summary.
-pub fn run(cfg: &Config, inputs: Inputs) -> Result<Summary, String> {
+pub fn run(cfg: &Config, inputs: Inputs) -> Result<Summary, DaemonError> {
     run_with_stats(cfg, inputs).map(|(s, _)| s)
 }
 
 /// [`run`], also returning the run's counters (every channel and named counter) for inspection.
-pub fn run_with_stats(cfg: &Config, inputs: Inputs) -> Result<(Summary, Stats), String> {
+pub fn run_with_stats(cfg: &Config, inputs: Inputs) -> Result<(Summary, Stats), DaemonError> {
     run_parts(cfg, inputs, None, None, |_| {})
 }
 
 /// [`run`] with the live view (`--live`): a Foxglove WebSocket server on `live` publishing the
 /// recording's channels while the run goes on (see [`crate::telemetry::live`]).
-pub fn run_live(cfg: &Config, inputs: Inputs, live: Option<&str>) -> Result<Summary, String> {
+pub fn run_live(cfg: &Config, inputs: Inputs, live: Option<&str>) -> Result<Summary, DaemonError> {
     run_parts(cfg, inputs, None, live, |_| {}).map(|(s, _)| s)
 }
 
 /// [`run`] stopped by `stop` instead of its own SIGINT/SIGTERM handlers (which it does not install):
 /// one of the runs of `agvd experiment`, whose [`signals::RunGroup`] stops them all.
-pub fn run_stopped_by(cfg: &Config, inputs: Inputs, stop: StopSignal) -> Result<Summary, String> {
+pub fn run_stopped_by(
+    cfg: &Config,
+    inputs: Inputs,
+    stop: StopSignal,
+) -> Result<Summary, DaemonError> {
     run_parts(cfg, inputs, Some(stop), None, |_| {}).map(|(s, _)| s)
 }
 
@@ -100,7 +166,7 @@ pub fn run_with(
     cfg: &Config,
     inputs: Inputs,
     adapt: impl FnOnce(&mut Parts),
-) -> Result<Summary, String> {
+) -> Result<Summary, DaemonError> {
     run_parts(cfg, inputs, None, None, adapt).map(|(s, _)| s)
 }
 
@@ -111,7 +177,7 @@ fn run_parts(
     stop: Option<StopSignal>,
     live: Option<&str>,
     adapt: impl FnOnce(&mut Parts),
-) -> Result<(Summary, Stats), String> {
+) -> Result<(Summary, Stats), DaemonError> {
     let virtual_clock = cfg.uses_virtual_clock() || matches!(inputs, Inputs::Replay(_));
     let clock = if virtual_clock {
         Clock::virtual_clock()
@@ -127,17 +193,13 @@ fn run_parts(
         None => Some(signals::install(ctx.stop.clone())?),
     };
     let recording = match &inputs {
-        Inputs::Record(path) => Some(
-            Recorder::create(path, &cfg.to_toml(), &clock, &ctx.stats)
-                .map_err(|e| e.to_string())?,
-        ),
+        Inputs::Record(path) => Some(Recorder::create(path, &cfg.to_toml(), &clock, &ctx.stats)?),
         _ => None,
     };
     let (recorder, recorder_thread) = recording.unzip();
     let live = live
         .map(|addr| LiveServer::start(addr, &ctx.stats))
-        .transpose()
-        .map_err(|e| e.to_string())?;
+        .transpose()?;
     let recorder = match (recorder, &live) {
         (Some(rec), Some(l)) => Some(rec.with_live(l.publisher())),
         (None, Some(l)) => Some(Recorder::live_only(&clock, l.publisher())),
@@ -254,7 +316,7 @@ fn simulated_robot(
     ctx: &Ctx,
     truth_log: Option<Recorder>,
     faults: Option<&Arc<FaultPlan>>,
-) -> Result<SimulatedRobot, String> {
+) -> Result<SimulatedRobot, DaemonError> {
     let clock = &ctx.clock;
     let world = World::new(&cfg.world, cfg.run.seed)?;
     let start = world.truth().pose;
@@ -290,7 +352,7 @@ fn simulated_robot(
     let stage = ExtraStage {
         name: "sim-robot".to_string(),
         priority: pipeline::graph::priority::WORLD,
-        body: Box::new(move |ctx| sim.run(&ctx)),
+        body: Box::new(move |ctx: Ctx| sim.run(&ctx)),
     };
     Ok((stage, client, truth_rx, shared))
 }
@@ -303,10 +365,11 @@ pub fn assemble(
     telemetry: Box<dyn TelemetrySink>,
     inputs: Inputs,
     record: Option<Recorder>,
-) -> Result<Parts, String> {
+) -> Result<Parts, DaemonError> {
     let clock = &ctx.clock;
-    let camera_model =
-        CameraModel::new(&cfg.vision.camera).map_err(|e| format!("vision.camera: {e}"))?;
+    let vision_err = |key: &'static str| move |source| DaemonError::Vision { key, source };
+    let link_err = |key: &'static str| move |source| DaemonError::Link { key, source };
+    let camera_model = CameraModel::new(&cfg.vision.camera).map_err(vision_err("vision.camera"))?;
     let mut extra = Vec::new();
     let mut truth = None;
     let mut pose = None;
@@ -325,7 +388,7 @@ pub fn assemble(
                 extra.push(ExtraStage {
                     name: "replay-truth".to_string(),
                     priority: pipeline::graph::priority::WORLD,
-                    body: Box::new(move |ctx| replay::truth_stage(&ctx, samples, tx)),
+                    body: Box::new(move |ctx: Ctx| replay::truth_stage(&ctx, samples, tx)),
                 });
                 truth = Some(rx);
             }
@@ -339,7 +402,7 @@ pub fn assemble(
                     cfg.link.baud,
                     IO_TIMEOUT,
                 )
-                .map_err(|e| format!("link.serial_port: {e}"))?,
+                .map_err(link_err("link.serial_port"))?,
             ),
             // A simulator that is not up yet is retried with backoff until `link.connect_timeout_s`
             // (then the run fails, saying what was heard); an address that does not parse fails now.
@@ -348,7 +411,7 @@ pub fn assemble(
                 match TcpTransport::connect(address, IO_TIMEOUT, IO_TIMEOUT) {
                     Ok(t) => Box::new(t),
                     Err(e @ TransportError::Address { .. }) => {
-                        return Err(format!("link.tcp_address: {e}"));
+                        return Err(link_err("link.tcp_address")(e));
                     }
                     Err(e) => {
                         tracing::warn!(
@@ -357,7 +420,7 @@ pub fn assemble(
                         );
                         Box::new(
                             TcpTransport::unconnected(address, IO_TIMEOUT, IO_TIMEOUT)
-                                .map_err(|e| format!("link.tcp_address: {e}"))?,
+                                .map_err(link_err("link.tcp_address"))?,
                         )
                     }
                 }
@@ -419,10 +482,10 @@ pub fn assemble(
         &camera_model,
         cfg.sonar.corridor_width_m,
     )
-    .map_err(|e| format!("vision.lines: {e}"))?;
-    let flow = FlowTracker::new(&cfg.vision.flow, &camera_model)
-        .map_err(|e| format!("vision.flow: {e}"))?;
-    let ctl = ControlLoop::new(&cfg.controllers, &cfg.fusion).map_err(|e| e.to_string())?;
+    .map_err(vision_err("vision.lines"))?;
+    let flow =
+        FlowTracker::new(&cfg.vision.flow, &camera_model).map_err(vision_err("vision.flow"))?;
+    let ctl = ControlLoop::new(&cfg.controllers, &cfg.fusion)?;
     Ok(Parts {
         camera,
         flow: Box::new(FlowStage::new(flow, &cfg.vision.camera)),
@@ -455,18 +518,21 @@ fn open_camera(
     cfg: &Config,
     model: &CameraModel,
     pose: Option<SharedPose>,
-) -> Result<Option<Box<dyn Camera>>, String> {
+) -> Result<Option<Box<dyn Camera>>, DaemonError> {
     let (w, h) = model.image_size();
     let c = &cfg.camera;
     let faults = &cfg.vision.faults;
     let opened: Result<Box<dyn FrameSource>, VisionError> = match c.source {
         CameraSourceKind::None => return Ok(None),
         CameraSourceKind::Sim => {
-            let pose = pose.ok_or("camera.source = \"sim\" needs link.kind = \"sim\"")?;
+            let pose = pose.ok_or(DaemonError::SimCameraWithoutSimRobot)?;
             let renderer =
                 Renderer::new(&cfg.world.corridor, &cfg.world.camera(&cfg.vision.camera))
                     .and_then(|r| r.with_vibration(&cfg.world.vibration))
-                    .map_err(|e| format!("world.corridor: {e}"))?
+                    .map_err(|source| DaemonError::Vision {
+                        key: "world.corridor",
+                        source,
+                    })?
                     .with_threads(cfg.world.render_threads as usize);
             Ok(Box::new(RenderSource::new(
                 renderer,
@@ -489,9 +555,9 @@ fn open_camera(
             tracing::warn!(error = %e, "no camera (camera.allow_missing = true): running on sonar alone");
             Ok(None)
         }
-        Err(e) => Err(format!(
-            "camera.source = {:?}: {e} (set camera.allow_missing = true to run on sonar alone)",
-            c.source
-        )),
+        Err(source) => Err(DaemonError::Camera {
+            kind: c.source,
+            source,
+        }),
     }
 }

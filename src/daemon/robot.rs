@@ -13,9 +13,11 @@ use crate::p2os::emulator::{Emulator, EmulatorParams, World as EmulatedWorld};
 use crate::p2os::link::{Link, LinkEvent as P2osEvent};
 use crate::p2os::robot::{paper_omega_from_rvel_deg_s, rvel_deg_s_from_paper_omega};
 use crate::p2os::transport::Transport;
-use crate::pipeline::{LinkEvent, PostureSample, RobotPort, RobotSample, TruthSample};
+use crate::pipeline::{
+    LinkEvent, PostureSample, RobotPort, RobotPortError, RobotSample, TruthSample,
+};
 use crate::runtime::chan::Sender;
-use crate::runtime::stage::{Ctx, StageResult, StopReason};
+use crate::runtime::stage::{Ctx, StopReason};
 use crate::runtime::stats::Stats;
 use crate::sim::faults::SonarFaults;
 use crate::sim::pipe::PipeEnd;
@@ -246,7 +248,12 @@ impl LinkPort {
 }
 
 impl RobotPort for LinkPort {
-    fn poll(&mut self, clock: &Clock, until: Time, out: &mut Vec<LinkEvent>) -> Result<(), String> {
+    fn poll(
+        &mut self,
+        clock: &Clock,
+        until: Time,
+        out: &mut Vec<LinkEvent>,
+    ) -> Result<(), RobotPortError> {
         loop {
             let before = clock.now();
             self.link.poll(before, &mut self.events);
@@ -263,7 +270,7 @@ impl RobotPort for LinkPort {
                         if let Some(c) = &self.counters {
                             c.publish(&self.link, &self.slew, self.stale_refused);
                         }
-                        return Err(why.to_string());
+                        return Err(why.into());
                     }
                     P2osEvent::Lost { reason, at } => {
                         self.slew.reset();
@@ -335,7 +342,7 @@ impl RobotPort for LinkPort {
         }
     }
 
-    fn command(&mut self, now: Time, command: &crate::pipeline::Command) -> Result<(), String> {
+    fn command(&mut self, now: Time, command: &crate::pipeline::Command) {
         // No command older than its age limit reaches the robot, whoever hands it over late.
         let stop;
         let command = match self.max_age {
@@ -374,11 +381,10 @@ impl RobotPort for LinkPort {
         if let Some(c) = &self.counters {
             c.publish(&self.link, &self.slew, self.stale_refused);
         }
-        Ok(())
     }
 
-    fn shutdown(&mut self, now: Time) -> Result<(), String> {
-        self.link.shutdown(now).map_err(|e| e.to_string())
+    fn shutdown(&mut self, now: Time) -> Result<(), RobotPortError> {
+        Ok(self.link.shutdown(now)?)
     }
 }
 
@@ -501,7 +507,7 @@ pub struct SimRobot {
 
 impl SimRobot {
     /// The stage body.
-    pub fn run(mut self, ctx: &Ctx) -> StageResult {
+    pub fn run(mut self, ctx: &Ctx) {
         let clock = &ctx.clock;
         let corridor = EmulatedCorridor {
             world: self.world.clone(),
@@ -587,6 +593,5 @@ impl SimRobot {
             }
         }
         emu_counters.publish(&emu.stats());
-        Ok(())
     }
 }

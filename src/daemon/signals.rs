@@ -20,11 +20,22 @@ pub struct SignalGuard {
     thread: Option<JoinHandle<()>>,
 }
 
+/// Why the signal handlers could not be installed.
+#[derive(Debug, thiserror::Error)]
+pub enum SignalError {
+    /// The SIGINT/SIGTERM handlers could not be registered.
+    #[error("cannot install the SIGINT/SIGTERM handlers: {0}")]
+    Install(#[source] std::io::Error),
+    /// The thread that turns signals into stop requests could not be started.
+    #[error("cannot start the signal thread: {0}")]
+    Thread(#[source] std::io::Error),
+}
+
 /// How long a second signal waits for the robot's last stop before the process exits.
 pub const LAST_STOP_WAIT: Duration = Duration::from_millis(100);
 
 /// Installs the handlers; each signal is turned into a stop request on `stop`.
-pub fn install(stop: StopSignal) -> Result<SignalGuard, String> {
+pub fn install(stop: StopSignal) -> Result<SignalGuard, SignalError> {
     install_with(stop, |code| std::process::exit(code))
 }
 
@@ -33,7 +44,7 @@ pub fn install(stop: StopSignal) -> Result<SignalGuard, String> {
 pub fn install_with(
     stop: StopSignal,
     exit: impl Fn(i32) + Send + 'static,
-) -> Result<SignalGuard, String> {
+) -> Result<SignalGuard, SignalError> {
     let last = stop.clone();
     spawn_handler(
         move |sig| {
@@ -73,9 +84,8 @@ fn last_stop(runs: &[StopSignal], sig: i32) {
 fn spawn_handler(
     first: impl Fn(i32) + Send + 'static,
     second: impl Fn(i32) + Send + 'static,
-) -> Result<SignalGuard, String> {
-    let mut signals = Signals::new([SIGINT, SIGTERM])
-        .map_err(|e| format!("cannot install the SIGINT/SIGTERM handlers: {e}"))?;
+) -> Result<SignalGuard, SignalError> {
+    let mut signals = Signals::new([SIGINT, SIGTERM]).map_err(SignalError::Install)?;
     let handle = signals.handle();
     let thread = std::thread::Builder::new()
         .name("signals".to_string())
@@ -90,7 +100,7 @@ fn spawn_handler(
                 }
             }
         })
-        .map_err(|e| format!("cannot start the signal thread: {e}"))?;
+        .map_err(SignalError::Thread)?;
     Ok(SignalGuard {
         handle,
         thread: Some(thread),
@@ -181,7 +191,7 @@ impl RunGroup {
 /// Installs the handlers for a [`RunGroup`]: the first signal stops every run in it, a second one
 /// has each run's link stop its robot (waiting at most [`LAST_STOP_WAIT`]) and exits with 128 + the
 /// signal.
-pub fn install_group(group: RunGroup) -> Result<SignalGuard, String> {
+pub fn install_group(group: RunGroup) -> Result<SignalGuard, SignalError> {
     install_group_with(group, |code| std::process::exit(code))
 }
 
@@ -189,7 +199,7 @@ pub fn install_group(group: RunGroup) -> Result<SignalGuard, String> {
 pub fn install_group_with(
     group: RunGroup,
     exit: impl Fn(i32) + Send + 'static,
-) -> Result<SignalGuard, String> {
+) -> Result<SignalGuard, SignalError> {
     let last = group.clone();
     spawn_handler(
         move |sig| {

@@ -12,7 +12,7 @@ use crate::runtime::stage::StopReason;
 use crate::runtime::stats::ChannelSnapshot;
 use crate::sim::faults::{FaultKind, FaultPlan, RandomFaults};
 
-use super::Inputs;
+use super::{DaemonError, Inputs};
 
 /// Memory of the process, from `/proc/self/status`, kB.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -257,24 +257,45 @@ fn soak_faults() -> RandomFaults {
     }
 }
 
+/// Why a soak could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum SoakError {
+    /// The soak drives the simulated robot only.
+    #[error("the soak needs the simulated robot (link.kind = \"sim\")")]
+    NotSimulated,
+    /// The robot time asked for is out of range.
+    #[error("robot hours must be within (0, 1000], not {0}")]
+    RobotHours(f64),
+    /// The corridor leaves less than a metre to drive after the start and the end's margin.
+    #[error("the corridor is too short for a soak lap")]
+    CorridorTooShort,
+    /// A lap's run could not start.
+    #[error("soak lap {lap}: {source}")]
+    Lap {
+        /// The lap, from 0.
+        lap: u32,
+        /// Why its run could not start.
+        #[source]
+        source: DaemonError,
+    },
+}
+
 /// Runs the simulated mission of `base` (link.kind must be "sim") lap after lap, each lap down the
 /// corridor from the start pose with seed `seed + lap`, until `robot_hours` of robot time have been
 /// driven, with random faults (`base.faults.random` when it has a rate, else every kind at 6 per
 /// hour). Telemetry of each lap goes to `base.telemetry.csv` (overwritten); no figures.
-pub fn soak(base: &Config, robot_hours: f64, seed: u64) -> Result<SoakReport, String> {
+pub fn soak(base: &Config, robot_hours: f64, seed: u64) -> Result<SoakReport, SoakError> {
     if base.link.kind != LinkKind::Sim {
-        return Err("the soak needs the simulated robot (link.kind = \"sim\")".to_string());
+        return Err(SoakError::NotSimulated);
     }
     if !(robot_hours.is_finite() && robot_hours > 0.0 && robot_hours <= 1000.0) {
-        return Err(format!(
-            "robot hours must be within (0, 1000], not {robot_hours}"
-        ));
+        return Err(SoakError::RobotHours(robot_hours));
     }
     let w = &base.world;
     let speed = base.control.forward_speed_m_s;
     let room = w.corridor.length_m - w.start_along_m - 3.0;
     if room <= 1.0 {
-        return Err("the corridor is too short for a soak lap".to_string());
+        return Err(SoakError::CorridorTooShort);
     }
     let lap_s = (room / speed).clamp(10.0, 1800.0).floor();
     let total_s = robot_hours * 3600.0;
@@ -318,7 +339,7 @@ pub fn soak(base: &Config, robot_hours: f64, seed: u64) -> Result<SoakReport, St
             }
         }
         let (summary, stats) = super::run_with_stats(&cfg, Inputs::Live)
-            .map_err(|e| format!("soak lap {lap}: {e}"))?;
+            .map_err(|source| SoakError::Lap { lap, source })?;
         let r = &summary.report;
         report.robot_time_s += r.ended_at.as_secs_f64();
         report.distance_m += summary.totals.distance_m;

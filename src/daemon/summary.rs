@@ -6,8 +6,8 @@ use std::sync::{Arc, Mutex};
 
 use crate::pipeline::{RunReport, TelemetrySink};
 use crate::runtime::stage::StopReason;
-use crate::telemetry::TelemetryRow;
 use crate::telemetry::recording::RecordingReport;
+use crate::telemetry::{TelemetryError, TelemetryRow};
 
 /// Running totals over the telemetry rows.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -100,14 +100,14 @@ impl SummarySink {
 }
 
 impl TelemetrySink for SummarySink {
-    fn write(&mut self, row: &TelemetryRow) -> Result<(), String> {
+    fn write(&mut self, row: &TelemetryRow) -> Result<(), TelemetryError> {
         self.totals
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .add(row);
         self.inner.write(row)
     }
-    fn flush(&mut self) -> Result<(), String> {
+    fn flush(&mut self) -> Result<(), TelemetryError> {
         self.inner.flush()
     }
 }

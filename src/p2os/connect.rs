@@ -200,6 +200,8 @@ impl fmt::Display for ConnectFailure {
     }
 }
 
+impl std::error::Error for ConnectFailure {}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -21,21 +21,53 @@
 //! control stage's last command is a stop, and the link stage commands zero velocity, disables the motors
 //! and closes the link before it exits; then every thread is joined and telemetry is flushed.
 
+use std::convert::Infallible;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use crate::clock::{Time, Wake};
 use crate::runtime::chan::{Policy, Receiver, RecvError, Sender, channel};
-use crate::runtime::stage::{Ctx, Latest, StageResult, StopReason, Supervisor, Ticker};
-use crate::telemetry::TelemetryRow;
+use crate::runtime::stage::{Ctx, Latest, StopReason, Supervisor, Ticker};
+use crate::telemetry::{TelemetryError, TelemetryRow};
 use crate::vision::Frame;
 
 use super::finite::{self, Finite};
 use super::msg::{Command, FlowSample, PostureSample, RobotSample, TruthSample};
 use super::ports::{
-    Camera, CameraFault, Controller, FrameEstimator, LinkEvent, RobotPort, TelemetrySink,
-    TickInputs,
+    Camera, CameraFault, Controller, FrameEstimator, LinkEvent, RobotPort, RobotPortError,
+    TelemetrySink, TickInputs,
 };
+
+/// Why a stage of the graph failed (the run then stops safely, see the module doc).
+#[derive(Debug, thiserror::Error)]
+pub enum StageError {
+    /// The robot port failed while the link stage read the robot.
+    #[error("robot link: {0}")]
+    Robot(#[source] RobotPortError),
+    /// The robot port failed closing the link after the final stop.
+    #[error("closing the link: {0}")]
+    Close(#[source] RobotPortError),
+    /// The stage this one hands its output to has gone (it failed or panicked first).
+    #[error("the {0} stage is gone")]
+    Gone(&'static str),
+    /// The telemetry sink failed.
+    #[error(transparent)]
+    Telemetry(#[from] TelemetryError),
+}
+
+/// Why the graph could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum GraphError {
+    /// A stage's thread could not be started.
+    #[error("cannot start the {stage} stage's thread: {source}")]
+    Spawn {
+        /// The stage's name.
+        stage: String,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+}
 
 /// Stage priorities under the virtual clock: at one instant, lower runs first, so the simulated world
 /// moves, then the robot reports, then the camera captures, then the estimators run, then control
@@ -108,14 +140,15 @@ impl Default for Settings {
     }
 }
 
-/// A stage the caller adds to the graph (the simulator's world, a replay source).
+/// A stage the caller adds to the graph (the simulator's world, a replay source). It cannot fail; a
+/// panic in it stops the run as any stage's does.
 pub struct ExtraStage {
     /// Thread name.
     pub name: String,
     /// Virtual-clock priority (see [`priority`]).
     pub priority: u32,
     /// The stage body.
-    pub body: Box<dyn FnOnce(Ctx) -> StageResult + Send>,
+    pub body: Box<dyn FnOnce(Ctx) + Send>,
 }
 
 /// Everything the graph runs.
@@ -198,11 +231,14 @@ struct LinkReport {
 }
 
 /// Runs the graph until it stops; joins every thread.
-pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, String> {
+pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, GraphError> {
     let clock = ctx.clock.clone();
     let stats = ctx.stats.clone();
     let mut sup = Supervisor::new(ctx.clone());
-    let spawn_err = |e: std::io::Error| format!("cannot start a stage thread: {e}");
+    let spawn_err = |stage: &str| {
+        let stage = stage.to_string();
+        move |source| GraphError::Spawn { stage, source }
+    };
 
     let (cmd_tx, cmd_rx) = channel::<Command>(
         &clock,
@@ -236,8 +272,12 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Str
     );
 
     for extra in parts.extra {
-        sup.spawn(&extra.name, extra.priority, extra.body)
-            .map_err(spawn_err)?;
+        let body = extra.body;
+        sup.spawn(&extra.name, extra.priority, move |ctx| {
+            body(ctx);
+            Ok::<(), Infallible>(())
+        })
+        .map_err(spawn_err(&extra.name))?;
     }
 
     let link_report = std::sync::Arc::new(std::sync::Mutex::new(LinkReport::default()));
@@ -248,7 +288,7 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Str
         sup.spawn("link", priority::LINK, move |ctx| {
             link_stage(&ctx, &s, port.as_mut(), cmd_rx, robot_tx, &report)
         })
-        .map_err(spawn_err)?;
+        .map_err(spawn_err("link"))?;
     }
 
     match parts.camera {
@@ -270,14 +310,16 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Str
             let s = settings.clone();
             let mut cam = cam;
             sup.spawn("camera", priority::CAMERA, move |ctx| {
-                camera_stage(&ctx, &s, cam.as_mut(), &[ff_tx, fl_tx])
+                camera_stage(&ctx, &s, cam.as_mut(), &[ff_tx, fl_tx]);
+                Ok::<(), Infallible>(())
             })
-            .map_err(spawn_err)?;
+            .map_err(spawn_err("camera"))?;
             let mut flow = parts.flow;
             sup.spawn("flow", priority::FLOW, move |ctx| {
-                estimator_stage(&ctx, flow.as_mut(), ff_rx, flow_tx, finite::counter::FLOW)
+                estimator_stage(&ctx, flow.as_mut(), ff_rx, flow_tx, finite::counter::FLOW);
+                Ok::<(), Infallible>(())
             })
-            .map_err(spawn_err)?;
+            .map_err(spawn_err("flow"))?;
             let mut lines = parts.lines;
             sup.spawn("lines", priority::LINES, move |ctx| {
                 estimator_stage(
@@ -286,9 +328,10 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Str
                     fl_rx,
                     lines_tx,
                     finite::counter::VISION,
-                )
+                );
+                Ok::<(), Infallible>(())
             })
-            .map_err(spawn_err)?;
+            .map_err(spawn_err("lines"))?;
         }
         None => {
             drop(flow_tx);
@@ -319,7 +362,7 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Str
                 &report,
             )
         })
-        .map_err(spawn_err)?;
+        .map_err(spawn_err("control"))?;
     }
 
     let rows = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
@@ -329,7 +372,7 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Str
         sup.spawn("telemetry", priority::TELEMETRY, move |_| {
             telemetry_stage(sink.as_mut(), tele_rx, &rows)
         })
-        .map_err(spawn_err)?;
+        .map_err(spawn_err("telemetry"))?;
     }
 
     let errors = sup.join();
@@ -347,12 +390,7 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Str
     })
 }
 
-fn camera_stage(
-    ctx: &Ctx,
-    s: &Settings,
-    cam: &mut dyn Camera,
-    outs: &[Sender<Frame>],
-) -> StageResult {
+fn camera_stage(ctx: &Ctx, s: &Settings, cam: &mut dyn Camera, outs: &[Sender<Frame>]) {
     let clock = &ctx.clock;
     let faults = ctx.stats.counter("camera.faults");
     let mut ticker = Ticker::new(ctx, clock.now(), s.frame_period);
@@ -372,13 +410,13 @@ fn camera_stage(
                     }
                 }
                 if open == 0 {
-                    return Ok(());
+                    return;
                 }
                 None
             }
             Err(CameraFault::EndOfInput) => {
                 tracing::info!("camera: end of the recorded frames");
-                return Ok(());
+                return;
             }
             Err(CameraFault::Failed(e)) => Some(e),
         };
@@ -387,7 +425,7 @@ fn camera_stage(
             tracing::warn!(fault = %why, retry_in = ?backoff, "camera fault: vision invalid, reopening");
             loop {
                 if clock.sleep(backoff) == Wake::Halted || ctx.stop.is_requested() {
-                    return Ok(());
+                    return;
                 }
                 backoff = (backoff * 2).min(s.camera_backoff_max);
                 match cam.reopen(clock.now()) {
@@ -395,7 +433,7 @@ fn camera_stage(
                         tracing::info!("camera reopened");
                         break;
                     }
-                    Err(CameraFault::EndOfInput) => return Ok(()),
+                    Err(CameraFault::EndOfInput) => return,
                     Err(CameraFault::Failed(e)) => {
                         faults.fetch_add(1, Ordering::Relaxed);
                         tracing::warn!(error = %e, retry_in = ?backoff, "camera reopen failed");
@@ -405,7 +443,6 @@ fn camera_stage(
             ticker = Ticker::new(ctx, clock.now(), s.frame_period);
         }
     }
-    Ok(())
 }
 
 /// Runs `est` on every frame; an estimate that is not finite leaves the stage invalid, counted as
@@ -416,11 +453,11 @@ fn estimator_stage<T: Send + Finite + 'static>(
     frames: Receiver<Frame>,
     out: Sender<T>,
     nonfinite: &str,
-) -> StageResult {
+) {
     let faults = ctx.stats.counter(nonfinite);
     loop {
         if ctx.stop.is_requested() {
-            return Ok(());
+            return;
         }
         match frames.recv() {
             Ok(frame) => {
@@ -436,11 +473,11 @@ fn estimator_stage<T: Send + Finite + 'static>(
                     );
                 }
                 if out.send(estimate).is_err() {
-                    return Ok(());
+                    return;
                 }
             }
             Err(RecvError::Timeout) => {}
-            Err(RecvError::Disconnected | RecvError::Halted) => return Ok(()),
+            Err(RecvError::Disconnected | RecvError::Halted) => return,
         }
     }
 }
@@ -496,7 +533,7 @@ fn link_stage(
     commands: Receiver<Command>,
     robot: Sender<RobotSample>,
     report: &std::sync::Mutex<LinkReport>,
-) -> StageResult {
+) -> Result<(), StageError> {
     let mut guard = PortGuard {
         port,
         ctx,
@@ -532,10 +569,7 @@ fn link_stage(
                 // sends a stop in its place.
                 last = Some(cmd);
                 if !too_old(&cmd, now) {
-                    if let Err(e) = port.command(now, &cmd) {
-                        outcome = Err(format!("sending a command: {e}"));
-                        break;
-                    }
+                    port.command(now, &cmd);
                     note(cmd, &health);
                 }
             }
@@ -549,10 +583,7 @@ fn link_stage(
             stale.fetch_add(1, Ordering::Relaxed);
             tracing::warn!(age = ?now.saturating_since(cmd.stamp), "no fresh command: stopping the robot");
             let stop = Command::stop(now);
-            if let Err(e) = port.command(now, &stop) {
-                outcome = Err(format!("sending a stop: {e}"));
-                break;
-            }
+            port.command(now, &stop);
             note(stop, &health);
             last = Some(stop);
         }
@@ -571,7 +602,7 @@ fn link_stage(
         }
         events.clear();
         if let Err(e) = port.poll(clock, now + s.link_poll, &mut events) {
-            outcome = Err(format!("robot link: {e}"));
+            outcome = Err(StageError::Robot(e));
             break;
         }
         for ev in events.drain(..) {
@@ -626,10 +657,8 @@ fn link_stage(
         health.down_at_end = true;
     }
     let stop = Command::stop(now);
-    let stopped = port.command(now, &stop);
-    if stopped.is_ok() {
-        note(stop, &health);
-    }
+    port.command(now, &stop);
+    note(stop, &health);
     report.lock().unwrap_or_else(|e| e.into_inner()).health = health;
     let shut = port.shutdown(now);
     guard.done();
@@ -638,8 +667,7 @@ fn link_stage(
         "robot stopped, disabled and link closed"
     );
     outcome?;
-    stopped.map_err(|e| format!("commanding the final stop: {e}"))?;
-    shut.map_err(|e| format!("closing the link: {e}"))
+    shut.map_err(StageError::Close)
 }
 
 struct ControlInputs {
@@ -657,7 +685,7 @@ fn control_stage(
     commands: Sender<Command>,
     telemetry: Sender<TelemetryRow>,
     report: &ControlReport,
-) -> StageResult {
+) -> Result<(), StageError> {
     let clock = &ctx.clock;
     let start = clock.now();
     let mut ticker = Ticker::new(ctx, start, s.tick);
@@ -725,10 +753,10 @@ fn control_stage(
         };
         report.ticks.fetch_add(1, Ordering::Relaxed);
         if commands.send(cmd).is_err() {
-            return Err("the robot link stage is gone".to_string());
+            return Err(StageError::Gone("robot link"));
         }
         if telemetry.send(row).is_err() {
-            return Err("the telemetry stage is gone".to_string());
+            return Err(StageError::Gone("telemetry"));
         }
         if let Some(why) = controller.gave_up() {
             tracing::error!("control gave up: {why}");
@@ -752,7 +780,7 @@ fn telemetry_stage(
     sink: &mut dyn TelemetrySink,
     rows: Receiver<TelemetryRow>,
     written: &std::sync::atomic::AtomicU64,
-) -> StageResult {
+) -> Result<(), StageError> {
     let mut result = Ok(());
     loop {
         match rows.recv() {
@@ -770,5 +798,5 @@ fn telemetry_stage(
     }
     let flushed = sink.flush();
     result?;
-    flushed
+    Ok(flushed?)
 }

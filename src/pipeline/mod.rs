@@ -7,9 +7,9 @@ pub mod graph;
 pub mod msg;
 pub mod ports;
 
-pub use graph::{ExtraStage, LinkHealth, Parts, RunReport, Settings, run};
+pub use graph::{ExtraStage, GraphError, LinkHealth, Parts, RunReport, Settings, StageError, run};
 pub use msg::{Command, FlowSample, PostureSample, RobotSample, TruthSample};
 pub use ports::{
-    Camera, CameraFault, Controller, FrameEstimator, LinkEvent, RobotPort, TelemetrySink,
-    TickInputs,
+    Camera, CameraFault, Controller, FrameEstimator, LinkEvent, RobotPort, RobotPortError,
+    TelemetrySink, TickInputs,
 };

@@ -3,7 +3,9 @@
 //! a replay run the same stage code (the copper-rs idea: only sources and sinks change).
 
 use crate::clock::{Clock, Time};
-use crate::telemetry::{CsvWriter, TelemetryRow};
+use crate::p2os::connect::ConnectFailure;
+use crate::p2os::transport::TransportError;
+use crate::telemetry::{CsvWriter, TelemetryError, TelemetryRow};
 use crate::vision::Frame;
 
 use super::msg::{Command, FlowSample, PostureSample, RobotSample};
@@ -44,6 +46,24 @@ pub enum LinkEvent {
     Restored,
 }
 
+/// Why the robot port failed: fatal for the run.
+#[derive(Debug, thiserror::Error)]
+pub enum RobotPortError {
+    /// The link gave up: no robot completed the handshake in time, or one agvd cannot drive (boxed:
+    /// what was heard is large).
+    #[error(transparent)]
+    Connect(Box<ConnectFailure>),
+    /// The connection could not be closed (the final stop may not have reached the robot).
+    #[error(transparent)]
+    Close(#[from] TransportError),
+}
+
+impl From<ConnectFailure> for RobotPortError {
+    fn from(e: ConnectFailure) -> Self {
+        RobotPortError::Connect(Box::new(e))
+    }
+}
+
 /// The robot: P2OS over serial or TCP, or the simulated robot behind the same protocol.
 pub trait RobotPort: Send {
     /// Reads what the robot sent, waiting on `clock` at most until `until`, appending events to
@@ -53,11 +73,12 @@ pub trait RobotPort: Send {
         clock: &Clock,
         until: Time,
         events: &mut Vec<LinkEvent>,
-    ) -> Result<(), String>;
-    /// Sends a motion command (the port saturates it to the robot's limits and converts units).
-    fn command(&mut self, now: Time, command: &Command) -> Result<(), String>;
+    ) -> Result<(), RobotPortError>;
+    /// Sends a motion command (the port saturates it to the robot's limits and converts units). It
+    /// cannot fail: a command while the link is down is dropped and counted by the port.
+    fn command(&mut self, now: Time, command: &Command);
     /// Stops the drives, disables the motors and closes the connection.
-    fn shutdown(&mut self, now: Time) -> Result<(), String>;
+    fn shutdown(&mut self, now: Time) -> Result<(), RobotPortError>;
 }
 
 /// The newest input of each source at a control tick, each `None` when absent or older than the
@@ -99,16 +120,16 @@ pub trait Controller: Send {
 /// Where telemetry rows go.
 pub trait TelemetrySink: Send {
     /// Writes one row.
-    fn write(&mut self, row: &TelemetryRow) -> Result<(), String>;
+    fn write(&mut self, row: &TelemetryRow) -> Result<(), TelemetryError>;
     /// Flushes everything written so far.
-    fn flush(&mut self) -> Result<(), String>;
+    fn flush(&mut self) -> Result<(), TelemetryError>;
 }
 
 impl TelemetrySink for CsvWriter {
-    fn write(&mut self, row: &TelemetryRow) -> Result<(), String> {
+    fn write(&mut self, row: &TelemetryRow) -> Result<(), TelemetryError> {
         CsvWriter::write(self, row)
     }
-    fn flush(&mut self) -> Result<(), String> {
+    fn flush(&mut self) -> Result<(), TelemetryError> {
         CsvWriter::flush(self)
     }
 }

@@ -161,13 +161,10 @@ impl Ctx {
     }
 }
 
-/// A stage's outcome: `Err` carries a message for the report.
-pub type StageResult = Result<(), String>;
-
 /// Starts stages and turns their failures into a safe stop.
 pub struct Supervisor {
     ctx: Ctx,
-    handles: Vec<(String, JoinHandle<StageResult>)>,
+    handles: Vec<(String, JoinHandle<()>)>,
     errors: Arc<Mutex<Vec<(String, String)>>>,
 }
 
@@ -197,11 +194,12 @@ impl Supervisor {
     }
 
     /// Starts stage `name` with scheduling `priority` (virtual clock: lower runs first at equal times).
-    /// If `body` returns an error or panics, the error is recorded and the run's stop is requested;
+    /// If `body` returns an error or panics, its message is recorded and the run's stop is requested;
     /// the stage's channel ends are dropped as it unwinds, so its neighbours see it gone.
-    pub fn spawn<F>(&mut self, name: &str, priority: u32, body: F) -> std::io::Result<()>
+    pub fn spawn<F, E>(&mut self, name: &str, priority: u32, body: F) -> std::io::Result<()>
     where
-        F: FnOnce(Ctx) -> StageResult + Send + 'static,
+        F: FnOnce(Ctx) -> Result<(), E> + Send + 'static,
+        E: std::fmt::Display,
     {
         let ctx = self.ctx.clone();
         let errors = self.errors.clone();
@@ -210,11 +208,12 @@ impl Supervisor {
             let stop = ctx.stop.clone();
             let span = tracing::info_span!("stage", name = %stage);
             let _enter = span.enter();
-            let outcome = match catch_unwind(AssertUnwindSafe(|| body(ctx))) {
-                Ok(r) => r,
-                Err(p) => Err(format!("panicked: {}", panic_message(p.as_ref()))),
+            let failure = match catch_unwind(AssertUnwindSafe(|| body(ctx))) {
+                Ok(Ok(())) => None,
+                Ok(Err(e)) => Some(e.to_string()),
+                Err(p) => Some(format!("panicked: {}", panic_message(p.as_ref()))),
             };
-            if let Err(e) = &outcome {
+            if let Some(e) = failure {
                 tracing::error!(stage = %stage, error = %e, "stage failed; stopping the robot");
                 errors
                     .lock()
@@ -222,10 +221,9 @@ impl Supervisor {
                     .push((stage.clone(), e.clone()));
                 stop.request(StopReason::StageFailed {
                     stage: stage.clone(),
-                    error: e.clone(),
+                    error: e,
                 });
             }
-            outcome
         })?;
         self.handles.push((name.to_string(), handle));
         Ok(())

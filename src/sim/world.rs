@@ -4,11 +4,11 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::Checker;
+use crate::config::{Checker, Violation};
 use crate::p2os::emulator::EmulatorParams;
 use crate::p2os::model::{self, RobotModel};
 use crate::p2os::robot::SONAR_COUNT;
-use crate::sim::plant::{Plant, PlantConfig, PlantState};
+use crate::sim::plant::{Plant, PlantConfig, PlantError, PlantState};
 use crate::sim::sonar::SonarModel;
 use crate::vision::render::SplitMix64;
 use crate::vision::scene::{CorridorScene, Vibration};
@@ -173,6 +173,17 @@ pub struct Truth {
     pub speed_m_s: f64,
 }
 
+/// Why the simulated world cannot be built or stepped.
+#[derive(Debug, thiserror::Error)]
+pub enum WorldError {
+    /// A `[world]` value is out of its range (the first one found).
+    #[error("world config: {} = {}: {}", .0.key, .0.value, .0.rule)]
+    Config(Violation),
+    /// The robot's plant refused its parameters or a step's inputs.
+    #[error("the robot plant: {0}")]
+    Plant(#[from] PlantError),
+}
+
 /// The simulated robot in its corridor.
 pub struct World {
     config: WorldConfig,
@@ -184,11 +195,11 @@ pub struct World {
 
 impl World {
     /// The world at its start pose; `seed` drives odometry noise and sonar noise.
-    pub fn new(config: &WorldConfig, seed: u64) -> Result<World, String> {
+    pub fn new(config: &WorldConfig, seed: u64) -> Result<World, WorldError> {
         let mut c = Checker::default();
         config.check("world", &mut c);
-        if let Some(v) = c.violations.first() {
-            return Err(format!("world config: {} = {}: {}", v.key, v.value, v.rule));
+        if let Some(v) = c.violations.into_iter().next() {
+            return Err(WorldError::Config(v));
         }
         let start = PlantState {
             x: config.start_lateral_m,
@@ -197,8 +208,7 @@ impl World {
             omega: 0.0,
             omega_dot: 0.0,
         };
-        let plant = Plant::new(config.plant.dynamics(), config.fine_step_ms / 1000.0, start)
-            .map_err(|e| format!("the robot plant: {e:?}"))?;
+        let plant = Plant::new(config.plant.dynamics(), config.fine_step_ms / 1000.0, start)?;
         Ok(World {
             config: config.clone(),
             plant,
@@ -236,7 +246,7 @@ impl World {
 
     /// Advances `dt` seconds with forward speed `v` (m/s) and commanded angular velocity `omega_ref`
     /// (paper sign, rad/s), as the robot's drives receive them. A robot that has hit a wall stays put.
-    pub fn step(&mut self, v: f64, omega_ref: f64, dt: f64) -> Result<(), String> {
+    pub fn step(&mut self, v: f64, omega_ref: f64, dt: f64) -> Result<(), WorldError> {
         if self.collided || dt <= 0.0 {
             return Ok(());
         }
@@ -257,9 +267,7 @@ impl World {
         };
         self.speed = speed;
         let keep = 1.0 - self.config.plant.slip;
-        self.plant
-            .step(mean * keep, omega_ref * keep, dt)
-            .map_err(|e| format!("the robot plant: {e:?}"))?;
+        self.plant.step(mean * keep, omega_ref * keep, dt)?;
         if self.touches_wall() {
             self.collided = true;
             tracing::error!(
@@ -388,7 +396,7 @@ mod tests {
             start_lateral_m: 0.95,
             ..WorldConfig::default()
         };
-        let e = World::new(&cfg, 1).err().unwrap();
+        let e = World::new(&cfg, 1).err().unwrap().to_string();
         assert!(e.contains("world.start_lateral_m"), "{e}");
     }
 }

@@ -7,6 +7,38 @@ use std::path::{Path, PathBuf};
 
 use super::{COLUMNS, TelemetryRow};
 
+/// Why the telemetry CSV could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum TelemetryError {
+    /// The file could not be created.
+    #[error("cannot create telemetry file {}: {source}", path.display())]
+    Create {
+        /// The telemetry file.
+        path: PathBuf,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A row (or the header) could not be written.
+    #[error("cannot write telemetry to {}: {source}", path.display())]
+    Write {
+        /// The telemetry file.
+        path: PathBuf,
+        /// The CSV writer's error.
+        #[source]
+        source: ::csv::Error,
+    },
+    /// The rows written could not be flushed to the file.
+    #[error("cannot write telemetry to {}: {source}", path.display())]
+    Flush {
+        /// The telemetry file.
+        path: PathBuf,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
 /// Writes telemetry rows to a CSV file (or any writer).
 pub struct CsvWriter {
     out: ::csv::Writer<Box<dyn Write + Send>>,
@@ -17,14 +49,16 @@ pub struct CsvWriter {
 
 impl CsvWriter {
     /// Creates (truncates) `path` and writes the header.
-    pub fn create(path: &Path) -> Result<CsvWriter, String> {
-        let file = File::create(path)
-            .map_err(|e| format!("cannot create telemetry file {}: {e}", path.display()))?;
+    pub fn create(path: &Path) -> Result<CsvWriter, TelemetryError> {
+        let file = File::create(path).map_err(|source| TelemetryError::Create {
+            path: path.to_path_buf(),
+            source,
+        })?;
         CsvWriter::new(Box::new(BufWriter::new(file)), path)
     }
 
     /// Wraps any writer (`name` is used in error messages) and writes the header.
-    pub fn new(out: Box<dyn Write + Send>, name: &Path) -> Result<CsvWriter, String> {
+    pub fn new(out: Box<dyn Write + Send>, name: &Path) -> Result<CsvWriter, TelemetryError> {
         let out = ::csv::WriterBuilder::new()
             .terminator(::csv::Terminator::Any(b'\n'))
             .from_writer(out);
@@ -34,20 +68,24 @@ impl CsvWriter {
             rows: 0,
             path: name.to_path_buf(),
         };
-        w.out.write_record(COLUMNS).map_err(|e| w.err(e))?;
+        w.out
+            .write_record(COLUMNS)
+            .map_err(|source| TelemetryError::Write {
+                path: name.to_path_buf(),
+                source,
+            })?;
         Ok(w)
     }
 
-    fn err(&self, e: impl std::fmt::Display) -> String {
-        format!("cannot write telemetry to {}: {e}", self.path.display())
-    }
-
     /// Appends one row.
-    pub fn write(&mut self, row: &TelemetryRow) -> Result<(), String> {
+    pub fn write(&mut self, row: &TelemetryRow) -> Result<(), TelemetryError> {
         row.to_record(&mut self.record);
         self.out
             .write_record(&self.record)
-            .map_err(|e| format!("cannot write telemetry to {}: {e}", self.path.display()))?;
+            .map_err(|source| TelemetryError::Write {
+                path: self.path.clone(),
+                source,
+            })?;
         self.rows += 1;
         Ok(())
     }
@@ -58,7 +96,10 @@ impl CsvWriter {
     }
 
     /// Flushes everything to the file.
-    pub fn flush(&mut self) -> Result<(), String> {
-        self.out.flush().map_err(|e| self.err(e))
+    pub fn flush(&mut self) -> Result<(), TelemetryError> {
+        self.out.flush().map_err(|source| TelemetryError::Flush {
+            path: self.path.clone(),
+            source,
+        })
     }
 }

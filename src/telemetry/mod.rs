@@ -11,7 +11,7 @@ pub mod live;
 pub mod plot;
 pub mod recording;
 
-pub use csv::CsvWriter;
+pub use csv::{CsvWriter, TelemetryError};
 pub use plot::{PlotError, PlotParams, plot};
 
 /// Declares [`TelemetryRow`] and its column list from one table, so names and values cannot drift.

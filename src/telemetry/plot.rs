@@ -185,7 +185,7 @@ impl TelemetryTable {
             }
             let cell = &cells[time_col];
             let t = match cell.parse::<f64>() {
-                Ok(t) if !t.is_finite() => Err(format!("`{cell}` is not a finite number")),
+                Ok(t) if !t.is_finite() => Err(NotANumber(cell.to_string())),
                 _ => parse_number(cell),
             }
             .map_err(|m| err(n, format!("column `time_s`: {m}")))?;
@@ -265,15 +265,21 @@ impl TelemetryTable {
     }
 }
 
+/// A telemetry cell that is neither empty, a finite number, nor one of the telemetry's spellings of
+/// a non-finite value: the cell as written.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("`{0}` is not a finite number")]
+struct NotANumber(String);
+
 /// An empty cell is `None`, and so is a non-finite value as the telemetry writes it (`NaN`, `inf`,
 /// `-inf`: a fault, not drawn); anything else must be a finite number.
-fn parse_number(cell: &str) -> Result<Option<f64>, String> {
+fn parse_number(cell: &str) -> Result<Option<f64>, NotANumber> {
     if cell.is_empty() || matches!(cell, "NaN" | "inf" | "-inf") {
         return Ok(None);
     }
     match cell.parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(Some(v)),
-        _ => Err(format!("`{cell}` is not a finite number")),
+        _ => Err(NotANumber(cell.to_string())),
     }
 }
 
@@ -312,7 +318,7 @@ pub fn plot_with(
         )));
     }
     if let Some(s) = scene {
-        s.validate().map_err(PlotError::Params)?;
+        s.validate().map_err(|e| PlotError::Params(e.to_string()))?;
     }
     let table = TelemetryTable::read(csv)?;
     let svgs = render_all(&table, scene, params)?;
@@ -1086,7 +1092,10 @@ mod tests {
         assert_eq!(parse_number("NaN"), Ok(None));
         assert_eq!(parse_number("inf"), Ok(None));
         assert_eq!(parse_number("-inf"), Ok(None));
-        assert!(parse_number("nan").is_err());
+        assert_eq!(
+            parse_number("nan").unwrap_err().to_string(),
+            "`nan` is not a finite number"
+        );
         assert!(parse_number("infinity").is_err());
         assert!(parse_number("+inf").is_err());
         assert!(parse_number("1.2.3").is_err());

@@ -6,9 +6,23 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::Checker;
+use crate::config::{Checker, Violation};
 use crate::vision::VisionError;
 use crate::vision::render::{SplitMix64, mix64};
+
+/// Why a corridor scene is unusable (the first problem found).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SceneError {
+    /// A base field is out of its range; the rule it breaks.
+    #[error("corridor scene: {0}")]
+    Field(&'static str),
+    /// A door with no width or height.
+    #[error("corridor scene: door {0:?} needs width_m > 0, height_m > 0")]
+    Door(Door),
+    /// A clutter or exposure value is out of its range.
+    #[error("corridor scene: {} = {}: {}", .0.key, .0.value, .0.rule)]
+    Extra(Violation),
+}
 
 /// Which wall.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -180,15 +194,12 @@ impl CorridorScene {
     }
 
     /// Checks every field's range, the clutter's and the exposure's included (the first violation).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SceneError> {
         self.validate_base()?;
         let mut c = Checker::default();
         self.check_extras("corridor", &mut c);
-        match c.violations.first() {
-            Some(v) => Err(format!(
-                "corridor scene: {} = {}: {}",
-                v.key, v.value, v.rule
-            )),
+        match c.violations.into_iter().next() {
+            Some(v) => Err(SceneError::Extra(v)),
             None => Ok(()),
         }
     }
@@ -197,7 +208,7 @@ impl CorridorScene {
     /// per bad clutter or exposure key (`{prefix}.clutter.…`, `{prefix}.exposure.…`).
     pub fn check(&self, prefix: &str, c: &mut Checker) {
         if let Err(e) = self.validate_base() {
-            c.check(false, prefix, "(section)", &e);
+            c.check(false, prefix, "(section)", &e.to_string());
         }
         self.check_extras(prefix, c);
     }
@@ -300,11 +311,11 @@ impl CorridorScene {
         (0..=n).map(|k| k as f64 * self.light_spacing_m).collect()
     }
 
-    fn validate_base(&self) -> Result<(), String> {
+    fn validate_base(&self) -> Result<(), SceneError> {
         let fin = |v: f64| v.is_finite();
         let grey = |v: f64| fin(v) && (0.0..=255.0).contains(&v);
         let frac = |v: f64| fin(v) && (0.0..1.0).contains(&v);
-        let checks: [(bool, &str); 13] = [
+        let checks: [(bool, &'static str); 13] = [
             (fin(self.width_m) && self.width_m > 0.0, "width_m > 0"),
             (fin(self.length_m) && self.length_m > 0.0, "length_m > 0"),
             (
@@ -343,17 +354,15 @@ impl CorridorScene {
                 "wall sections need y_end_m > y_start_m",
             ),
         ];
-        if let Some((_, what)) = checks.iter().find(|(ok, _)| !ok) {
-            return Err(format!("corridor scene: {what}"));
+        if let Some(&(_, what)) = checks.iter().find(|(ok, _)| !ok) {
+            return Err(SceneError::Field(what));
         }
         if let Some(d) = self
             .doors
             .iter()
             .find(|d| !(fin(d.y_m) && d.width_m > 0.0 && d.height_m > 0.0))
         {
-            return Err(format!(
-                "corridor scene: door {d:?} needs width_m > 0, height_m > 0"
-            ));
+            return Err(SceneError::Door(d.clone()));
         }
         Ok(())
     }
@@ -378,7 +387,8 @@ impl CorridorScene {
     }
 
     pub(crate) fn validated(&self) -> Result<(), VisionError> {
-        self.validate().map_err(VisionError::Invalid)
+        self.validate()
+            .map_err(|e| VisionError::Invalid(e.to_string()))
     }
 }
 

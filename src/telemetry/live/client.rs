@@ -132,7 +132,7 @@ fn run(
 fn handle(text: &str, id: u64, shared: &Shared) -> Option<String> {
     let op = match protocol::parse_client(text) {
         Ok(op) => op,
-        Err(e) => return Some(protocol::status(2, &e)),
+        Err(e) => return Some(protocol::status(2, &e.to_string())),
     };
     let mut viewers = shared.viewers.lock().unwrap_or_else(|e| e.into_inner());
     let v = viewers.iter_mut().find(|v| v.id == id)?;

@@ -73,36 +73,70 @@ pub enum ClientOp {
     Other(String),
 }
 
+/// Why a client's text message was refused (the reason is sent back to it as a status).
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    /// The message is not JSON.
+    #[error("not JSON: {0}")]
+    Json(#[from] serde_json::Error),
+    /// The message has no string `op`.
+    #[error("no `op`")]
+    NoOp,
+    /// The operation lacks its list.
+    #[error("`{op}` without `{field}`")]
+    Missing {
+        /// The operation.
+        op: &'static str,
+        /// The field it needs.
+        field: &'static str,
+    },
+    /// A field of `subscribe` is not a u32.
+    #[error("`subscribe`: `{0}` is not a u32")]
+    NotU32(&'static str),
+    /// A subscription id of `unsubscribe` is not a u32.
+    #[error("`unsubscribe`: an id is not a u32")]
+    IdNotU32,
+}
+
 /// Parses a client's JSON text message.
-pub fn parse_client(text: &str) -> Result<ClientOp, String> {
-    let v: Value = serde_json::from_str(text).map_err(|e| format!("not JSON: {e}"))?;
-    let op = v.get("op").and_then(Value::as_str).ok_or("no `op`")?;
-    let num = |v: &Value, k: &str| -> Result<u32, String> {
+pub fn parse_client(text: &str) -> Result<ClientOp, ClientError> {
+    let v: Value = serde_json::from_str(text)?;
+    let op = v
+        .get("op")
+        .and_then(Value::as_str)
+        .ok_or(ClientError::NoOp)?;
+    let num = |v: &Value, k: &'static str| -> Result<u32, ClientError> {
         v.get(k)
             .and_then(Value::as_u64)
             .and_then(|n| u32::try_from(n).ok())
-            .ok_or_else(|| format!("`{op}`: `{k}` is not a u32"))
+            .ok_or(ClientError::NotU32(k))
     };
     match op {
         "subscribe" => v
             .get("subscriptions")
             .and_then(Value::as_array)
-            .ok_or("`subscribe` without `subscriptions`")?
+            .ok_or(ClientError::Missing {
+                op: "subscribe",
+                field: "subscriptions",
+            })?
             .iter()
             .map(|s| Ok((num(s, "id")?, num(s, "channelId")?)))
-            .collect::<Result<_, String>>()
+            .collect::<Result<_, ClientError>>()
             .map(ClientOp::Subscribe),
         "unsubscribe" => v
             .get("subscriptionIds")
             .and_then(Value::as_array)
-            .ok_or("`unsubscribe` without `subscriptionIds`")?
+            .ok_or(ClientError::Missing {
+                op: "unsubscribe",
+                field: "subscriptionIds",
+            })?
             .iter()
             .map(|n| {
                 n.as_u64()
                     .and_then(|n| u32::try_from(n).ok())
-                    .ok_or_else(|| "`unsubscribe`: an id is not a u32".to_string())
+                    .ok_or(ClientError::IdNotU32)
             })
-            .collect::<Result<_, String>>()
+            .collect::<Result<_, ClientError>>()
             .map(ClientOp::Unsubscribe),
         other => Ok(ClientOp::Other(other.to_string())),
     }
@@ -115,12 +149,18 @@ mod tests {
     #[test]
     fn client_ops_parse_and_bad_ones_are_errors() {
         assert_eq!(
-            parse_client(r#"{"op":"subscribe","subscriptions":[{"id":0,"channelId":3}]}"#),
-            Ok(ClientOp::Subscribe(vec![(0, 3)]))
+            parse_client(r#"{"op":"subscribe","subscriptions":[{"id":0,"channelId":3}]}"#).ok(),
+            Some(ClientOp::Subscribe(vec![(0, 3)]))
         );
         assert_eq!(
-            parse_client(r#"{"op":"unsubscribe","subscriptionIds":[0,7]}"#),
-            Ok(ClientOp::Unsubscribe(vec![0, 7]))
+            parse_client(r#"{"op":"unsubscribe","subscriptionIds":[0,7]}"#).ok(),
+            Some(ClientOp::Unsubscribe(vec![0, 7]))
+        );
+        assert_eq!(
+            parse_client(r#"{"op":"subscribe","subscriptions":[{"id":-1}]}"#)
+                .unwrap_err()
+                .to_string(),
+            "`subscribe`: `id` is not a u32"
         );
         assert!(parse_client("{").is_err());
         assert!(parse_client(r#"{"op":"subscribe","subscriptions":[{"id":-1}]}"#).is_err());

@@ -32,7 +32,7 @@ pub mod tap;
 pub mod ticks;
 pub mod writer;
 
-pub use reader::{FrameStream, Recording, RecordingError};
+pub use reader::{ChunkError, FrameError, FrameStream, Recording, RecordingError};
 pub use recover::{RecoverError, Recovered, recover};
 pub use report::{RecordError, RecordingReport};
 pub use writer::{Recorder, RecorderThread};

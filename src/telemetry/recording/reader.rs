@@ -15,7 +15,7 @@ use super::schema::{self, CompressedImage, RobotBytes, Truth};
 use super::{FORMAT_VERSION, METADATA_NAME, Topic, attachment};
 use crate::clock::Time;
 use crate::pipeline::TruthSample;
-use crate::vision::{DEFAULT_MAX_IMAGE_PIXELS, Frame, GrayImage};
+use crate::vision::{DEFAULT_MAX_IMAGE_PIXELS, Frame, GrayImage, VisionError};
 
 /// The MCAP magic, at both ends of a file.
 pub const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
@@ -93,51 +93,88 @@ pub enum RecordingError {
 /// within the pixel limit (40 MP of 8-bit grey, well under this as PNG).
 pub const MAX_CHUNK_BYTES: u64 = 256 * 1024 * 1024;
 
+/// Why a chunk cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ChunkError {
+    /// The chunk declares more uncompressed bytes than [`MAX_CHUNK_BYTES`].
+    #[error("it claims {0} uncompressed bytes, more than any recording holds ({MAX_CHUNK_BYTES})")]
+    TooLarge(u64),
+    /// Its zstd data does not decompress.
+    #[error("zstd: {0}")]
+    Zstd(#[source] std::io::Error),
+    /// A compression agvd does not read.
+    #[error("compression {0:?} (agvd writes zstd)")]
+    Compression(String),
+    /// It decompresses to another size than it declares.
+    #[error("{got} bytes decompressed, {declared} declared")]
+    Size {
+        /// Bytes decompressed.
+        got: usize,
+        /// Bytes declared.
+        declared: usize,
+    },
+    /// The decompressed bytes fail its CRC.
+    #[error("its CRC does not match")]
+    Crc,
+    /// A record's header is cut short.
+    #[error("a record header cut short")]
+    HeaderCut,
+    /// A record claims more bytes than the chunk has left.
+    #[error("a record claims {claimed} bytes, {left} are left")]
+    RecordCut {
+        /// Bytes the record claims.
+        claimed: u64,
+        /// Bytes left in the chunk.
+        left: usize,
+    },
+    /// A record inside it does not parse.
+    #[error("{0}")]
+    Record(#[source] mcap::McapError),
+}
+
 /// A chunk's records, decompressed and checked: the declared size within [`MAX_CHUNK_BYTES`] before
 /// anything is allocated, the size and CRC of what decompresses. Why not `mcap::read::ChunkReader`:
 /// it allocates whatever a record inside the chunk claims (a fuzzed file asked for 2⁵⁹ bytes).
-pub(super) fn chunk_bytes(header: &ChunkHeader, compressed: &[u8]) -> Result<Vec<u8>, String> {
+pub(super) fn chunk_bytes(header: &ChunkHeader, compressed: &[u8]) -> Result<Vec<u8>, ChunkError> {
     if header.uncompressed_size > MAX_CHUNK_BYTES {
-        return Err(format!(
-            "it claims {} uncompressed bytes, more than any recording holds ({MAX_CHUNK_BYTES})",
-            header.uncompressed_size
-        ));
+        return Err(ChunkError::TooLarge(header.uncompressed_size));
     }
     let size = header.uncompressed_size as usize;
     let bytes = match header.compression.as_str() {
         "" => compressed.to_vec(),
-        "zstd" => zstd::bulk::decompress(compressed, size).map_err(|e| format!("zstd: {e}"))?,
-        other => return Err(format!("compression {other:?} (agvd writes zstd)")),
+        "zstd" => zstd::bulk::decompress(compressed, size).map_err(ChunkError::Zstd)?,
+        other => return Err(ChunkError::Compression(other.to_string())),
     };
     if bytes.len() != size {
-        return Err(format!(
-            "{} bytes decompressed, {size} declared",
-            bytes.len()
-        ));
+        return Err(ChunkError::Size {
+            got: bytes.len(),
+            declared: size,
+        });
     }
     if header.uncompressed_crc != 0 && crc32fast::hash(&bytes) != header.uncompressed_crc {
-        return Err("its CRC does not match".into());
+        return Err(ChunkError::Crc);
     }
     Ok(bytes)
 }
 
 /// The records of a decompressed chunk, each framed as opcode, length, body with the length checked
 /// against what is left.
-pub(super) fn chunk_records(bytes: &[u8]) -> Result<Vec<Record<'_>>, String> {
+pub(super) fn chunk_records(bytes: &[u8]) -> Result<Vec<Record<'_>>, ChunkError> {
     let mut out = Vec::new();
     let mut rest = bytes;
     while !rest.is_empty() {
-        let (head, tail) = rest
-            .split_at_checked(9)
-            .ok_or("a record header cut short")?;
+        let (head, tail) = rest.split_at_checked(9).ok_or(ChunkError::HeaderCut)?;
         let mut n = [0u8; 8];
         n.copy_from_slice(&head[1..]);
         let len = u64::from_le_bytes(n);
         let (body, next) = usize::try_from(len)
             .ok()
             .and_then(|l| tail.split_at_checked(l))
-            .ok_or_else(|| format!("a record claims {len} bytes, {} are left", tail.len()))?;
-        out.push(mcap::parse_record(head[0], body).map_err(|e| e.to_string())?);
+            .ok_or(ChunkError::RecordCut {
+                claimed: len,
+                left: tail.len(),
+            })?;
+        out.push(mcap::parse_record(head[0], body).map_err(ChunkError::Record)?);
         rest = next;
     }
     Ok(out)
@@ -434,7 +471,7 @@ impl Recording {
                         Topic::Camera => {
                             let m =
                                 CompressedImage::decode(&*data).map_err(|e| bad(e.to_string()))?;
-                            check_format(&m).map_err(bad)?;
+                            check_format(&m).map_err(|e| bad(e.to_string()))?;
                             frames_seen += 1;
                             if camera_records.last() != Some(&loc.offset) {
                                 camera_records.push(loc.offset);
@@ -534,12 +571,43 @@ impl Recording {
     }
 }
 
+/// A recorded frame in an encoding agvd does not record: the format it names.
+#[derive(Debug, thiserror::Error)]
+#[error("image format `{0}`; agvd records `png`")]
+struct NotPng(String);
+
 /// Checks that a recorded frame is a PNG (agvd records no other encoding).
-fn check_format(m: &CompressedImage) -> Result<(), String> {
+fn check_format(m: &CompressedImage) -> Result<(), NotPng> {
     if m.format != "png" {
-        return Err(format!("image format `{}`; agvd records `png`", m.format));
+        return Err(NotPng(m.format.clone()));
     }
     Ok(())
+}
+
+/// Why the next recorded frame cannot be delivered (the file changed since it was checked, or the
+/// frame's own PNG is bad).
+#[derive(Debug, thiserror::Error)]
+pub enum FrameError {
+    /// The frame's PNG does not decode, or it is over the pixel limit.
+    #[error("{0}")]
+    Image(#[source] VisionError),
+    /// The frame's message does not decode.
+    #[error("{0}")]
+    Message(#[source] prost::DecodeError),
+    /// The record holding the frame is not where or what it was when the file was checked.
+    #[error("{}: the record at byte {offset} changed", path.display())]
+    Changed {
+        /// The recording.
+        path: PathBuf,
+        /// The record's offset.
+        offset: u64,
+    },
+    /// That record does not parse.
+    #[error("{0}")]
+    Record(#[source] mcap::McapError),
+    /// Its chunk is damaged.
+    #[error("{0}")]
+    Chunk(#[from] ChunkError),
 }
 
 /// The recorded camera frames, decoded chunk by chunk as they are asked for.
@@ -587,14 +655,14 @@ impl FrameStream {
     }
 
     /// The next frame, `Ok(None)` at the end.
-    pub fn next_frame(&mut self) -> Result<Option<Frame>, String> {
+    pub fn next_frame(&mut self) -> Result<Option<Frame>, FrameError> {
         loop {
             if let Some((seq, stamp, png)) = self.pending.pop_front() {
                 self.remaining = self.remaining.saturating_sub(1);
                 // Decoded one at a time: a bad frame is a fault of its own, not of its chunk.
                 let name = PathBuf::from(format!("{} (frame {seq})", self.path.display()));
                 let image = GrayImage::decode(&png, &name, self.max_image_pixels)
-                    .map_err(|e| e.to_string())?;
+                    .map_err(FrameError::Image)?;
                 return Ok(Some(Frame {
                     seq,
                     stamp,
@@ -609,20 +677,18 @@ impl FrameStream {
             let slice = &data[at..];
             let mut decoded: Vec<(u32, u64, CompressedImage)> = Vec::new();
             let channel = self.channel;
-            let mut take = |r: Record<'_>| -> Result<(), String> {
+            let mut take = |r: Record<'_>| -> Result<(), FrameError> {
                 if let Record::Message { header, data } = r
                     && header.channel_id == channel
                 {
-                    let m = CompressedImage::decode(&*data).map_err(|e| e.to_string())?;
+                    let m = CompressedImage::decode(&*data).map_err(FrameError::Message)?;
                     decoded.push((header.sequence, header.publish_time, m));
                 }
                 Ok(())
             };
-            let head_err = || {
-                format!(
-                    "{}: the record at byte {offset} changed",
-                    self.path.display()
-                )
+            let head_err = || FrameError::Changed {
+                path: self.path.clone(),
+                offset,
             };
             let opcode = *slice.first().ok_or_else(head_err)?;
             let n = slice.get(1..9).ok_or_else(head_err)?;
@@ -632,7 +698,7 @@ impl FrameStream {
                 .ok()
                 .and_then(|l| slice.get(9..9 + l))
                 .ok_or_else(head_err)?;
-            match mcap::parse_record(opcode, body).map_err(|e| e.to_string())? {
+            match mcap::parse_record(opcode, body).map_err(FrameError::Record)? {
                 Record::Chunk {
                     header,
                     data: chunk,

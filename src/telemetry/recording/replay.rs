@@ -12,7 +12,7 @@ use crate::clock::{Clock, Time, Wake};
 use crate::p2os::transport::{Transport, TransportError};
 use crate::pipeline::{Camera, CameraFault, TruthSample};
 use crate::runtime::chan::Sender;
-use crate::runtime::stage::{Ctx, StageResult};
+use crate::runtime::stage::Ctx;
 use crate::vision::Frame;
 
 /// The recorded robot: each read returns the next recorded bytes once the clock reaches their time.
@@ -115,7 +115,7 @@ impl Camera for ReplayCamera {
                 Ok(frame)
             }
             Ok(None) => Err(CameraFault::EndOfInput),
-            Err(e) => Err(CameraFault::Failed(e)),
+            Err(e) => Err(CameraFault::Failed(e.to_string())),
         }
     }
     fn reopen(&mut self, _now: Time) -> Result<(), CameraFault> {
@@ -124,7 +124,7 @@ impl Camera for ReplayCamera {
 }
 
 /// The stage that publishes the recorded ground truth at its times.
-pub fn truth_stage(ctx: &Ctx, truth: Vec<TruthSample>, out: Sender<TruthSample>) -> StageResult {
+pub fn truth_stage(ctx: &Ctx, truth: Vec<TruthSample>, out: Sender<TruthSample>) {
     for t in truth {
         if ctx.stop.is_requested() || ctx.clock.sleep_until(t.stamp) == Wake::Halted {
             break;
@@ -133,5 +133,4 @@ pub fn truth_stage(ctx: &Ctx, truth: Vec<TruthSample>, out: Sender<TruthSample>)
             break;
         }
     }
-    Ok(())
 }

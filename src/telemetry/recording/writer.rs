@@ -43,7 +43,7 @@ use crate::pipeline::TruthSample;
 use crate::runtime::stats::Stats;
 use crate::telemetry::TelemetryRow;
 use crate::telemetry::live::LivePublisher;
-use crate::vision::GrayImage;
+use crate::vision::{GrayImage, VisionError};
 
 /// A chunk is closed once it spans this much log time.
 pub const CHUNK_PERIOD: Duration = Duration::from_secs(1);
@@ -537,13 +537,30 @@ fn with_sources(e: &dyn std::error::Error) -> String {
     s
 }
 
+/// Why a message could not be encoded (it is then not recorded, and counted).
+#[derive(Debug, thiserror::Error)]
+pub enum EncodeError {
+    /// The protobuf encoder refused it.
+    #[error("{0}")]
+    Protobuf(#[from] prost::EncodeError),
+    /// The frame could not be handed to OpenCV.
+    #[error("{0}")]
+    Frame(#[source] VisionError),
+    /// OpenCV declined to encode the frame as PNG.
+    #[error("OpenCV could not encode the frame as PNG")]
+    PngRefused,
+    /// OpenCV failed encoding the frame as PNG.
+    #[error("encoding the frame as PNG: {0}")]
+    Png(#[source] opencv::Error),
+}
+
 /// Encodes `payload` as its channel's protobuf message (a frame as PNG).
 pub(crate) fn encode(
     payload: &Payload,
     publish_time: Time,
     out: &mut Vec<u8>,
-) -> Result<(), String> {
-    let full = |e: prost::EncodeError| e.to_string();
+) -> Result<(), EncodeError> {
+    let full = EncodeError::Protobuf;
     match payload {
         Payload::Robot(bytes) => RobotBytes {
             data: bytes.clone(),
@@ -577,14 +594,14 @@ pub(crate) fn encode(
 }
 
 /// The frame as a PNG file's bytes.
-fn png(image: &GrayImage) -> Result<Vec<u8>, String> {
+fn png(image: &GrayImage) -> Result<Vec<u8>, EncodeError> {
     use opencv::core::Vector;
-    let mat = image.as_mat().map_err(|e| e.to_string())?;
+    let mat = image.as_mat().map_err(EncodeError::Frame)?;
     let mut buf = Vector::<u8>::new();
     let params = Vector::<i32>::from_slice(&[opencv::imgcodecs::IMWRITE_PNG_COMPRESSION, 6]);
     match opencv::imgcodecs::imencode(".png", &mat, &mut buf, &params) {
         Ok(true) => Ok(buf.as_slice().to_vec()),
-        Ok(false) => Err("OpenCV could not encode the frame as PNG".to_string()),
-        Err(e) => Err(format!("encoding the frame as PNG: {e}")),
+        Ok(false) => Err(EncodeError::PngRefused),
+        Err(e) => Err(EncodeError::Png(e)),
     }
 }
