@@ -832,7 +832,9 @@ fn replay(file: &std::path::Path, telemetry: &std::path::Path, log: &LogArgs) ->
             return ExitCode::from(EXIT_CONFIG);
         }
     };
-    if let Err(e) = rec.check_for(&cfg) {
+    let needs_camera = cfg.camera.source != agvd::config::CameraSourceKind::None;
+    let simulated = cfg.link.kind == agvd::config::LinkKind::Sim;
+    if let Err(e) = rec.check_for(needs_camera, simulated) {
         eprintln!("agvd: cannot replay {}: {e}", file.display());
         return ExitCode::from(EXIT_CONFIG);
     }

@@ -25,6 +25,7 @@ use std::time::Duration;
 use crate::check::Checker;
 use crate::clock::Time;
 use crate::p2os::robot::{P2DX_SONAR_RING, SONAR_COUNT, SonarPose};
+use crate::p2os::sonar_table::SonarTable;
 
 /// Front-left, rear-left, front-right, rear-right transducer numbers.
 pub const LEFT_FRONT: usize = 0;
@@ -98,43 +99,6 @@ impl SonarParams {
     /// The reading age limit as a duration.
     pub fn max_reading_age(&self) -> Duration {
         Duration::from_millis(self.max_reading_age_ms)
-    }
-}
-
-/// One sonar reading converted to millimetres, with the time it was received.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SonarSample {
-    /// Range from the transducer, mm. `None`: no echo (at or beyond the robot's maximum range).
-    pub range_mm: Option<f64>,
-    /// When the SIP carrying it arrived.
-    pub at: Time,
-}
-
-/// The latest reading of each of the 16 transducers.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct SonarTable {
-    /// Indexed by transducer number; `None` until a first reading.
-    pub latest: [Option<SonarSample>; SONAR_COUNT],
-}
-
-impl SonarTable {
-    /// Records a reading of transducer `number` (ignored when out of range: P2OS numbers go to 31).
-    /// Ranges at or beyond `no_echo_mm`, or not finite, are stored as "no echo".
-    pub fn record(&mut self, number: usize, range_mm: f64, no_echo_mm: f64, at: Time) {
-        if let Some(slot) = self.latest.get_mut(number) {
-            let range_mm = (range_mm.is_finite() && range_mm < no_echo_mm).then_some(range_mm);
-            *slot = Some(SonarSample { range_mm, at });
-        }
-    }
-
-    /// Forgets every reading (after a reconnect).
-    pub fn clear(&mut self) {
-        *self = SonarTable::default();
-    }
-
-    /// The latest reading of transducer `number`.
-    pub fn get(&self, number: usize) -> Option<SonarSample> {
-        self.latest.get(number).copied().flatten()
     }
 }
 
@@ -350,6 +314,8 @@ pub fn estimate_with_ring(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::p2os::model::MODELS;
+    use crate::p2os::robot::SonarPose;
 
     /// A table with S0, S15, S7, S8 reading `r` (mm, in that order), all taken at `at`.
     fn table(r: [f64; 4], at: Time) -> SonarTable {
@@ -448,5 +414,38 @@ mod tests {
                 "sonar.width_tolerance_m"
             ]
         );
+    }
+
+    /// Specular echo (mm) of side transducer `s` in a corridor `width` m wide, robot centre `x_tilde` m
+    /// right of the centreline, heading `theta` rad toward the right wall: the perpendicular distance
+    /// from the transducer to the wall it faces.
+    fn echo_mm(s: SonarPose, x_tilde: f64, theta: f64, width: f64) -> f64 {
+        // Corridor frame: x across to the right (left wall at 0); the robot's left axis is (−cos θ, sin θ).
+        let px = width / 2.0 + x_tilde + (s.x_mm * theta.sin() - s.y_mm * theta.cos()) / 1000.0;
+        let facing_left = s.heading_deg > 0.0;
+        (if facing_left { px } else { width - px }) * 1000.0
+    }
+
+    #[test]
+    fn every_ring_feeds_the_sonar_estimate() {
+        let p = SonarParams::default();
+        for m in MODELS {
+            let unit = m.params.range_conv_factor;
+            for x_tilde in [-0.2, 0.0, 0.15] {
+                for theta_deg in [-8.0f64, 0.0, 5.0] {
+                    let theta = theta_deg.to_radians();
+                    let mut t = SonarTable::default();
+                    for i in [0, 15, 7, 8] {
+                        let raw = (echo_mm(m.sonar[i], x_tilde, theta, 2.0) / unit).round();
+                        t.record(i, raw * unit, m.params.sonar_max_range_mm, Time::ZERO);
+                    }
+                    let e = estimate_with_ring(&t, Time::ZERO, &p, &m.sonar)
+                        .unwrap_or_else(|e| panic!("{} x̃ {x_tilde} θ {theta_deg}: {e}", m.name));
+                    assert_eq!(e.sides, Sides::Both, "{}: {e:?}", m.name);
+                    assert!((e.x_tilde_m - x_tilde).abs() < 0.002, "{}: {e:?}", m.name);
+                    assert!((e.theta_rad - theta).abs() < 0.005, "{}: {e:?}", m.name);
+                }
+            }
+        }
     }
 }

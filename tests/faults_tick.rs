@@ -12,8 +12,8 @@ use agvd::pipeline::{
     Command, Controller, FlowSample, FrameEstimator, LinkEvent, Parts, PostureSample, RobotPort,
     RobotSample, Settings, TelemetrySink, TickInputs, run,
 };
+use agvd::pipeline::{SinkError, TelemetryRow};
 use agvd::runtime::stage::Ctx;
-use agvd::telemetry::{TelemetryError, TelemetryRow};
 use agvd::vision::Frame;
 
 struct NoFlow;
@@ -110,10 +110,10 @@ impl Controller for SlowController {
 
 struct Sink;
 impl TelemetrySink for Sink {
-    fn write(&mut self, _r: &TelemetryRow) -> Result<(), TelemetryError> {
+    fn write(&mut self, _r: &TelemetryRow) -> Result<(), SinkError> {
         Ok(())
     }
-    fn flush(&mut self) -> Result<(), TelemetryError> {
+    fn flush(&mut self) -> Result<(), SinkError> {
         Ok(())
     }
 }

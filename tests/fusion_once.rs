@@ -15,8 +15,8 @@ use agvd::config::{Config, ControlMode};
 use agvd::control::ControlLoop;
 use agvd::daemon::adapters::ControlStage;
 use agvd::fusion::PostureMeasurement;
+use agvd::pipeline::TelemetryRow;
 use agvd::pipeline::{Controller, PostureSample, RobotSample, TickInputs};
-use agvd::telemetry::TelemetryRow;
 
 /// The constant turn rate, rad/s (paper convention).
 const OMEGA: f64 = 0.05;

@@ -11,8 +11,9 @@ use agvd::p2os::Command;
 use agvd::p2os::link::{Link, LinkEvent, LinkParams};
 use agvd::p2os::packet::StreamDecoder;
 use agvd::p2os::robot::RobotConfig;
+use agvd::p2os::sonar_table::SonarTable;
 use agvd::p2os::transport::{Transport, mock_pair};
-use agvd::sonar::{Sides, SonarParams, SonarTable, estimate_with_ring};
+use agvd::sonar::{Sides, SonarParams, estimate_with_ring};
 
 #[test]
 fn amrisim_capture_through_the_link() {

@@ -21,8 +21,8 @@ use agvd::pipeline::{
     Camera, CameraFault, Command, Controller, FlowSample, FrameEstimator, LinkEvent, Parts,
     PostureSample, RobotPort, RobotSample, Settings, TelemetrySink, TickInputs, run,
 };
+use agvd::pipeline::{SinkError, TelemetryRow};
 use agvd::runtime::stage::Ctx;
-use agvd::telemetry::{TelemetryError, TelemetryRow};
 use agvd::vision::{Frame, GrayImage};
 use proptest::prelude::*;
 
@@ -264,11 +264,11 @@ impl Controller for Control {
 struct Rows(Arc<Mutex<Vec<TelemetryRow>>>);
 
 impl TelemetrySink for Rows {
-    fn write(&mut self, row: &TelemetryRow) -> Result<(), TelemetryError> {
+    fn write(&mut self, row: &TelemetryRow) -> Result<(), SinkError> {
         self.0.lock().unwrap().push(*row);
         Ok(())
     }
-    fn flush(&mut self) -> Result<(), TelemetryError> {
+    fn flush(&mut self) -> Result<(), SinkError> {
         Ok(())
     }
 }

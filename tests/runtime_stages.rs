@@ -12,12 +12,14 @@ use agvd::clock::{Clock, Time};
 use agvd::control::FlowMeasurement;
 use agvd::fusion::PostureMeasurement;
 use agvd::pipeline::RobotPortError;
+use agvd::pipeline::row::COLUMNS;
 use agvd::pipeline::{
     Camera, CameraFault, Command, Controller, FlowSample, FrameEstimator, LinkEvent, Parts,
     PostureSample, RobotPort, RobotSample, RunReport, Settings, TickInputs, run,
 };
+use agvd::pipeline::{SinkError, TelemetryRow};
 use agvd::runtime::stage::{Ctx, StopReason};
-use agvd::telemetry::{COLUMNS, CsvWriter, TelemetryError, TelemetryRow};
+use agvd::telemetry::CsvWriter;
 use agvd::vision::{Frame, GrayImage};
 
 /// Sleeps the OS thread for a random few microseconds (fresh OS entropy each run), to perturb the
@@ -288,14 +290,14 @@ struct SlowSink {
 }
 
 impl agvd::pipeline::TelemetrySink for SlowSink {
-    fn write(&mut self, row: &TelemetryRow) -> Result<(), TelemetryError> {
+    fn write(&mut self, row: &TelemetryRow) -> Result<(), SinkError> {
         if let Some(c) = self.cost {
             self.clock.sleep(c);
         }
-        self.inner.write(row)
+        Ok(self.inner.write(row)?)
     }
-    fn flush(&mut self) -> Result<(), TelemetryError> {
-        self.inner.flush()
+    fn flush(&mut self) -> Result<(), SinkError> {
+        Ok(self.inner.flush()?)
     }
 }
 

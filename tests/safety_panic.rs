@@ -21,10 +21,10 @@ use agvd::pipeline::{
     Camera, CameraFault, Command, Controller, ExtraStage, FlowSample, FrameEstimator, LinkEvent,
     Parts, PostureSample, RobotPort, RobotSample, Settings, TickInputs, run,
 };
+use agvd::pipeline::{SinkError, TelemetryRow};
 use agvd::runtime::stage::{Ctx, StopReason};
 use agvd::sim::pipe::pipe;
 use agvd::sonar::SonarParams;
-use agvd::telemetry::{TelemetryError, TelemetryRow};
 use agvd::vision::{Frame, GrayImage};
 
 mod p2os_wire;
@@ -138,7 +138,7 @@ impl Controller for StandInControl {
 struct StandInSink(Where);
 
 impl agvd::pipeline::TelemetrySink for StandInSink {
-    fn write(&mut self, row: &TelemetryRow) -> Result<(), TelemetryError> {
+    fn write(&mut self, row: &TelemetryRow) -> Result<(), SinkError> {
         if due(
             self.0,
             Where::Telemetry,
@@ -148,7 +148,7 @@ impl agvd::pipeline::TelemetrySink for StandInSink {
         }
         Ok(())
     }
-    fn flush(&mut self) -> Result<(), TelemetryError> {
+    fn flush(&mut self) -> Result<(), SinkError> {
         Ok(())
     }
 }

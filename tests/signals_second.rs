@@ -20,9 +20,9 @@ use agvd::p2os::link::{Link, LinkParams};
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::{MockTransport, Transport, mock_pair};
 use agvd::pipeline::{Command, Controller, Parts, RobotSample, Settings, TickInputs, run};
+use agvd::pipeline::{SinkError, TelemetryRow};
 use agvd::runtime::stage::{Ctx, StopReason};
 use agvd::sonar::SonarParams;
-use agvd::telemetry::{TelemetryError, TelemetryRow};
 
 mod p2os_wire;
 use p2os_wire as wire;
@@ -242,10 +242,10 @@ where
 struct NoSink;
 
 impl agvd::pipeline::TelemetrySink for NoSink {
-    fn write(&mut self, _row: &TelemetryRow) -> Result<(), TelemetryError> {
+    fn write(&mut self, _row: &TelemetryRow) -> Result<(), SinkError> {
         Ok(())
     }
-    fn flush(&mut self) -> Result<(), TelemetryError> {
+    fn flush(&mut self) -> Result<(), SinkError> {
         Ok(())
     }
 }

@@ -10,7 +10,8 @@
 
 use agvd::clock::Time;
 use agvd::p2os::robot::P2DX_SONAR_RING;
-use agvd::sonar::{Sides, SonarInvalid, SonarParams, SonarTable, estimate};
+use agvd::p2os::sonar_table::SonarTable;
+use agvd::sonar::{Sides, SonarInvalid, SonarParams, estimate};
 
 /// A flat reflecting segment from `a` to `b` (m, world frame).
 #[derive(Clone, Copy, Debug)]

@@ -5,8 +5,9 @@
 
 use agvd::clock::Time;
 use agvd::p2os::robot::P2DX_SONAR_RING;
+use agvd::p2os::sonar_table::SonarTable;
 use agvd::sim::sonar::SonarModel;
-use agvd::sonar::{Sides, SonarParams, SonarTable, estimate};
+use agvd::sonar::{Sides, SonarParams, estimate};
 use agvd::vision::RobotPose;
 use agvd::vision::scene::{CorridorScene, Door, Side};
 

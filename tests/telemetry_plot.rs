@@ -4,8 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
+use agvd::pipeline::TelemetryRow;
 use agvd::telemetry::plot::{FIGURES, PlotParams, TelemetryTable, render_all};
-use agvd::telemetry::{CsvWriter, PlotError, TelemetryRow, plot};
+use agvd::telemetry::{CsvWriter, PlotError, plot};
 use agvd::vision::CorridorScene;
 use agvd::vision::scene::{Door, Side, Surface, WallSection};
 

@@ -10,13 +10,13 @@ use crate::control::{
     RecoveryPhase, Stamped, TickInputs as ControlInputs,
 };
 use crate::fusion::PostureMeasurement;
+use crate::pipeline::TelemetryRow;
 use crate::pipeline::finite::counter;
 use crate::pipeline::{
     Camera, CameraFault, Command, Controller, FlowSample, FrameEstimator, PostureSample,
     RobotSample, TickInputs,
 };
 use crate::runtime::stats::Stats;
-use crate::telemetry::TelemetryRow;
 use crate::vision::{Frame, LineDetector, Undistorter};
 
 /// The fusion-and-control step of `control`, behind the [`Controller`] port. It hands the loop each

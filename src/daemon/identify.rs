@@ -21,9 +21,9 @@ use std::time::Duration;
 use crate::clock::Time;
 use crate::config::{CameraSourceKind, Config, LinkKind};
 use crate::control::RobotDynamics;
+use crate::pipeline::TelemetryRow;
 use crate::pipeline::{Command, Controller, RobotSample, TickInputs};
 use crate::sim::plant::{Plant, PlantState};
-use crate::telemetry::TelemetryRow;
 
 use super::Inputs;
 

@@ -5,9 +5,9 @@ use std::fmt;
 use std::sync::{Arc, Mutex};
 
 use crate::pipeline::{RunReport, TelemetrySink};
+use crate::pipeline::{SinkError, TelemetryRow};
 use crate::runtime::stage::StopReason;
 use crate::telemetry::recording::RecordingReport;
-use crate::telemetry::{TelemetryError, TelemetryRow};
 
 /// Running totals over the telemetry rows.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -100,14 +100,14 @@ impl SummarySink {
 }
 
 impl TelemetrySink for SummarySink {
-    fn write(&mut self, row: &TelemetryRow) -> Result<(), TelemetryError> {
+    fn write(&mut self, row: &TelemetryRow) -> Result<(), SinkError> {
         self.totals
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .add(row);
         self.inner.write(row)
     }
-    fn flush(&mut self) -> Result<(), TelemetryError> {
+    fn flush(&mut self) -> Result<(), SinkError> {
         self.inner.flush()
     }
 }

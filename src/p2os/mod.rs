@@ -17,6 +17,7 @@ pub mod model;
 pub mod packet;
 pub mod robot;
 pub mod sip;
+pub mod sonar_table;
 pub mod transport;
 
 pub use command::Command;

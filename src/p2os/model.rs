@@ -264,7 +264,6 @@ mod tests {
     use crate::clock::Time;
     use crate::p2os::packet::StreamDecoder;
     use crate::p2os::sip::{RobotPacket, sonar_range_mm};
-    use crate::sonar::{Sides, SonarParams, SonarTable, estimate_with_ring};
     use std::f64::consts::PI;
 
     #[test]
@@ -315,39 +314,6 @@ mod tests {
                 r.iter()
                     .all(|s| s.x_mm.abs() < half_len && s.y_mm.abs() < half_len)
             );
-        }
-    }
-
-    /// Specular echo (mm) of side transducer `s` in a corridor `width` m wide, robot centre `x_tilde` m
-    /// right of the centreline, heading `theta` rad toward the right wall: the perpendicular distance
-    /// from the transducer to the wall it faces.
-    fn echo_mm(s: SonarPose, x_tilde: f64, theta: f64, width: f64) -> f64 {
-        // Corridor frame: x across to the right (left wall at 0); the robot's left axis is (−cos θ, sin θ).
-        let px = width / 2.0 + x_tilde + (s.x_mm * theta.sin() - s.y_mm * theta.cos()) / 1000.0;
-        let facing_left = s.heading_deg > 0.0;
-        (if facing_left { px } else { width - px }) * 1000.0
-    }
-
-    #[test]
-    fn every_ring_feeds_the_sonar_estimate() {
-        let p = SonarParams::default();
-        for m in MODELS {
-            let unit = m.params.range_conv_factor;
-            for x_tilde in [-0.2, 0.0, 0.15] {
-                for theta_deg in [-8.0f64, 0.0, 5.0] {
-                    let theta = theta_deg.to_radians();
-                    let mut t = SonarTable::default();
-                    for i in [0, 15, 7, 8] {
-                        let raw = (echo_mm(m.sonar[i], x_tilde, theta, 2.0) / unit).round();
-                        t.record(i, raw * unit, m.params.sonar_max_range_mm, Time::ZERO);
-                    }
-                    let e = estimate_with_ring(&t, Time::ZERO, &p, &m.sonar)
-                        .unwrap_or_else(|e| panic!("{} x̃ {x_tilde} θ {theta_deg}: {e}", m.name));
-                    assert_eq!(e.sides, Sides::Both, "{}: {e:?}", m.name);
-                    assert!((e.x_tilde_m - x_tilde).abs() < 0.002, "{}: {e:?}", m.name);
-                    assert!((e.theta_rad - theta).abs() < 0.005, "{}: {e:?}", m.name);
-                }
-            }
         }
     }
 

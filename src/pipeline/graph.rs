@@ -28,15 +28,15 @@ use std::time::Duration;
 use crate::clock::{Time, Wake};
 use crate::runtime::chan::{Policy, Receiver, RecvError, Sender, channel};
 use crate::runtime::stage::{Ctx, Latest, StopReason, Supervisor, Ticker};
-use crate::telemetry::{TelemetryError, TelemetryRow};
 use crate::vision::Frame;
 
 use super::finite::{self, Finite};
 use super::msg::{Command, FlowSample, PostureSample, RobotSample, TruthSample};
 use super::ports::{
     Camera, CameraFault, Controller, FrameEstimator, LinkEvent, RobotPort, RobotPortError,
-    TelemetrySink, TickInputs,
+    SinkError, TelemetrySink, TickInputs,
 };
+use super::row::TelemetryRow;
 
 /// Why a stage of the graph failed (the run then stops safely, see the module doc).
 #[derive(Debug, thiserror::Error)]
@@ -52,7 +52,7 @@ pub enum StageError {
     Gone(&'static str),
     /// The telemetry sink failed.
     #[error(transparent)]
-    Telemetry(#[from] TelemetryError),
+    Telemetry(#[from] SinkError),
 }
 
 /// Why the graph could not run.

@@ -6,10 +6,12 @@ pub mod finite;
 pub mod graph;
 pub mod msg;
 pub mod ports;
+pub mod row;
 
 pub use graph::{ExtraStage, GraphError, LinkHealth, Parts, RunReport, Settings, StageError, run};
 pub use msg::{Command, FlowSample, PostureSample, RobotSample, TruthSample};
 pub use ports::{
     Camera, CameraFault, Controller, FrameEstimator, LinkEvent, RobotPort, RobotPortError,
-    TelemetrySink, TickInputs,
+    SinkError, TelemetrySink, TickInputs,
 };
+pub use row::TelemetryRow;

@@ -5,10 +5,10 @@
 use crate::clock::{Clock, Time};
 use crate::p2os::connect::ConnectFailure;
 use crate::p2os::transport::TransportError;
-use crate::telemetry::{CsvWriter, TelemetryError, TelemetryRow};
 use crate::vision::Frame;
 
 use super::msg::{Command, FlowSample, PostureSample, RobotSample};
+use super::row::TelemetryRow;
 
 /// Why a camera produced no frame.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -120,16 +120,20 @@ pub trait Controller: Send {
 /// Where telemetry rows go.
 pub trait TelemetrySink: Send {
     /// Writes one row.
-    fn write(&mut self, row: &TelemetryRow) -> Result<(), TelemetryError>;
+    fn write(&mut self, row: &TelemetryRow) -> Result<(), SinkError>;
     /// Flushes everything written so far.
-    fn flush(&mut self) -> Result<(), TelemetryError>;
+    fn flush(&mut self) -> Result<(), SinkError>;
 }
 
-impl TelemetrySink for CsvWriter {
-    fn write(&mut self, row: &TelemetryRow) -> Result<(), TelemetryError> {
-        CsvWriter::write(self, row)
-    }
-    fn flush(&mut self) -> Result<(), TelemetryError> {
-        CsvWriter::flush(self)
+/// Why a telemetry sink failed: the sink's own error (a CSV file that cannot be written, for
+/// instance), whose message and source it passes on unchanged.
+#[derive(Debug, thiserror::Error)]
+#[error(transparent)]
+pub struct SinkError(Box<dyn std::error::Error + Send + Sync + 'static>);
+
+impl SinkError {
+    /// Wraps the sink's error `e`.
+    pub fn new(e: impl std::error::Error + Send + Sync + 'static) -> SinkError {
+        SinkError(Box::new(e))
     }
 }

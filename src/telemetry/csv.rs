@@ -5,7 +5,8 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use super::{COLUMNS, TelemetryRow};
+use crate::pipeline::row::COLUMNS;
+use crate::pipeline::{SinkError, TelemetryRow, TelemetrySink};
 
 /// Why the telemetry CSV could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -101,5 +102,20 @@ impl CsvWriter {
             path: self.path.clone(),
             source,
         })
+    }
+}
+
+impl From<TelemetryError> for SinkError {
+    fn from(e: TelemetryError) -> SinkError {
+        SinkError::new(e)
+    }
+}
+
+impl TelemetrySink for CsvWriter {
+    fn write(&mut self, row: &TelemetryRow) -> Result<(), SinkError> {
+        Ok(CsvWriter::write(self, row)?)
+    }
+    fn flush(&mut self) -> Result<(), SinkError> {
+        Ok(CsvWriter::flush(self)?)
     }
 }

@@ -33,8 +33,8 @@
 
 use std::time::Duration;
 
+use super::sonar_table::SonarTable;
 use crate::clock::Time;
-use crate::sonar::SonarTable;
 
 mod motion;
 mod params;

@@ -540,10 +540,10 @@ impl Recording {
         })
     }
 
-    /// Checks that the recording has every channel a replay of a run configured as `cfg` needs: the
-    /// robot's bytes always, the camera unless `camera.source = "none"`, the ground truth for a
-    /// simulated robot (`link.kind = "sim"`).
-    pub fn check_for(&self, cfg: &crate::config::Config) -> Result<(), RecordingError> {
+    /// Checks that the recording has every channel a replay needs: the robot's bytes always, the
+    /// camera when the replayed run has one (`camera`: its `camera.source` is not `"none"`), the
+    /// ground truth when it was simulated (`simulated`: `link.kind = "sim"`).
+    pub fn check_for(&self, camera: bool, simulated: bool) -> Result<(), RecordingError> {
         let missing = |topic: Topic, why| RecordingError::MissingChannel {
             path: self.path.clone(),
             topic: topic.name(),
@@ -555,13 +555,13 @@ impl Recording {
                 "the robot link reads the recorded bytes",
             ));
         }
-        if cfg.camera.source != crate::config::CameraSourceKind::None && self.frames.is_none() {
+        if camera && self.frames.is_none() {
             return Err(missing(
                 Topic::Camera,
                 "the recorded run had a camera (camera.source is not \"none\")",
             ));
         }
-        if cfg.link.kind == crate::config::LinkKind::Sim && self.truth.is_none() {
+        if simulated && self.truth.is_none() {
             return Err(missing(
                 Topic::Truth,
                 "the recorded run was simulated and its telemetry has the ground truth",

@@ -12,7 +12,8 @@ use prost::Message;
 use prost_types::field_descriptor_proto::{Label, Type};
 use prost_types::{DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet};
 
-use crate::telemetry::{COLUMNS, ProtoKind, TelemetryRow};
+use crate::pipeline::TelemetryRow;
+use crate::pipeline::row::{COLUMNS, ProtoKind};
 
 /// The schema and message encoding of every channel.
 pub const ENCODING: &str = "protobuf";

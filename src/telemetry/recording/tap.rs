@@ -11,10 +11,10 @@ use super::schema::{SonarRanges, Timestamp};
 use super::ticks::TickPublisher;
 use super::{Recorder, Topic};
 use crate::clock::Time;
+use crate::p2os::sonar_table::SonarTable;
 use crate::p2os::transport::{Transport, TransportError};
 use crate::pipeline::{Camera, CameraFault, TelemetrySink};
-use crate::sonar::SonarTable;
-use crate::telemetry::{TelemetryError, TelemetryRow};
+use crate::pipeline::{SinkError, TelemetryRow};
 use crate::vision::{Frame, LineEstimate};
 
 /// A transport that records every byte it reads (with the clock time the read returned) and every
@@ -103,13 +103,13 @@ impl RecordingSink {
 }
 
 impl TelemetrySink for RecordingSink {
-    fn write(&mut self, row: &TelemetryRow) -> Result<(), TelemetryError> {
+    fn write(&mut self, row: &TelemetryRow) -> Result<(), SinkError> {
         let now = self.rec.clock().now();
         self.rec.telemetry(now, row);
         self.ticks.publish(&self.rec, now, row);
         self.inner.write(row)
     }
-    fn flush(&mut self) -> Result<(), TelemetryError> {
+    fn flush(&mut self) -> Result<(), SinkError> {
         self.inner.flush()
     }
 }

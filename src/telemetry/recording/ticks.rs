@@ -12,7 +12,7 @@ use super::foxglove::{FrameTransform, Quaternion, Vector3};
 use super::schema::{Command, Estimate, Timestamp};
 use super::{Recorder, Topic};
 use crate::clock::Time;
-use crate::telemetry::TelemetryRow;
+use crate::pipeline::TelemetryRow;
 
 /// The parent frame of the robot's transforms.
 pub const CORRIDOR_FRAME: &str = "corridor";

@@ -39,9 +39,9 @@ use super::report::{RecordError, RecordingReport, counter};
 use super::schema::{self, CompressedImage, RobotBytes, Timestamp, Truth};
 use super::{FORMAT_VERSION, METADATA_NAME, Topic, attachment};
 use crate::clock::{Clock, Time};
+use crate::pipeline::TelemetryRow;
 use crate::pipeline::TruthSample;
 use crate::runtime::stats::Stats;
-use crate::telemetry::TelemetryRow;
 use crate::telemetry::live::LivePublisher;
 use crate::vision::{GrayImage, VisionError};
 
