@@ -7,19 +7,19 @@ use std::hint::black_box;
 
 use agvd::clock::Time;
 use agvd::control::{
-    ControlLoop, ControlMode, ControllerParams, FlowMeasurement, Stamped, TickInputs,
+    ControlLoop, ControlMode, ControllerParams, FlowMeasurement, Measured, TickMeasurements,
 };
 use agvd::fusion::{FusionParams, PostureMeasurement, StateFusion};
 use criterion::{Criterion, criterion_group, criterion_main};
 
 /// `value` taken at `at`.
-fn stamp<T>(at: Time, value: Option<T>) -> Option<Stamped<T>> {
-    value.map(|value| Stamped { at, value })
+fn stamp<T>(at: Time, value: Option<T>) -> Option<Measured<T>> {
+    value.map(|value| Measured { at, value })
 }
 
-fn inputs(k: u64) -> TickInputs {
+fn inputs(k: u64) -> TickMeasurements {
     let x = 0.05 * (k as f64 * 0.01).sin();
-    TickInputs {
+    TickMeasurements {
         now: Time::from_millis(200 * k),
         sonar: stamp(
             Time::from_millis(200 * k),

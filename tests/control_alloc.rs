@@ -6,13 +6,13 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use agvd::clock::Time;
 use agvd::control::{
-    ControlLoop, ControlMode, ControllerParams, FlowMeasurement, Stamped, TickInputs,
+    ControlLoop, ControlMode, ControllerParams, FlowMeasurement, Measured, TickMeasurements,
 };
 use agvd::fusion::{FusionParams, PostureMeasurement};
 
 /// `value` taken at `at`.
-fn stamp<T>(at: Time, value: Option<T>) -> Option<Stamped<T>> {
-    value.map(|value| Stamped { at, value })
+fn stamp<T>(at: Time, value: Option<T>) -> Option<Measured<T>> {
+    value.map(|value| Measured { at, value })
 }
 
 struct Counting;
@@ -61,7 +61,7 @@ fn a_tick_allocates_nothing() {
             let _ = c.push_odometry(Time::from_millis(t), 0.01, 0.2);
         }
         let _ = c.push_odometry(Time::from_millis(t + 100), f64::NAN, 0.2);
-        let out = c.step(&TickInputs {
+        let out = c.step(&TickMeasurements {
             now: Time::from_millis(t + 100),
             sonar: stamp(
                 Time::from_millis(t + 100),

@@ -12,16 +12,16 @@
 
 use agvd::clock::Time;
 use agvd::control::{
-    ControlLoop, ControlMode, ControllerParams, FlowLaw, InnerMode, PostureGains, RobotDynamics,
-    Stamped, TickInputs, TickOutput, Weighting,
+    ControlLoop, ControlMode, ControllerParams, FlowLaw, InnerMode, Measured, PostureGains,
+    RobotDynamics, TickMeasurements, TickOutput, Weighting,
 };
 use agvd::fusion::{FusionParams, PostureMeasurement};
 use agvd::sim::plant::{Plant, PlantState, corridor_flow};
 use agvd::vision::render::SplitMix64;
 
 /// `value` taken at `at`.
-fn stamp<T>(at: Time, value: Option<T>) -> Option<Stamped<T>> {
-    value.map(|value| Stamped { at, value })
+fn stamp<T>(at: Time, value: Option<T>) -> Option<Measured<T>> {
+    value.map(|value| Measured { at, value })
 }
 
 /// The paper's setting: its inner loop, the inverse dynamics of eqs. (26)–(27).
@@ -149,7 +149,7 @@ impl Run {
             f.rdot_x2 += self.n(nz.flow_px_s) / ALPHA;
             f
         });
-        let out = self.ctl.step(&TickInputs {
+        let out = self.ctl.step(&TickMeasurements {
             now: Time::from_nanos(self.t_ns),
             sonar: stamp(Time::from_nanos(self.t_ns), sonar),
             vision: stamp(Time::from_nanos(self.t_ns), vision),
@@ -238,7 +238,7 @@ fn run_with_outages(
                 f.rdot_x2 += r.n(nz.flow_px_s) / ALPHA;
                 f
             });
-        let out = r.ctl.step(&TickInputs {
+        let out = r.ctl.step(&TickMeasurements {
             now: Time::from_nanos(r.t_ns),
             sonar: stamp(Time::from_nanos(r.t_ns), sonar),
             vision: stamp(Time::from_nanos(r.t_ns), vision),
@@ -677,7 +677,7 @@ fn fused_control_survives_what_stops_each_single_controller() {
     // The paper's experiment in miniature (section VI, Figs. 9–13): blind stretch (no sonar, no lines)
     // and a textureless stretch (no flow). Each single controller must stop in the stretch it cannot
     // see; the fused one keeps driving on the other and stays near the centreline.
-    use agvd::control::StopReason;
+    use agvd::control::StopCause;
     let p = paper();
     let in_range = |k: usize, a: f64, b: f64| (a..b).contains(&(k as f64 * 0.2));
     for seed in 0..5u64 {
@@ -698,8 +698,8 @@ fn fused_control_survives_what_stops_each_single_controller() {
         let (_, posture) = run_with_outages(&p, ControlMode::Posture, 7 + seed);
         let (_, flow) = run_with_outages(&p, ControlMode::Flow, 7 + seed);
         let stops = |outs: &[TickOutput], why| outs.iter().filter(|o| o.stop == Some(why)).count();
-        let posture_stops = stops(&posture, StopReason::StaleState);
-        let flow_stops = stops(&flow, StopReason::NoFlow);
+        let posture_stops = stops(&posture, StopCause::StaleState);
+        let flow_stops = stops(&flow, StopCause::NoFlow);
         if seed == 0 {
             eprintln!(
                 "outages: fused never stops, max |x̃| after 30 s {max_abs:.4} m; posture alone stops \

@@ -3,8 +3,8 @@
 
 use agvd::clock::Time;
 use agvd::control::{
-    ControlError, ControlLoop, ControlMode, ControllerParams, FlowMeasurement, Stamped, StopReason,
-    TickInputs,
+    ControlError, ControlLoop, ControlMode, ControllerParams, FlowMeasurement, Measured, StopCause,
+    TickMeasurements,
 };
 use agvd::fusion::{FusionParams, PostureMeasurement};
 
@@ -21,19 +21,19 @@ fn ms(t: u64) -> Time {
 
 /// A measurement current at whatever tick it is given to (stamped after every tick of these tests):
 /// fused as it is, with nothing to bring forward.
-fn current<T>(value: T) -> Option<Stamped<T>> {
-    Some(Stamped {
+fn current<T>(value: T) -> Option<Measured<T>> {
+    Some(Measured {
         at: Time::MAX,
         value,
     })
 }
 
-fn posture(x: f64, theta: f64) -> Option<Stamped<PostureMeasurement>> {
+fn posture(x: f64, theta: f64) -> Option<Measured<PostureMeasurement>> {
     current(PostureMeasurement { x: Some(x), theta })
 }
 
 /// A flow with ω_f = 0 and imbalance 0 at ω = 0 (robot on the centreline, straight).
-fn flow() -> Option<Stamped<FlowMeasurement>> {
+fn flow() -> Option<Measured<FlowMeasurement>> {
     current(FlowMeasurement {
         rdot_x1: 1e-5,
         rdot_x2: -1e-5,
@@ -42,8 +42,8 @@ fn flow() -> Option<Stamped<FlowMeasurement>> {
     })
 }
 
-fn inputs(t: u64, mode: ControlMode) -> TickInputs {
-    TickInputs {
+fn inputs(t: u64, mode: ControlMode) -> TickMeasurements {
+    TickMeasurements {
         now: ms(t),
         sonar: posture(0.1, 0.0),
         vision: posture(0.1, 0.0),
@@ -58,42 +58,42 @@ fn every_stop_reason() {
     // No odometry at all: nothing can be compensated.
     let mut c = new_loop();
     let o = c.step(&inputs(0, ControlMode::Fused));
-    assert_eq!(o.stop, Some(StopReason::NoOdometry));
+    assert_eq!(o.stop, Some(StopCause::NoOdometry));
     assert_eq!((o.omega_command, o.forward_speed), (0.0, 0.0));
     assert!(o.stop_requested() && o.omega_variance.is_none());
     // Odometry, but older than rate.max_age (0.5 s) at the tick.
     c.push_odometry(ms(100), 0.0, 0.0).unwrap();
     let o = c.step(&inputs(700, ControlMode::Fused));
-    assert_eq!(o.stop, Some(StopReason::NoOdometry));
+    assert_eq!(o.stop, Some(StopCause::NoOdometry));
 
     // Fresh odometry: each mode stops only when its own controllers have nothing.
     let mut c = new_loop();
     c.push_odometry(ms(0), 0.0, 0.0).unwrap();
-    let none = TickInputs {
+    let none = TickMeasurements {
         sonar: None,
         vision: None,
         flow: None,
         ..inputs(0, ControlMode::Fused)
     };
-    assert_eq!(c.step(&none).stop, Some(StopReason::NoController));
-    let o = c.step(&TickInputs {
+    assert_eq!(c.step(&none).stop, Some(StopCause::NoController));
+    let o = c.step(&TickMeasurements {
         mode: ControlMode::Posture,
         ..none
     });
-    assert_eq!(o.stop, Some(StopReason::StaleState));
-    let o = c.step(&TickInputs {
+    assert_eq!(o.stop, Some(StopCause::StaleState));
+    let o = c.step(&TickMeasurements {
         mode: ControlMode::Flow,
         ..none
     });
-    assert_eq!(o.stop, Some(StopReason::NoFlow));
+    assert_eq!(o.stop, Some(StopCause::NoFlow));
     // Flow mode ignores postures; posture mode ignores flow.
-    let o = c.step(&TickInputs {
+    let o = c.step(&TickMeasurements {
         mode: ControlMode::Flow,
         flow: flow(),
         ..none
     });
     assert!(o.stop.is_none() && o.flow.valid && !o.posture.valid);
-    let o = c.step(&TickInputs {
+    let o = c.step(&TickMeasurements {
         mode: ControlMode::Posture,
         sonar: posture(0.0, 0.0),
         flow: flow(),
@@ -102,14 +102,14 @@ fn every_stop_reason() {
     assert!(o.stop.is_none() && o.posture.valid && !o.flow.valid);
     // A bad nominal speed.
     for v in [f64::NAN, -0.1, f64::INFINITY] {
-        let o = c.step(&TickInputs {
+        let o = c.step(&TickMeasurements {
             forward_speed: v,
             ..inputs(0, ControlMode::Fused)
         });
-        assert_eq!(o.stop, Some(StopReason::BadSpeed));
+        assert_eq!(o.stop, Some(StopCause::BadSpeed));
         assert_eq!(o.forward_speed, 0.0);
     }
-    assert_eq!(StopReason::NoController.as_str(), "no-controller");
+    assert_eq!(StopCause::NoController.as_str(), "no-controller");
     assert_eq!(c.counters().stops, 6);
 }
 
@@ -125,7 +125,7 @@ fn fused_mode_uses_both_and_an_absent_source_contributes_nothing() {
     assert!(o.omega_command >= f.min(p) - 1e-15 && o.omega_command <= f.max(p) + 1e-15);
     // Without flow, the fused command is the posture command exactly.
     c.push_odometry(ms(100), 0.0, 0.0).unwrap();
-    let o = c.step(&TickInputs {
+    let o = c.step(&TickMeasurements {
         flow: None,
         ..inputs(200, ControlMode::Fused)
     });
@@ -139,7 +139,7 @@ fn fused_mode_uses_both_and_an_absent_source_contributes_nothing() {
 fn sonar_posture_mode_withholds_vision() {
     let mut c = new_loop();
     c.push_odometry(ms(0), 0.0, 0.0).unwrap();
-    let o = c.step(&TickInputs {
+    let o = c.step(&TickMeasurements {
         vision: posture(-0.3, 0.0),
         ..inputs(0, ControlMode::SonarPosture)
     });
@@ -164,7 +164,7 @@ fn speed_drops_as_the_posture_ages_and_flow_mode_keeps_it() {
     for k in 0..40u64 {
         c.push_odometry(ms(200 * k), 0.0, 0.0).unwrap();
         let fresh = k == 0;
-        let o = c.step(&TickInputs {
+        let o = c.step(&TickMeasurements {
             sonar: if fresh { posture(0.0, 0.0) } else { None },
             vision: if fresh { posture(0.0, 0.0) } else { None },
             flow: None,
@@ -182,7 +182,7 @@ fn speed_drops_as_the_posture_ages_and_flow_mode_keeps_it() {
         }
     }
     // Flow mode does not slow down for the posture's uncertainty.
-    let o = c.step(&TickInputs {
+    let o = c.step(&TickMeasurements {
         sonar: None,
         vision: None,
         ..inputs(8000, ControlMode::Flow)
@@ -198,7 +198,7 @@ fn saturation_is_reported_and_counted() {
     };
     let mut c = ControlLoop::new(&p, &FusionParams::default()).unwrap();
     c.push_odometry(ms(0), 0.0, 0.0).unwrap();
-    let o = c.step(&TickInputs {
+    let o = c.step(&TickMeasurements {
         sonar: posture(0.5, 0.3),
         vision: posture(0.5, 0.3),
         ..inputs(0, ControlMode::Posture)
@@ -270,7 +270,7 @@ fn same_inputs_give_bit_identical_outputs() {
                 .unwrap();
             c.push_odometry(ms(200 * k + 100), 0.01 * (k as f64 + 0.5).cos(), 0.0)
                 .unwrap();
-            outs.push(c.step(&TickInputs {
+            outs.push(c.step(&TickMeasurements {
                 sonar: posture(x, 0.01),
                 vision: if k % 7 == 0 {
                     None

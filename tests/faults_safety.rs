@@ -9,10 +9,10 @@ use agvd::clock::Time;
 use agvd::config::SafetyConfig;
 use agvd::daemon::robot::{LinkPort, SlewLimiter};
 use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
-use agvd::p2os::link::{Link, LinkEvent, LinkParams};
+use agvd::p2os::link::{Link, LinkParams, P2osEvent};
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::{MockTransport, Transport, mock_pair};
-use agvd::pipeline::{Command, RobotPort};
+use agvd::pipeline::{RobotPort, VelocityCommand};
 use agvd::sonar::SonarParams;
 
 mod faults_common;
@@ -55,7 +55,7 @@ impl Rig {
             let _ = robot_end.write_all(&out);
             let mut ev = Vec::new();
             link.poll(t, &mut ev);
-            if ev.iter().any(|e| matches!(e, LinkEvent::Connected(_))) {
+            if ev.iter().any(|e| matches!(e, P2osEvent::Connected(_))) {
                 connected = true;
                 break;
             }
@@ -83,7 +83,7 @@ impl Rig {
 
     /// Sends `cmd` at `t` (ms after connecting) and returns the robot's commanded (VEL mm/s, RVEL
     /// deg/s counter-clockwise).
-    fn send(&mut self, at: Time, cmd: Command) -> (f64, f64) {
+    fn send(&mut self, at: Time, cmd: VelocityCommand) -> (f64, f64) {
         self.t = at;
         self.port.command(at, &cmd);
         self.deliver();
@@ -92,8 +92,8 @@ impl Rig {
     }
 }
 
-fn drive(stamp: Time, v: f64, w: f64) -> Command {
-    Command {
+fn drive(stamp: Time, v: f64, w: f64) -> VelocityCommand {
+    VelocityCommand {
         stamp,
         speed_m_s: v,
         omega_rad_s: w,
@@ -120,7 +120,7 @@ fn commands_reach_the_robot_rate_limited_to_its_accelerations() {
     assert_eq!(rig.send(at, drive(at, 0.0, -1.0)).0, 140.0);
     // A stop is never delayed.
     let at = t0 + tick * 7;
-    assert_eq!(rig.send(at, Command::stop(at)), (0.0, 0.0));
+    assert_eq!(rig.send(at, VelocityCommand::stop(at)), (0.0, 0.0));
     // A command after a long gap moves no further than one max_step_ms step.
     let at = t0 + tick * 20;
     assert_eq!(rig.send(at, drive(at, 0.2, 0.0)).0, 60.0);

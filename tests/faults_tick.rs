@@ -9,8 +9,8 @@ use std::time::Duration;
 use agvd::clock::{Clock, Time};
 use agvd::pipeline::RobotPortError;
 use agvd::pipeline::{
-    Command, Controller, FlowSample, FrameEstimator, LinkEvent, Parts, PostureSample, RobotPort,
-    RobotSample, Settings, TelemetrySink, TickInputs, run,
+    Controller, FlowSample, FrameEstimator, LinkEvent, Parts, PostureSample, RobotPort,
+    RobotSample, Settings, TelemetrySink, TickInputs, VelocityCommand, run,
 };
 use agvd::pipeline::{SinkError, TelemetryRow};
 use agvd::runtime::stage::Ctx;
@@ -44,7 +44,7 @@ impl FrameEstimator<PostureSample> for NoLines {
 struct Robot {
     next: Time,
     seq: u64,
-    log: Arc<Mutex<Vec<(Time, Command)>>>,
+    log: Arc<Mutex<Vec<(Time, VelocityCommand)>>>,
 }
 
 impl RobotPort for Robot {
@@ -77,7 +77,7 @@ impl RobotPort for Robot {
         }
         Ok(())
     }
-    fn command(&mut self, now: Time, c: &Command) {
+    fn command(&mut self, now: Time, c: &VelocityCommand) {
         self.log.lock().unwrap().push((now, *c));
     }
     fn shutdown(&mut self, _now: Time) -> Result<(), RobotPortError> {
@@ -95,12 +95,12 @@ struct SlowController {
 
 impl Controller for SlowController {
     fn on_robot(&mut self, _s: &RobotSample) {}
-    fn tick(&mut self, inputs: &TickInputs, _row: &mut TelemetryRow) -> Command {
+    fn tick(&mut self, inputs: &TickInputs, _row: &mut TelemetryRow) -> VelocityCommand {
         self.ticks.lock().unwrap().push(inputs.now);
         if inputs.tick == self.stall_at {
             self.clock.sleep(self.stall);
         }
-        Command {
+        VelocityCommand {
             stamp: inputs.now,
             speed_m_s: 0.2,
             omega_rad_s: 0.01,
@@ -120,7 +120,7 @@ impl TelemetrySink for Sink {
 
 struct Outcome {
     ticks: Vec<Time>,
-    commands: Vec<(Time, Command)>,
+    commands: Vec<(Time, VelocityCommand)>,
     ctx: Ctx,
 }
 

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use agvd::clock::Time;
 use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
-use agvd::p2os::link::{Link, LinkEvent, LinkParams};
+use agvd::p2os::link::{Link, LinkParams, P2osEvent};
 use agvd::p2os::packet::StreamDecoder;
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::{Transport, mock_pair};
@@ -89,7 +89,7 @@ fn link_and_emulator_steady_state_allocate_nothing() {
         EmulatorParams::default(),
         Time::ZERO,
     );
-    let mut events: Vec<LinkEvent> = Vec::with_capacity(16);
+    let mut events: Vec<P2osEvent> = Vec::with_capacity(16);
     let mut out = Vec::with_capacity(4096);
     let mut buf = [0u8; 2048];
     let mut t = Time::ZERO;
@@ -105,7 +105,7 @@ fn link_and_emulator_steady_state_allocate_nothing() {
             link.poll(t, &mut events);
             *sips += events
                 .iter()
-                .filter(|e| matches!(e, LinkEvent::Robot(_)))
+                .filter(|e| matches!(e, P2osEvent::Robot(_)))
                 .count() as u64;
             if command && k % 20 == 0 {
                 link.command(0.2, if k % 40 == 0 { 0.05 } else { -0.05 }, t);

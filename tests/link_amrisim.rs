@@ -7,8 +7,8 @@
 use std::time::Duration;
 
 use agvd::clock::Time;
-use agvd::p2os::Command;
-use agvd::p2os::link::{Link, LinkEvent, LinkParams};
+use agvd::p2os::ClientCommand;
+use agvd::p2os::link::{Link, LinkParams, P2osEvent};
 use agvd::p2os::packet::StreamDecoder;
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::sonar_table::SonarTable;
@@ -40,14 +40,14 @@ fn amrisim_capture_through_the_link() {
         let mut buf = [0u8; 512];
         let n = sim.read(&mut buf, Duration::ZERO).unwrap_or(0);
         for p in dec.decode(t, &buf[..n]) {
-            let c = Command::from_packet(&p).unwrap();
+            let c = ClientCommand::from_packet(&p).unwrap();
             received.push(c);
             match (opened_at, p.kind()) {
                 // AMRISim's replies, as the README gives them.
                 (None, 0) => {
                     let _ = sim.write_all(&[0xFA, 0xFB, 3, 0, 0, 0]);
                 }
-                (None, 1) if !received[..received.len() - 1].contains(&Command::Close) => {
+                (None, 1) if !received[..received.len() - 1].contains(&ClientCommand::Close) => {
                     let _ = sim.write_all(&[0xFA, 0xFB, 3, 1, 0, 1]);
                 }
                 (None, 2) => {
@@ -74,7 +74,7 @@ fn amrisim_capture_through_the_link() {
         link.poll(t, &mut events);
     }
     let id = match &events[0] {
-        LinkEvent::Connected(id) => id.clone(),
+        P2osEvent::Connected(id) => id.clone(),
         other => panic!("{other:?}"),
     };
     assert_eq!(
@@ -90,20 +90,20 @@ fn amrisim_capture_through_the_link() {
     assert_eq!(
         &received[..8],
         &[
-            Command::Pulse,
-            Command::Open,
-            Command::Close,
-            Command::Open,
-            Command::Enable(1),
-            Command::Sonar(1),
-            Command::Vel(0),
-            Command::RVel(0)
+            ClientCommand::Pulse,
+            ClientCommand::Open,
+            ClientCommand::Close,
+            ClientCommand::Open,
+            ClientCommand::Enable(1),
+            ClientCommand::Sonar(1),
+            ClientCommand::Vel(0),
+            ClientCommand::RVel(0)
         ]
     );
     let updates: Vec<_> = events
         .iter()
         .filter_map(|e| match e {
-            LinkEvent::Robot(u) => Some(*u),
+            P2osEvent::Robot(u) => Some(*u),
             _ => None,
         })
         .collect();
@@ -180,7 +180,7 @@ fn amrisim_capture_through_the_link() {
     );
     // The stream stopped after 49 SIPs: the link notices within its loss timeout.
     assert!(
-        events.iter().any(|e| matches!(e, LinkEvent::Lost { .. })),
+        events.iter().any(|e| matches!(e, P2osEvent::Lost { .. })),
         "{:?}",
         events.last()
     );

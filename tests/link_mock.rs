@@ -5,9 +5,9 @@
 use std::time::Duration;
 
 use agvd::clock::Time;
-use agvd::p2os::Command;
+use agvd::p2os::ClientCommand;
 use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
-use agvd::p2os::link::{Link, LinkEvent, LinkParams, LossReason};
+use agvd::p2os::link::{Link, LinkParams, LossReason, P2osEvent};
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::{MockControl, MockTransport, Transport, mock_pair};
 use agvd::sonar::{SonarParams, estimate};
@@ -29,7 +29,7 @@ struct Rig {
     robot_end: MockTransport,
     ctl: MockControl,
     t: Time,
-    events: Vec<(Time, LinkEvent)>,
+    events: Vec<(Time, P2osEvent)>,
     /// While set, bytes in both directions are lost (cable unplugged, robot powered off).
     severed: bool,
     /// While set, the robot's bytes are lost but the link's reach it.
@@ -103,7 +103,7 @@ impl Rig {
     }
 
     /// Runs until `pred` holds on a new event, at most `ms`; returns the event's time.
-    fn run_until(&mut self, ms: u64, pred: impl Fn(&LinkEvent) -> bool) -> Option<Time> {
+    fn run_until(&mut self, ms: u64, pred: impl Fn(&P2osEvent) -> bool) -> Option<Time> {
         let start = self.events.len();
         for _ in 0..ms / 10 {
             self.tick();
@@ -117,7 +117,7 @@ impl Rig {
     /// Runs until connected, then until the robot has obeyed the opening commands.
     fn connect(&mut self) -> Time {
         let t = self
-            .run_until(2000, |e| matches!(e, LinkEvent::Connected(_)))
+            .run_until(2000, |e| matches!(e, P2osEvent::Connected(_)))
             .expect("no Connected within 2 s");
         self.tick();
         t
@@ -125,7 +125,7 @@ impl Rig {
 
     fn last_update(&self) -> Option<&agvd::p2os::link::RobotUpdate> {
         self.events.iter().rev().find_map(|(_, e)| match e {
-            LinkEvent::Robot(u) => Some(u),
+            P2osEvent::Robot(u) => Some(u),
             _ => None,
         })
     }
@@ -147,19 +147,19 @@ fn connects_names_the_robot_and_opens_it() {
     assert!(s.open && s.motors_enabled && s.sonar_on);
     // The exact sequence the robot got: nothing but SYNC0/1/2 before the handshake, then OPEN,
     // ENABLE 1, SONAR 1, zero velocity and a CONFIG request.
-    let log: Vec<Command> = rig.emu.take_log().into_iter().map(|(_, c)| c).collect();
+    let log: Vec<ClientCommand> = rig.emu.take_log().into_iter().map(|(_, c)| c).collect();
     assert_eq!(
         log,
         [
-            Command::Pulse,
-            Command::Open,
-            Command::Close,
-            Command::Open,
-            Command::Enable(1),
-            Command::Sonar(1),
-            Command::Vel(0),
-            Command::RVel(0),
-            Command::Config(1),
+            ClientCommand::Pulse,
+            ClientCommand::Open,
+            ClientCommand::Close,
+            ClientCommand::Open,
+            ClientCommand::Enable(1),
+            ClientCommand::Sonar(1),
+            ClientCommand::Vel(0),
+            ClientCommand::RVel(0),
+            ClientCommand::Config(1),
         ]
     );
     assert_eq!(rig.emu.stats().configs_sent, 1);
@@ -168,7 +168,7 @@ fn connects_names_the_robot_and_opens_it() {
     let n = rig
         .events
         .iter()
-        .filter(|(_, e)| matches!(e, LinkEvent::Robot(_)))
+        .filter(|(_, e)| matches!(e, P2osEvent::Robot(_)))
         .count();
     assert!((9..=11).contains(&n), "{n} SIPs in ~1 s");
     assert_eq!(rig.link.stats().decode.dropped(), 0);
@@ -245,7 +245,7 @@ fn keep_alive_feeds_the_watchdog_without_commands() {
     let mut last = Time::ZERO;
     let mut worst = Duration::ZERO;
     for (t, c) in &log {
-        assert_eq!(*c, Command::Pulse);
+        assert_eq!(*c, ClientCommand::Pulse);
         if last != Time::ZERO {
             worst = worst.max(t.saturating_since(last));
         }
@@ -260,7 +260,7 @@ fn keep_alive_feeds_the_watchdog_without_commands() {
     let log = rig.emu.take_log();
     assert!(
         log.iter()
-            .all(|(_, c)| matches!(c, Command::Vel(100) | Command::RVel(0)))
+            .all(|(_, c)| matches!(c, ClientCommand::Vel(100) | ClientCommand::RVel(0)))
     );
     assert!(log.len() >= 8);
 }
@@ -275,14 +275,14 @@ fn silence_is_a_loss_within_one_second_and_reconnect_stops_first() {
     rig.severed = true;
     let cut_at = rig.t;
     let lost = rig
-        .run_until(3000, |e| matches!(e, LinkEvent::Lost { .. }))
+        .run_until(3000, |e| matches!(e, P2osEvent::Lost { .. }))
         .expect("loss not detected");
     let delay = lost.saturating_since(cut_at);
     println!("silence detected after {delay:?}");
     assert!(delay <= Duration::from_millis(700), "{delay:?}");
     assert!(matches!(
         rig.events.last().unwrap().1,
-        LinkEvent::Lost {
+        P2osEvent::Lost {
             reason: LossReason::Silence,
             ..
         }
@@ -301,23 +301,23 @@ fn silence_is_a_loss_within_one_second_and_reconnect_stops_first() {
     rig.severed = false;
     let plugged = rig.t;
     let back = rig
-        .run_until(10_000, |e| matches!(e, LinkEvent::Reconnected(_)))
+        .run_until(10_000, |e| matches!(e, P2osEvent::Reconnected(_)))
         .expect("no reconnect");
     rig.tick();
     println!(
         "reconnected {:?} after the cable came back",
         back.saturating_since(plugged)
     );
-    let log: Vec<Command> = rig.emu.take_log().into_iter().map(|(_, c)| c).collect();
+    let log: Vec<ClientCommand> = rig.emu.take_log().into_iter().map(|(_, c)| c).collect();
     // The first packet the robot gets is CLOSE, which stops it: the link listens before every SYNC0,
     // hears the SIPs, and never sends a SYNC0 (a PULSE to an open robot, which resumes its motion).
-    assert_eq!(log[0], Command::Close, "{log:?}");
-    assert!(log.contains(&Command::Close), "{log:?}");
+    assert_eq!(log[0], ClientCommand::Close, "{log:?}");
+    assert!(log.contains(&ClientCommand::Close), "{log:?}");
     assert!(rig.link.stats().closes_during_sync >= 1);
     assert!(
         !log.iter()
-            .any(|c| matches!(c, Command::Vel(v) if *v != 0)
-                || matches!(c, Command::RVel(w) if *w != 0)),
+            .any(|c| matches!(c, ClientCommand::Vel(v) if *v != 0)
+                || matches!(c, ClientCommand::RVel(w) if *w != 0)),
         "a non-zero velocity was sent across the reconnect: {log:?}"
     );
     let s = rig.emu.status();
@@ -352,7 +352,7 @@ fn a_robot_left_open_is_closed_and_resynced() {
     rig.events.clear();
     let t0 = rig.t;
     let t = rig
-        .run_until(5000, |e| matches!(e, LinkEvent::Connected(_)))
+        .run_until(5000, |e| matches!(e, P2osEvent::Connected(_)))
         .expect("no connect to a robot left open");
     assert!(rig.link.stats().closes_during_sync >= 1);
     assert!(t.saturating_since(t0) < Duration::from_secs(2));
@@ -368,7 +368,7 @@ fn a_silent_robot_fails_sync_and_is_retried_with_backoff() {
     assert!(
         !rig.events
             .iter()
-            .any(|(_, e)| matches!(e, LinkEvent::Connected(_)))
+            .any(|(_, e)| matches!(e, P2osEvent::Connected(_)))
     );
     // Each attempt: listen 0.25 s, SYNC0, 1 s timeout; listen, SYNC0, timeout; CLOSE, settle 0.3 s,
     // listen, SYNC0, timeout: it fails 3 × 0.25 + 3 × 1 + 0.3 = 4.05 s after it started. Then a backoff
@@ -380,7 +380,7 @@ fn a_silent_robot_fails_sync_and_is_retried_with_backoff() {
     assert!(rig.link.command(0.1, 0.0, rig.t).is_none());
     // Once the robot answers, the link connects at the next attempt.
     rig.robot_mute = false;
-    rig.run_until(10_000, |e| matches!(e, LinkEvent::Connected(_)))
+    rig.run_until(10_000, |e| matches!(e, P2osEvent::Connected(_)))
         .expect("no connect");
 }
 
@@ -394,11 +394,11 @@ fn socket_close_is_a_loss_at_once_and_the_link_reconnects() {
     rig.emu.disconnect();
     let cut_at = rig.t;
     let lost = rig
-        .run_until(2000, |e| matches!(e, LinkEvent::Lost { .. }))
+        .run_until(2000, |e| matches!(e, P2osEvent::Lost { .. }))
         .unwrap();
     assert!(lost.saturating_since(cut_at) <= Duration::from_millis(20));
     let back = rig
-        .run_until(5000, |e| matches!(e, LinkEvent::Reconnected(_)))
+        .run_until(5000, |e| matches!(e, P2osEvent::Reconnected(_)))
         .expect("no reconnect");
     // First retry after the 250 ms backoff, 250 ms of listening, then a 4-packet handshake.
     assert!(
@@ -418,14 +418,14 @@ fn shutdown_stops_disables_and_closes() {
     rig.link.shutdown(rig.t).unwrap();
     // The bytes written before the close still reach the robot.
     rig.tick();
-    let log: Vec<Command> = rig.emu.take_log().into_iter().map(|(_, c)| c).collect();
+    let log: Vec<ClientCommand> = rig.emu.take_log().into_iter().map(|(_, c)| c).collect();
     assert_eq!(
         log,
         [
-            Command::Vel(0),
-            Command::RVel(0),
-            Command::Enable(0),
-            Command::Close
+            ClientCommand::Vel(0),
+            ClientCommand::RVel(0),
+            ClientCommand::Enable(0),
+            ClientCommand::Close
         ]
     );
     let s = rig.emu.status();
@@ -437,7 +437,7 @@ fn shutdown_stops_disables_and_closes() {
     assert!(
         rig.events
             .iter()
-            .all(|(_, e)| !matches!(e, LinkEvent::Reconnected(_)))
+            .all(|(_, e)| !matches!(e, P2osEvent::Reconnected(_)))
     );
 }
 
@@ -500,7 +500,7 @@ fn refused_reopens_back_off_then_reconnect() {
     rig.connect();
     rig.ctl.cut();
     rig.ctl.refuse_reopen(true);
-    rig.run_until(100, |e| matches!(e, LinkEvent::Lost { .. }))
+    rig.run_until(100, |e| matches!(e, P2osEvent::Lost { .. }))
         .expect("loss");
     let lost_at = rig.t;
     rig.run_ms(8000);
@@ -513,7 +513,7 @@ fn refused_reopens_back_off_then_reconnect() {
     );
     rig.ctl.refuse_reopen(false);
     let back = rig
-        .run_until(10_000, |e| matches!(e, LinkEvent::Reconnected(_)))
+        .run_until(10_000, |e| matches!(e, P2osEvent::Reconnected(_)))
         .expect("no reconnect");
     // The next attempt is 4 s after the fifth, at +11.75 s; it listens 250 ms before its SYNC0.
     let after = back.saturating_since(lost_at);
@@ -526,10 +526,10 @@ fn refused_reopens_back_off_then_reconnect() {
     rig.tick();
     rig.ctl.cut();
     let lost = rig
-        .run_until(100, |e| matches!(e, LinkEvent::Lost { .. }))
+        .run_until(100, |e| matches!(e, P2osEvent::Lost { .. }))
         .unwrap();
     let back = rig
-        .run_until(2000, |e| matches!(e, LinkEvent::Reconnected(_)))
+        .run_until(2000, |e| matches!(e, P2osEvent::Reconnected(_)))
         .unwrap();
     assert!(back.saturating_since(lost) <= Duration::from_millis(550));
 }
@@ -548,7 +548,7 @@ fn next_wakeup_follows_the_timers() {
         rig.t
     );
     rig.ctl.cut();
-    rig.run_until(100, |e| matches!(e, LinkEvent::Lost { .. }))
+    rig.run_until(100, |e| matches!(e, P2osEvent::Lost { .. }))
         .unwrap();
     // Down: the reopen 250 ms after the loss.
     assert_eq!(
@@ -595,14 +595,22 @@ fn hostile_robot_bytes_never_break_the_link() {
                     _ => next() as u8,
                 };
                 let data: Vec<u8> = (0..next() % 198).map(|_| next() as u8).collect();
-                out.extend_from_slice(agvd::p2os::Frame::encode(kind, &data).unwrap().as_bytes());
+                out.extend_from_slice(
+                    agvd::p2os::EncodedPacket::encode(kind, &data)
+                        .unwrap()
+                        .as_bytes(),
+                );
             }
             3 => {
                 // A SIP-typed frame with a plausible reading count and random fields.
                 let n = next() % 20;
                 let mut data: Vec<u8> = (0..24 + 3 * n).map(|_| next() as u8).collect();
                 data[18] = n as u8;
-                out.extend_from_slice(agvd::p2os::Frame::encode(0x32, &data).unwrap().as_bytes());
+                out.extend_from_slice(
+                    agvd::p2os::EncodedPacket::encode(0x32, &data)
+                        .unwrap()
+                        .as_bytes(),
+                );
             }
             _ => {}
         }
@@ -631,7 +639,7 @@ fn hostile_robot_bytes_never_break_the_link() {
     rig.robot_end = robot_end;
     rig.ctl.cut();
     rig.run_until(20_000, |e| {
-        matches!(e, LinkEvent::Connected(_) | LinkEvent::Reconnected(_))
+        matches!(e, P2osEvent::Connected(_) | P2osEvent::Reconnected(_))
     })
     .expect("no connection after the hostile stream");
 }
@@ -647,10 +655,10 @@ fn a_robot_of_an_unknown_sub_model_fails_the_connection_and_the_link_shuts() {
         },
         Time::ZERO,
     );
-    let failed = rig.run_until(2000, |e| matches!(e, LinkEvent::Failed(_)));
+    let failed = rig.run_until(2000, |e| matches!(e, P2osEvent::Failed(_)));
     assert!(failed.is_some(), "{:?}", rig.events);
     let msg = match &rig.events.last().unwrap().1 {
-        LinkEvent::Failed(f) => f.to_string(),
+        P2osEvent::Failed(f) => f.to_string(),
         other => panic!("{other:?}"),
     };
     assert!(msg.contains("subclass \"P9ZZ\""), "{msg}");

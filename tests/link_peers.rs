@@ -8,7 +8,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use agvd::clock::Clock;
-use agvd::p2os::link::{Link, LinkEvent, LinkParams};
+use agvd::p2os::link::{Link, LinkParams, P2osEvent};
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::TcpTransport;
 use peers::{Peer, PeerServer};
@@ -109,7 +109,7 @@ fn agvd_connects_to_an_amrisim_like_robot_within_2_s_and_names_its_sub_model() {
 }
 
 /// Polls `link` on the real clock for `d`, appending events.
-fn run_link(link: &mut Link, clock: &Clock, d: Duration, events: &mut Vec<LinkEvent>) {
+fn run_link(link: &mut Link, clock: &Clock, d: Duration, events: &mut Vec<P2osEvent>) {
     let end = clock.now() + d;
     while clock.now() < end {
         link.poll(clock.now(), events);
@@ -136,7 +136,7 @@ fn the_link_reads_amrisim_odometry_and_sonar_in_p2de_units() {
     let mut events = Vec::new();
     run_link(&mut link, &clock, Duration::from_millis(1500), &mut events);
     assert!(
-        matches!(events.first(), Some(LinkEvent::Connected(id)) if id.subclass == "p2de"),
+        matches!(events.first(), Some(P2osEvent::Connected(id)) if id.subclass == "p2de"),
         "{:?}",
         events.first()
     );
@@ -150,7 +150,7 @@ fn the_link_reads_amrisim_odometry_and_sonar_in_p2de_units() {
         .iter()
         .rev()
         .find_map(|e| match e {
-            LinkEvent::Robot(u) => Some(*u),
+            P2osEvent::Robot(u) => Some(*u),
             _ => None,
         })
         .unwrap();

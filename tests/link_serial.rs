@@ -11,9 +11,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use agvd::clock::Clock;
-use agvd::p2os::Command;
+use agvd::p2os::ClientCommand;
 use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
-use agvd::p2os::link::{Link, LinkEvent, LinkParams, LossReason};
+use agvd::p2os::link::{Link, LinkParams, LossReason, P2osEvent};
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::SerialTransport;
 use agvd::sonar::{SonarParams, estimate};
@@ -71,7 +71,7 @@ fn pty_connect_drive_sonar_silence_resync_shutdown() {
     let mut all = Vec::new();
     let t0 = clock.now();
     let c = poll_until(&mut link, &clock, Duration::from_secs(5), &mut all, |e| {
-        matches!(e, LinkEvent::Connected(_))
+        matches!(e, P2osEvent::Connected(_))
     })
     .expect("no connection over the pty");
     println!("pty: connected in {:?}", c.saturating_since(t0));
@@ -98,7 +98,7 @@ fn pty_connect_drive_sonar_silence_resync_shutdown() {
     let lost = poll_until(&mut link, &clock, Duration::from_secs(2), &mut all, |e| {
         matches!(
             e,
-            LinkEvent::Lost {
+            P2osEvent::Lost {
                 reason: LossReason::Silence,
                 ..
             }
@@ -112,7 +112,7 @@ fn pty_connect_drive_sonar_silence_resync_shutdown() {
     std::thread::sleep(Duration::from_millis(200));
     mute.store(false, Ordering::SeqCst);
     let back = poll_until(&mut link, &clock, Duration::from_secs(8), &mut all, |e| {
-        matches!(e, LinkEvent::Reconnected(_))
+        matches!(e, P2osEvent::Reconnected(_))
     })
     .expect("no reconnect over the pty");
     println!(
@@ -124,12 +124,12 @@ fn pty_connect_drive_sonar_silence_resync_shutdown() {
     std::thread::sleep(Duration::from_millis(100));
     stop.store(true, Ordering::SeqCst);
     let mut emu = robot.join().unwrap();
-    let log: Vec<Command> = emu.take_log().into_iter().map(|(_, c)| c).collect();
+    let log: Vec<ClientCommand> = emu.take_log().into_iter().map(|(_, c)| c).collect();
     let enables = enable_positions(&log);
     assert_eq!(enables.len(), 2, "{log:?}");
     let after = &log[enables[1]..];
     assert!(
-        !after.contains(&Command::Vel(200)),
+        !after.contains(&ClientCommand::Vel(200)),
         "stale command replayed: {after:?}"
     );
     assert_eq!(&log[log.len() - SHUTDOWN.len()..], &SHUTDOWN);
@@ -171,7 +171,7 @@ fn serve_pty_serves_a_link_that_opens_the_path() {
     );
     let mut all = Vec::new();
     poll_until(&mut link, &clock, Duration::from_secs(5), &mut all, |e| {
-        matches!(e, LinkEvent::Robot(_))
+        matches!(e, P2osEvent::Robot(_))
     })
     .expect("no SIP over serve_pty");
     assert_eq!(link.robot_id().unwrap().name, "agvd-sim");

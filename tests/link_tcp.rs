@@ -8,9 +8,9 @@ mod link_common;
 use std::time::Duration;
 
 use agvd::clock::Clock;
-use agvd::p2os::Command;
+use agvd::p2os::ClientCommand;
 use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams, RobotServer};
-use agvd::p2os::link::{Link, LinkEvent, LinkParams, LossReason};
+use agvd::p2os::link::{Link, LinkParams, LossReason, P2osEvent};
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::TcpTransport;
 use agvd::sonar::{SonarParams, estimate};
@@ -49,7 +49,7 @@ fn tcp_connect_drive_sonar_socket_close_reconnect() {
     let mut all = Vec::new();
     let t0 = clock.now();
     let connected = poll_until(&mut link, &clock, Duration::from_secs(5), &mut all, |e| {
-        matches!(e, LinkEvent::Connected(_))
+        matches!(e, P2osEvent::Connected(_))
     })
     .expect("no connection to robot-sim");
     println!("connected in {:?}", connected.saturating_since(t0));
@@ -70,7 +70,7 @@ fn tcp_connect_drive_sonar_socket_close_reconnect() {
     ctl.kick();
     let kicked = clock.now();
     let lost = poll_until(&mut link, &clock, Duration::from_secs(2), &mut all, |e| {
-        matches!(e, LinkEvent::Lost { .. })
+        matches!(e, P2osEvent::Lost { .. })
     })
     .expect("loss not detected");
     let detect = lost.saturating_since(kicked);
@@ -78,14 +78,14 @@ fn tcp_connect_drive_sonar_socket_close_reconnect() {
     assert!(detect < Duration::from_secs(1), "{detect:?}");
     assert!(all.iter().any(|(_, e)| matches!(
         e,
-        LinkEvent::Lost {
+        P2osEvent::Lost {
             reason: LossReason::Closed,
             ..
         }
     )));
     assert!(link.command(0.3, 0.0, clock.now()).is_none());
     let back = poll_until(&mut link, &clock, Duration::from_secs(5), &mut all, |e| {
-        matches!(e, LinkEvent::Reconnected(_))
+        matches!(e, P2osEvent::Reconnected(_))
     })
     .expect("no reconnect");
     println!(
@@ -105,17 +105,17 @@ fn tcp_connect_drive_sonar_socket_close_reconnect() {
     assert_eq!(ctl.clients(), 2);
     assert_eq!(emu.stats().opens, 2);
     assert_eq!(emu.stats().watchdog_trips, 0);
-    let log: Vec<Command> = emu.take_log().into_iter().map(|(_, c)| c).collect();
+    let log: Vec<ClientCommand> = emu.take_log().into_iter().map(|(_, c)| c).collect();
     let enables = enable_positions(&log);
     assert_eq!(enables.len(), 2, "{log:?}");
     let after = &log[enables[1]..];
-    let first_vel = after.iter().find(|c| matches!(c, Command::Vel(_)));
-    assert_eq!(first_vel, Some(&Command::Vel(0)), "{after:?}");
+    let first_vel = after.iter().find(|c| matches!(c, ClientCommand::Vel(_)));
+    assert_eq!(first_vel, Some(&ClientCommand::Vel(0)), "{after:?}");
     assert!(
-        !after.contains(&Command::Vel(200)),
+        !after.contains(&ClientCommand::Vel(200)),
         "stale command replayed: {after:?}"
     );
-    assert!(after.contains(&Command::Vel(100)));
+    assert!(after.contains(&ClientCommand::Vel(100)));
     assert_eq!(&log[log.len() - SHUTDOWN.len()..], &SHUTDOWN);
     let st = link.stats();
     assert_eq!((st.connects, st.losses), (2, 1));
@@ -175,7 +175,7 @@ fn serve_tcp_serves_until_stopped_and_reports_a_busy_port() {
     );
     let mut all = Vec::new();
     poll_until(&mut link, &clock, Duration::from_secs(5), &mut all, |e| {
-        matches!(e, LinkEvent::Robot(_))
+        matches!(e, P2osEvent::Robot(_))
     })
     .expect("no SIP from serve_tcp");
     link.shutdown(clock.now()).unwrap();
@@ -231,7 +231,7 @@ fn a_link_started_before_the_simulator_connects_when_it_comes_up() {
     });
     // The backoff reached at most 1 s by now: connected within a few seconds.
     let c = poll_until(&mut link, &clock, Duration::from_secs(5), &mut all, |e| {
-        matches!(e, LinkEvent::Connected(_))
+        matches!(e, P2osEvent::Connected(_))
     });
     ctl.stop();
     robot.join().unwrap();

@@ -18,8 +18,8 @@ use agvd::daemon::adapters::ControlStage;
 use agvd::fusion::{FusionParams, PostureMeasurement};
 use agvd::pipeline::RobotPortError;
 use agvd::pipeline::{
-    Camera, CameraFault, Command, Controller, FlowSample, FrameEstimator, LinkEvent, Parts,
-    PostureSample, RobotPort, RobotSample, Settings, TelemetrySink, TickInputs, run,
+    Camera, CameraFault, Controller, FlowSample, FrameEstimator, LinkEvent, Parts, PostureSample,
+    RobotPort, RobotSample, Settings, TelemetrySink, TickInputs, VelocityCommand, run,
 };
 use agvd::pipeline::{SinkError, TelemetryRow};
 use agvd::runtime::stage::Ctx;
@@ -122,7 +122,7 @@ fn bump(c: &AtomicU64, bad: bool) {
 struct Robot {
     plan: Arc<Vec<Injection>>,
     tally: Arc<Tally>,
-    wire: Arc<Mutex<Vec<Command>>>,
+    wire: Arc<Mutex<Vec<VelocityCommand>>>,
     connected: bool,
     next_sip: Time,
     seq: u64,
@@ -167,7 +167,7 @@ impl RobotPort for Robot {
         clock.sleep_until(until.min(self.next_sip));
         Ok(())
     }
-    fn command(&mut self, _now: Time, command: &Command) {
+    fn command(&mut self, _now: Time, command: &VelocityCommand) {
         self.wire.lock().unwrap().push(*command);
     }
     fn shutdown(&mut self, _now: Time) -> Result<(), RobotPortError> {
@@ -238,12 +238,12 @@ impl Controller for Control {
     fn on_robot(&mut self, sample: &RobotSample) {
         self.inner.on_robot(sample);
     }
-    fn tick(&mut self, inputs: &TickInputs, row: &mut TelemetryRow) -> Command {
+    fn tick(&mut self, inputs: &TickInputs, row: &mut TelemetryRow) -> VelocityCommand {
         let own = self.inner.tick(inputs, row);
         let own_bad = !finite(&[own.speed_m_s, own.omega_rad_s]);
         bump(&self.tally.control_own, own_bad);
         let cmd = match self.plan[index(inputs.now)].command {
-            Some((v, w)) => Command {
+            Some((v, w)) => VelocityCommand {
                 stamp: own.stamp,
                 speed_m_s: v,
                 omega_rad_s: w,
@@ -274,7 +274,7 @@ impl TelemetrySink for Rows {
 }
 
 struct Outcome {
-    wire: Vec<Command>,
+    wire: Vec<VelocityCommand>,
     rows: Vec<TelemetryRow>,
     tally: Arc<Tally>,
     counter: Box<dyn Fn(&str) -> u64>,
@@ -362,7 +362,7 @@ proptest! {
             prop_assert!((0.0..=SPEED).contains(&c.speed_m_s), "{c:?}");
             prop_assert!(c.omega_rad_s.abs() <= max_omega, "{c:?}");
         }
-        prop_assert_eq!(out.wire.last().map(Command::is_stop), Some(true));
+        prop_assert_eq!(out.wire.last().map(VelocityCommand::is_stop), Some(true));
         // The real control stage never hands over a non-finite command of its own.
         prop_assert_eq!(out.tally.control_own.load(Ordering::Relaxed), 0);
         // Every non-finite value that crossed a boundary was counted there.

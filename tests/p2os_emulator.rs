@@ -3,14 +3,14 @@
 //! decode over random robot states.
 
 use agvd::clock::Time;
-use agvd::p2os::Command;
+use agvd::p2os::ClientCommand;
 use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
 use agvd::p2os::packet::{Packet, StreamDecoder};
 use agvd::p2os::robot::RobotParams;
 use agvd::p2os::sip::{Odometry, Sip, wrap_pi};
 use proptest::prelude::*;
 
-fn bytes(cmds: &[Command]) -> Vec<u8> {
+fn bytes(cmds: &[ClientCommand]) -> Vec<u8> {
     cmds.iter()
         .flat_map(|c| c.encode().as_bytes().to_vec())
         .collect()
@@ -34,11 +34,11 @@ fn opened(params: EmulatorParams) -> Emulator<CorridorWorld> {
     e.handle(
         Time::ZERO,
         &bytes(&[
-            Command::Sync0,
-            Command::Sync1,
-            Command::Sync2,
-            Command::Open,
-            Command::Enable(1),
+            ClientCommand::Sync0,
+            ClientCommand::Sync1,
+            ClientCommand::Sync2,
+            ClientCommand::Open,
+            ClientCommand::Enable(1),
         ]),
         &mut out,
     );
@@ -54,15 +54,15 @@ fn handshake_replies_byte_for_byte() {
     );
     let mut out = Vec::new();
     // SYNC1 before SYNC0 is ignored.
-    e.handle(Time::ZERO, &bytes(&[Command::Sync1]), &mut out);
+    e.handle(Time::ZERO, &bytes(&[ClientCommand::Sync1]), &mut out);
     assert!(out.is_empty());
-    e.handle(Time::ZERO, &bytes(&[Command::Sync0]), &mut out);
+    e.handle(Time::ZERO, &bytes(&[ClientCommand::Sync0]), &mut out);
     assert_eq!(out, [0xFA, 0xFB, 0x03, 0x00, 0x00, 0x00]);
     out.clear();
-    e.handle(Time::ZERO, &bytes(&[Command::Sync1]), &mut out);
+    e.handle(Time::ZERO, &bytes(&[ClientCommand::Sync1]), &mut out);
     assert_eq!(out, [0xFA, 0xFB, 0x03, 0x01, 0x00, 0x01]);
     out.clear();
-    e.handle(Time::ZERO, &bytes(&[Command::Sync2]), &mut out);
+    e.handle(Time::ZERO, &bytes(&[ClientCommand::Sync2]), &mut out);
     let p = packets(&out);
     assert_eq!(p.len(), 1);
     assert_eq!(p[0].kind(), 2);
@@ -71,7 +71,11 @@ fn handshake_replies_byte_for_byte() {
     out.clear();
     e.handle(Time::from_millis(500), &[], &mut out);
     assert!(out.is_empty());
-    e.handle(Time::from_millis(500), &bytes(&[Command::Open]), &mut out);
+    e.handle(
+        Time::from_millis(500),
+        &bytes(&[ClientCommand::Open]),
+        &mut out,
+    );
     assert!(e.status().open && !e.status().motors_enabled);
 }
 
@@ -84,7 +88,7 @@ fn sips_every_100_ms_and_only_new_sonar_readings() {
     for k in 1..=320u64 {
         out.clear();
         let input = if k % 40 == 0 {
-            bytes(&[Command::Pulse])
+            bytes(&[ClientCommand::Pulse])
         } else {
             Vec::new()
         };
@@ -127,7 +131,7 @@ fn acceleration_limits_and_e_stop() {
     let mut out = Vec::new();
     e.handle(
         Time::ZERO,
-        &bytes(&[Command::Vel(300), Command::RVel(-50)]),
+        &bytes(&[ClientCommand::Vel(300), ClientCommand::RVel(-50)]),
         &mut out,
     );
     e.handle(Time::from_millis(500), &[], &mut out);
@@ -141,16 +145,24 @@ fn acceleration_limits_and_e_stop() {
     e.handle(Time::from_millis(1100), &[], &mut out);
     assert_eq!(sips(&out)[0].kind, 0x33);
     // STOP decelerates at 300 mm/s²: 0.5 s later 150 mm/s.
-    e.handle(Time::from_millis(1100), &bytes(&[Command::Stop]), &mut out);
+    e.handle(
+        Time::from_millis(1100),
+        &bytes(&[ClientCommand::Stop]),
+        &mut out,
+    );
     e.handle(Time::from_millis(1600), &[], &mut out);
     assert!((e.status().v_mm_s - 150.0).abs() < 1e-9);
     // E_STOP: at once.
-    e.handle(Time::from_millis(1600), &bytes(&[Command::EStop]), &mut out);
+    e.handle(
+        Time::from_millis(1600),
+        &bytes(&[ClientCommand::EStop]),
+        &mut out,
+    );
     assert_eq!((e.status().v_mm_s, e.status().w_deg_s), (0.0, 0.0));
     // SETA changes the acceleration.
     e.handle(
         Time::from_millis(1600),
-        &bytes(&[Command::SetA(1000), Command::Vel(500)]),
+        &bytes(&[ClientCommand::SetA(1000), ClientCommand::Vel(500)]),
         &mut out,
     );
     e.handle(Time::from_millis(1800), &[], &mut out);
@@ -158,7 +170,7 @@ fn acceleration_limits_and_e_stop() {
     // Motors disabled: VEL ignored, the robot comes to rest.
     e.handle(
         Time::from_millis(1800),
-        &bytes(&[Command::Enable(0), Command::Vel(400)]),
+        &bytes(&[ClientCommand::Enable(0), ClientCommand::Vel(400)]),
         &mut out,
     );
     e.handle(Time::from_millis(3000), &[], &mut out);
@@ -170,7 +182,7 @@ fn acceleration_limits_and_e_stop() {
 fn watchdog_stops_the_drives_and_the_next_packet_resumes() {
     let mut e = opened(EmulatorParams::default());
     let mut out = Vec::new();
-    e.handle(Time::ZERO, &bytes(&[Command::Vel(200)]), &mut out);
+    e.handle(Time::ZERO, &bytes(&[ClientCommand::Vel(200)]), &mut out);
     e.handle(Time::from_millis(1990), &[], &mut out);
     assert!(!e.status().watchdog_tripped);
     assert!((e.status().v_mm_s - 200.0).abs() < 1e-9);
@@ -180,7 +192,11 @@ fn watchdog_stops_the_drives_and_the_next_packet_resumes() {
     assert_eq!(e.status().v_mm_s, 0.0);
     assert_eq!(e.stats().watchdog_trips, 1);
     // Any packet resumes the commanded motion.
-    e.handle(Time::from_millis(3000), &bytes(&[Command::Pulse]), &mut out);
+    e.handle(
+        Time::from_millis(3000),
+        &bytes(&[ClientCommand::Pulse]),
+        &mut out,
+    );
     e.handle(Time::from_millis(3300), &[], &mut out);
     assert!(!e.status().watchdog_tripped);
     assert!((e.status().v_mm_s - 90.0).abs() < 1e-9);
@@ -190,13 +206,21 @@ fn watchdog_stops_the_drives_and_the_next_packet_resumes() {
 fn sonar_off_sends_no_readings_and_close_stops_the_stream() {
     let mut e = opened(EmulatorParams::default());
     let mut out = Vec::new();
-    e.handle(Time::ZERO, &bytes(&[Command::Sonar(0)]), &mut out);
+    e.handle(Time::ZERO, &bytes(&[ClientCommand::Sonar(0)]), &mut out);
     out.clear();
-    e.handle(Time::from_millis(1000), &bytes(&[Command::Pulse]), &mut out);
+    e.handle(
+        Time::from_millis(1000),
+        &bytes(&[ClientCommand::Pulse]),
+        &mut out,
+    );
     let s = sips(&out);
     assert_eq!(s.len(), 10);
     assert!(s.iter().all(|s| s.sonar.is_empty() && s.flags == 1));
-    e.handle(Time::from_millis(1000), &bytes(&[Command::Close]), &mut out);
+    e.handle(
+        Time::from_millis(1000),
+        &bytes(&[ClientCommand::Close]),
+        &mut out,
+    );
     out.clear();
     e.handle(Time::from_millis(2000), &[], &mut out);
     assert!(out.is_empty());
@@ -207,11 +231,11 @@ fn sonar_off_sends_no_readings_and_close_stops_the_stream() {
 fn bad_packets_are_dropped_silently_and_counted() {
     let mut e = opened(EmulatorParams::default());
     let mut out = Vec::new();
-    let mut vel = Command::Vel(300).encode().as_bytes().to_vec();
+    let mut vel = ClientCommand::Vel(300).encode().as_bytes().to_vec();
     vel[5] ^= 0x01; // 301 but the checksum says 300
     e.handle(Time::ZERO, &vel, &mut out);
     // A well-formed packet that is not a valid command: VEL with a string argument.
-    let bad = agvd::p2os::Frame::encode(11, &[0x2B, 1, b'x']).unwrap();
+    let bad = agvd::p2os::EncodedPacket::encode(11, &[0x2B, 1, b'x']).unwrap();
     e.handle(Time::ZERO, bad.as_bytes(), &mut out);
     e.handle(Time::ZERO, &[0x00, 0x13, 0xFA, 0x00], &mut out);
     assert!(out.is_empty());
@@ -220,7 +244,7 @@ fn bad_packets_are_dropped_silently_and_counted() {
     assert_eq!(st.decode.bad_checksum, 1);
     assert_eq!(st.bad_commands, 1);
     // And it still obeys the next good one.
-    e.handle(Time::ZERO, &bytes(&[Command::Vel(300)]), &mut out);
+    e.handle(Time::ZERO, &bytes(&[ClientCommand::Vel(300)]), &mut out);
     assert_eq!(e.status().target_v_mm_s, 300.0);
 }
 
@@ -231,7 +255,7 @@ fn trailing_fields_when_asked() {
         ..EmulatorParams::default()
     });
     let mut out = Vec::new();
-    e.handle(Time::ZERO, &bytes(&[Command::RVel(20)]), &mut out);
+    e.handle(Time::ZERO, &bytes(&[ClientCommand::RVel(20)]), &mut out);
     out.clear();
     e.handle(Time::from_millis(1000), &[], &mut out);
     let s = sips(&out);
@@ -270,7 +294,7 @@ proptest! {
         let robot = if p2de { RobotParams::p2de() } else { RobotParams::default() };
         let mut e = opened(EmulatorParams { robot, ..instant() });
         let mut out = Vec::new();
-        e.handle(Time::ZERO, &bytes(&[Command::Vel(v), Command::RVel(w)]), &mut out);
+        e.handle(Time::ZERO, &bytes(&[ClientCommand::Vel(v), ClientCommand::RVel(w)]), &mut out);
         e.set_odometry(x, y, th);
         out.clear();
         // The first SIP is due at 100 ms: the status after this call is the state it encodes.
@@ -306,7 +330,11 @@ fn sip_period_is_settable() {
         ..EmulatorParams::default()
     });
     let mut out = Vec::new();
-    e.handle(Time::from_millis(1000), &bytes(&[Command::Pulse]), &mut out);
+    e.handle(
+        Time::from_millis(1000),
+        &bytes(&[ClientCommand::Pulse]),
+        &mut out,
+    );
     assert_eq!(sips(&out).len(), 20);
 }
 
@@ -334,13 +362,13 @@ fn odometry_follows_the_worlds_actual_motion() {
     e.handle(
         Time::ZERO,
         &bytes(&[
-            Command::Sync0,
-            Command::Sync1,
-            Command::Sync2,
-            Command::Open,
-            Command::Enable(1),
-            Command::Vel(400),
-            Command::RVel(20),
+            ClientCommand::Sync0,
+            ClientCommand::Sync1,
+            ClientCommand::Sync2,
+            ClientCommand::Open,
+            ClientCommand::Enable(1),
+            ClientCommand::Vel(400),
+            ClientCommand::RVel(20),
         ]),
         &mut out,
     );

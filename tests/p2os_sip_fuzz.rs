@@ -2,7 +2,7 @@
 //! the cargo-fuzz target): it never panics, accepts a SIP exactly when the data holds all standard
 //! fields and the announced readings, and what it accepts re-encodes byte for byte.
 
-use agvd::p2os::packet::{Frame, MAX_DATA, Packet};
+use agvd::p2os::packet::{EncodedPacket, MAX_DATA, Packet};
 use agvd::p2os::sip::{RobotPacket, Sip, SipError, is_sip_type};
 use proptest::prelude::*;
 
@@ -37,7 +37,7 @@ proptest! {
                 prop_assert!(data.len() >= need);
                 prop_assert_eq!(s.sonar.len(), usize::from(data[18]));
                 let again = s.encode().unwrap();
-                let orig = Frame::encode(kind, &data).unwrap();
+                let orig = EncodedPacket::encode(kind, &data).unwrap();
                 prop_assert_eq!(again.as_bytes(), orig.as_bytes());
             }
             (Err(SipError::TooShort { len, need: n }), need) => {

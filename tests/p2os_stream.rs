@@ -7,7 +7,7 @@
 //! by the reference decoder; there the streaming decoder must still agree with the reference.
 
 use agvd::clock::Time;
-use agvd::p2os::packet::{DecodeEvent, DecodeStats, Frame, StreamDecoder};
+use agvd::p2os::packet::{DecodeEvent, DecodeStats, EncodedPacket, StreamDecoder};
 
 struct SplitMix64(u64);
 impl SplitMix64 {
@@ -130,7 +130,7 @@ fn gen_stream(rng: &mut SplitMix64) -> Stream {
             0..=3 => {
                 let p = gen_packet(rng, clean);
                 s.bytes
-                    .extend_from_slice(Frame::encode(p.0, &p.1).unwrap().as_bytes());
+                    .extend_from_slice(EncodedPacket::encode(p.0, &p.1).unwrap().as_bytes());
                 s.intact.push(p);
             }
             4 | 5 => {
@@ -152,7 +152,10 @@ fn gen_stream(rng: &mut SplitMix64) -> Stream {
             7 => {
                 // One bit flipped after the count byte: always caught by the checksum.
                 let p = gen_packet(rng, clean);
-                let mut f = Frame::encode(p.0, &p.1).unwrap().as_bytes().to_vec();
+                let mut f = EncodedPacket::encode(p.0, &p.1)
+                    .unwrap()
+                    .as_bytes()
+                    .to_vec();
                 let at = 3 + rng.below(f.len() as u64 - 3) as usize;
                 f[at] ^= 1 << rng.below(8);
                 s.bytes.extend_from_slice(&f);
@@ -161,7 +164,10 @@ fn gen_stream(rng: &mut SplitMix64) -> Stream {
             8 => {
                 // Truncated after at least the header: cut at 2..len-1.
                 let p = gen_packet(rng, clean);
-                let f = Frame::encode(p.0, &p.1).unwrap().as_bytes().to_vec();
+                let f = EncodedPacket::encode(p.0, &p.1)
+                    .unwrap()
+                    .as_bytes()
+                    .to_vec();
                 let cut = 2 + rng.below(f.len() as u64 - 2) as usize;
                 s.bytes.extend_from_slice(&f[..cut]);
                 s.min_drops += 1;
@@ -169,7 +175,10 @@ fn gen_stream(rng: &mut SplitMix64) -> Stream {
             _ => {
                 // The header itself damaged: the packet becomes garbage (not a counted packet drop).
                 let p = gen_packet(rng, clean);
-                let mut f = Frame::encode(p.0, &p.1).unwrap().as_bytes().to_vec();
+                let mut f = EncodedPacket::encode(p.0, &p.1)
+                    .unwrap()
+                    .as_bytes()
+                    .to_vec();
                 f[rng.below(2) as usize] ^= 0x04;
                 s.bytes.extend_from_slice(&f);
             }
@@ -244,8 +253,8 @@ fn hundred_thousand_random_streams() {
 
 #[test]
 fn truncated_packet_followed_by_valid_is_recovered_and_classified() {
-    let a = Frame::encode(0x32, &[1, 2, 3, 4, 5, 6, 7, 8]).unwrap();
-    let b = Frame::encode(0x0B, &[0x3B, 0xC8, 0x00]).unwrap();
+    let a = EncodedPacket::encode(0x32, &[1, 2, 3, 4, 5, 6, 7, 8]).unwrap();
+    let b = EncodedPacket::encode(0x0B, &[0x3B, 0xC8, 0x00]).unwrap();
     let mut bytes = a.as_bytes()[..6].to_vec();
     bytes.extend_from_slice(b.as_bytes());
     bytes.extend_from_slice(b.as_bytes());
@@ -259,7 +268,7 @@ fn truncated_packet_followed_by_valid_is_recovered_and_classified() {
 #[test]
 fn header_bytes_inside_valid_data_do_not_split_it() {
     // L VEL = −1030 is FA FB little-endian: a valid packet may carry the header pattern.
-    let a = Frame::encode(0x32, &[0xFA, 0xFB, 0x06, 0x00, 0xFA, 0xFB]).unwrap();
+    let a = EncodedPacket::encode(0x32, &[0xFA, 0xFB, 0x06, 0x00, 0xFA, 0xFB]).unwrap();
     let mut d = StreamDecoder::default();
     let got: Vec<_> = d.decode(Time::ZERO, a.as_bytes()).collect();
     assert_eq!(got.len(), 1);

@@ -2,8 +2,8 @@
 //! trips over random field values.
 
 use agvd::clock::Time;
-use agvd::p2os::command::{CmdString, Command};
-use agvd::p2os::packet::{Frame, Packet, StreamDecoder};
+use agvd::p2os::command::{ClientCommand, CmdString};
+use agvd::p2os::packet::{EncodedPacket, Packet, StreamDecoder};
 use agvd::p2os::robot::RobotParams;
 use agvd::p2os::sip::{Odometry, RobotPacket, Sip, SipTrailing, SonarReading, sonar_range_mm};
 use proptest::prelude::*;
@@ -16,19 +16,19 @@ fn hex(s: &str) -> Vec<u8> {
 
 #[test]
 fn facts_sheet_command_vectors() {
-    let cases: [(Command, &str); 12] = [
-        (Command::Sync0, "FA FB 03 00 00 00"),
-        (Command::Sync1, "FA FB 03 01 00 01"),
-        (Command::Sync2, "FA FB 03 02 00 02"),
-        (Command::Open, "FA FB 03 01 00 01"),
-        (Command::Enable(1), "FA FB 06 04 3B 01 00 05 3B"),
-        (Command::Sonar(1), "FA FB 06 1C 3B 01 00 1D 3B"),
-        (Command::Vel(200), "FA FB 06 0B 3B C8 00 D3 3B"),
-        (Command::Vel(-200), "FA FB 06 0B 1B C8 00 D3 1B"),
-        (Command::RVel(-30), "FA FB 06 15 1B 1E 00 33 1B"),
-        (Command::Stop, "FA FB 03 1D 00 1D"),
-        (Command::EStop, "FA FB 03 37 00 37"),
-        (Command::Pulse, "FA FB 03 00 00 00"),
+    let cases: [(ClientCommand, &str); 12] = [
+        (ClientCommand::Sync0, "FA FB 03 00 00 00"),
+        (ClientCommand::Sync1, "FA FB 03 01 00 01"),
+        (ClientCommand::Sync2, "FA FB 03 02 00 02"),
+        (ClientCommand::Open, "FA FB 03 01 00 01"),
+        (ClientCommand::Enable(1), "FA FB 06 04 3B 01 00 05 3B"),
+        (ClientCommand::Sonar(1), "FA FB 06 1C 3B 01 00 1D 3B"),
+        (ClientCommand::Vel(200), "FA FB 06 0B 3B C8 00 D3 3B"),
+        (ClientCommand::Vel(-200), "FA FB 06 0B 1B C8 00 D3 1B"),
+        (ClientCommand::RVel(-30), "FA FB 06 15 1B 1E 00 33 1B"),
+        (ClientCommand::Stop, "FA FB 03 1D 00 1D"),
+        (ClientCommand::EStop, "FA FB 03 37 00 37"),
+        (ClientCommand::Pulse, "FA FB 03 00 00 00"),
     ];
     for (cmd, bytes) in cases {
         let want = hex(bytes);
@@ -37,11 +37,11 @@ fn facts_sheet_command_vectors() {
         let mut d = StreamDecoder::default();
         let pkts: Vec<Packet> = d.decode(Time::ZERO, &want).collect();
         assert_eq!(pkts.len(), 1);
-        let parsed = Command::from_packet(&pkts[0]).unwrap();
+        let parsed = ClientCommand::from_packet(&pkts[0]).unwrap();
         let expect = match cmd {
-            Command::Sync0 => Command::Pulse,
-            Command::Sync1 => Command::Open,
-            Command::Sync2 => Command::Close,
+            ClientCommand::Sync0 => ClientCommand::Pulse,
+            ClientCommand::Sync1 => ClientCommand::Open,
+            ClientCommand::Sync2 => ClientCommand::Close,
             c => c,
         };
         assert_eq!(parsed, expect);
@@ -52,34 +52,34 @@ fn facts_sheet_command_vectors() {
 fn every_command_round_trips() {
     let s = CmdString::new(b"\x01\x02\x09").unwrap();
     let all = [
-        Command::Pulse,
-        Command::Open,
-        Command::Close,
-        Command::Polling(s),
-        Command::Enable(0),
-        Command::SetA(-300),
-        Command::SetV(400),
-        Command::SetO,
-        Command::Move(-1000),
-        Command::Rotate(20),
-        Command::SetRv(90),
-        Command::Vel(32767),
-        Command::Head(359),
-        Command::DHead(-45),
-        Command::Say(s),
-        Command::Config(1),
-        Command::Encoder(2),
-        Command::RVel(-500),
-        Command::DcHead(10),
-        Command::SetRa(-100),
-        Command::Sonar(0),
-        Command::Stop,
-        Command::DigOut(0x0101),
-        Command::Vel2 { left: -7, right: 9 },
-        Command::IoRequest(1),
-        Command::BumpStall(3),
-        Command::HostBaud(2),
-        Command::EStop,
+        ClientCommand::Pulse,
+        ClientCommand::Open,
+        ClientCommand::Close,
+        ClientCommand::Polling(s),
+        ClientCommand::Enable(0),
+        ClientCommand::SetA(-300),
+        ClientCommand::SetV(400),
+        ClientCommand::SetO,
+        ClientCommand::Move(-1000),
+        ClientCommand::Rotate(20),
+        ClientCommand::SetRv(90),
+        ClientCommand::Vel(32767),
+        ClientCommand::Head(359),
+        ClientCommand::DHead(-45),
+        ClientCommand::Say(s),
+        ClientCommand::Config(1),
+        ClientCommand::Encoder(2),
+        ClientCommand::RVel(-500),
+        ClientCommand::DcHead(10),
+        ClientCommand::SetRa(-100),
+        ClientCommand::Sonar(0),
+        ClientCommand::Stop,
+        ClientCommand::DigOut(0x0101),
+        ClientCommand::Vel2 { left: -7, right: 9 },
+        ClientCommand::IoRequest(1),
+        ClientCommand::BumpStall(3),
+        ClientCommand::HostBaud(2),
+        ClientCommand::EStop,
     ];
     for c in all {
         let f = c.encode();
@@ -89,7 +89,7 @@ fn every_command_round_trips() {
             .decode(Time::ZERO, b)
             .next()
             .unwrap();
-        assert_eq!(Command::from_packet(&p).unwrap(), c);
+        assert_eq!(ClientCommand::from_packet(&p).unwrap(), c);
     }
 }
 
@@ -203,7 +203,7 @@ fn amrisim_capture_decodes() {
 #[test]
 fn sync2_reply_from_readme() {
     let data = b"AMRISim\0Pioneer\0p2de\0";
-    let f = Frame::encode(2, data).unwrap();
+    let f = EncodedPacket::encode(2, data).unwrap();
     let b = f.as_bytes();
     assert_eq!(&b[..4], &[0xFA, 0xFB, 0x18, 0x02]);
     assert_eq!(&b[b.len() - 2..], &[0xD7, 0xBD]);

@@ -10,7 +10,7 @@ use std::time::Duration;
 use agvd::clock::Time;
 use agvd::control::RobotDynamics;
 use agvd::daemon::robot::EmulatedCorridor;
-use agvd::p2os::Command;
+use agvd::p2os::ClientCommand;
 use agvd::p2os::emulator::Emulator;
 use agvd::p2os::packet::StreamDecoder;
 use agvd::p2os::robot::RobotParams;
@@ -55,7 +55,7 @@ fn drive(plant: RobotDynamics, model: &str, vel: i16, rvel: i16) -> Run {
     let params = cfg.emulator_params();
     let robot = params.robot;
     let mut emu = Emulator::new(EmulatedCorridor::new(world.clone()), params, Time::ZERO);
-    let bytes = |cmds: &[Command]| -> Vec<u8> {
+    let bytes = |cmds: &[ClientCommand]| -> Vec<u8> {
         cmds.iter()
             .flat_map(|c| c.encode().as_bytes().to_vec())
             .collect()
@@ -64,13 +64,13 @@ fn drive(plant: RobotDynamics, model: &str, vel: i16, rvel: i16) -> Run {
     emu.handle(
         Time::ZERO,
         &bytes(&[
-            Command::Sync0,
-            Command::Sync1,
-            Command::Sync2,
-            Command::Open,
-            Command::Enable(1),
-            Command::Vel(vel),
-            Command::RVel(rvel),
+            ClientCommand::Sync0,
+            ClientCommand::Sync1,
+            ClientCommand::Sync2,
+            ClientCommand::Open,
+            ClientCommand::Enable(1),
+            ClientCommand::Vel(vel),
+            ClientCommand::RVel(rvel),
         ]),
         &mut out,
     );
@@ -78,7 +78,7 @@ fn drive(plant: RobotDynamics, model: &str, vel: i16, rvel: i16) -> Run {
     for i in 1..=400 {
         t += Duration::from_millis(10);
         let input = if i % 40 == 0 {
-            bytes(&[Command::Pulse])
+            bytes(&[ClientCommand::Pulse])
         } else {
             Vec::new()
         };

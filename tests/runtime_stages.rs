@@ -14,8 +14,8 @@ use agvd::fusion::PostureMeasurement;
 use agvd::pipeline::RobotPortError;
 use agvd::pipeline::row::COLUMNS;
 use agvd::pipeline::{
-    Camera, CameraFault, Command, Controller, FlowSample, FrameEstimator, LinkEvent, Parts,
-    PostureSample, RobotPort, RobotSample, RunReport, Settings, TickInputs, run,
+    Camera, CameraFault, Controller, FlowSample, FrameEstimator, LinkEvent, Parts, PostureSample,
+    RobotPort, RobotSample, RunReport, Settings, TickInputs, VelocityCommand, run,
 };
 use agvd::pipeline::{SinkError, TelemetryRow};
 use agvd::runtime::stage::{Ctx, StopReason};
@@ -170,7 +170,7 @@ struct FakeRobot {
     faults: Faults,
     jitter: Jitter,
     state: Arc<Mutex<(f64, f64)>>,
-    cmd: Command,
+    cmd: VelocityCommand,
     last: Time,
     next_sip: Time,
     seq: u64,
@@ -221,7 +221,7 @@ impl RobotPort for FakeRobot {
         }
         Ok(())
     }
-    fn command(&mut self, now: Time, command: &Command) {
+    fn command(&mut self, now: Time, command: &VelocityCommand) {
         self.advance(now);
         self.cmd = *command;
         self.log.lock().unwrap().push(format!(
@@ -243,7 +243,7 @@ struct FakeController {
 
 impl Controller for FakeController {
     fn on_robot(&mut self, _sample: &RobotSample) {}
-    fn tick(&mut self, inputs: &TickInputs, row: &mut TelemetryRow) -> Command {
+    fn tick(&mut self, inputs: &TickInputs, row: &mut TelemetryRow) -> VelocityCommand {
         if let Some((at, d)) = self.faults.control_stall
             && inputs.tick == at
         {
@@ -257,12 +257,12 @@ impl Controller for FakeController {
             row.stop = true;
             row.speed_cmd_m_s = Some(0.0);
             row.omega_cmd_rad_s = Some(0.0);
-            return Command::stop(inputs.now);
+            return VelocityCommand::stop(inputs.now);
         };
         let omega = -p.x.unwrap_or(0.0) - 2.0 * p.theta;
         row.omega_cmd_rad_s = Some(omega);
         row.speed_cmd_m_s = Some(0.2);
-        Command {
+        VelocityCommand {
             stamp: inputs.now,
             speed_m_s: 0.2,
             omega_rad_s: omega,
@@ -344,7 +344,7 @@ fn run_with(settings: Settings, faults: Faults, jitter: bool) -> Outcome {
                 faults: faults.clone(),
                 jitter,
                 state: state.clone(),
-                cmd: Command::stop(Time::ZERO),
+                cmd: VelocityCommand::stop(Time::ZERO),
                 last: Time::ZERO,
                 next_sip: Time::ZERO,
                 seq: 0,
@@ -394,7 +394,7 @@ impl RobotPort for SlowPort {
     ) -> Result<(), RobotPortError> {
         self.inner.poll(clock, until, events)
     }
-    fn command(&mut self, now: Time, command: &Command) {
+    fn command(&mut self, now: Time, command: &VelocityCommand) {
         if let Some(c) = self.inner.faults.command_cost {
             self.clock.sleep(c);
         }
@@ -628,7 +628,7 @@ fn the_same_graph_runs_on_the_real_clock() {
             faults: Faults::default(),
             jitter: Jitter(false),
             state,
-            cmd: Command::stop(Time::ZERO),
+            cmd: VelocityCommand::stop(Time::ZERO),
             last: clock.now(),
             next_sip: clock.now(),
             seq: 0,

@@ -18,8 +18,8 @@ use agvd::p2os::transport::Transport;
 use agvd::pipeline::RobotPortError;
 use agvd::pipeline::graph::priority;
 use agvd::pipeline::{
-    Camera, CameraFault, Command, Controller, ExtraStage, FlowSample, FrameEstimator, LinkEvent,
-    Parts, PostureSample, RobotPort, RobotSample, Settings, TickInputs, run,
+    Camera, CameraFault, Controller, ExtraStage, FlowSample, FrameEstimator, LinkEvent, Parts,
+    PostureSample, RobotPort, RobotSample, Settings, TickInputs, VelocityCommand, run,
 };
 use agvd::pipeline::{SinkError, TelemetryRow};
 use agvd::runtime::stage::{Ctx, StopReason};
@@ -123,11 +123,11 @@ struct StandInControl(Where);
 
 impl Controller for StandInControl {
     fn on_robot(&mut self, _sample: &RobotSample) {}
-    fn tick(&mut self, inputs: &TickInputs, _row: &mut TelemetryRow) -> Command {
+    fn tick(&mut self, inputs: &TickInputs, _row: &mut TelemetryRow) -> VelocityCommand {
         if due(self.0, Where::Control, inputs.now) {
             panic!("injected: the control stage panics");
         }
-        Command {
+        VelocityCommand {
             stamp: inputs.now,
             speed_m_s: 0.2,
             omega_rad_s: 0.05,
@@ -173,7 +173,7 @@ impl RobotPort for PanickingPort {
         }
         self.inner.poll(clock, until, events)
     }
-    fn command(&mut self, now: Time, command: &Command) {
+    fn command(&mut self, now: Time, command: &VelocityCommand) {
         if due(self.panic, Where::LinkCommand, now) {
             // Once: the port is still usable for the final stop.
             self.panic = Where::Extra;

@@ -19,7 +19,7 @@ use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams, EmulatorStat
 use agvd::p2os::link::{Link, LinkParams};
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::{MockTransport, Transport, mock_pair};
-use agvd::pipeline::{Command, Controller, Parts, RobotSample, Settings, TickInputs, run};
+use agvd::pipeline::{Controller, Parts, RobotSample, Settings, TickInputs, VelocityCommand, run};
 use agvd::pipeline::{SinkError, TelemetryRow};
 use agvd::runtime::stage::{Ctx, StopReason};
 use agvd::sonar::SonarParams;
@@ -60,7 +60,7 @@ struct HangingControl {
 
 impl Controller for HangingControl {
     fn on_robot(&mut self, _sample: &RobotSample) {}
-    fn tick(&mut self, inputs: &TickInputs, _row: &mut TelemetryRow) -> Command {
+    fn tick(&mut self, inputs: &TickInputs, _row: &mut TelemetryRow) -> VelocityCommand {
         if inputs.robot.is_some() {
             self.driving_ticks += 1;
         }
@@ -70,7 +70,7 @@ impl Controller for HangingControl {
                 std::thread::sleep(Duration::from_millis(5));
             }
         }
-        Command {
+        VelocityCommand {
             stamp: inputs.now,
             speed_m_s: if inputs.robot.is_some() { 0.2 } else { 0.0 },
             omega_rad_s: 0.0,

@@ -12,7 +12,7 @@
 //! suite's replay of the committed corpus (`tests/fuzz_corpus.rs`).
 
 use agvd::clock::Time;
-use agvd::p2os::Command;
+use agvd::p2os::ClientCommand;
 use agvd::p2os::packet::{DecodeEvent, MAX_FRAME, StreamDecoder};
 use agvd::p2os::sip::RobotPacket;
 use std::time::Duration;
@@ -46,7 +46,7 @@ pub fn run(data: &[u8]) {
             let again: Vec<_> = d.decode(Time::ZERO, frame.as_bytes()).collect();
             assert_eq!(again.as_slice(), std::slice::from_ref(packet));
             let _ = RobotPacket::decode(packet);
-            let _ = Command::from_packet(packet);
+            let _ = ClientCommand::from_packet(packet);
         }
     }
     let s = timed.stats();

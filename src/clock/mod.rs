@@ -25,10 +25,10 @@ use virt::Scheduler;
 /// Cheap to clone; all clones share one timeline.
 #[derive(Clone)]
 pub struct Clock {
-    inner: Arc<Inner>,
+    inner: Arc<Backend>,
 }
 
-enum Inner {
+enum Backend {
     Real { epoch: Instant },
     Virtual(Scheduler),
 }
@@ -48,7 +48,7 @@ impl Clock {
     /// The real monotonic clock; its epoch is now.
     pub fn real() -> Clock {
         Clock {
-            inner: Arc::new(Inner::Real {
+            inner: Arc::new(Backend::Real {
                 epoch: Instant::now(),
             }),
         }
@@ -58,48 +58,48 @@ impl Clock {
     /// released with [`Clock::release`].
     pub fn virtual_clock() -> Clock {
         Clock {
-            inner: Arc::new(Inner::Virtual(Scheduler::new())),
+            inner: Arc::new(Backend::Virtual(Scheduler::new())),
         }
     }
 
     /// True for the virtual clock.
     pub fn is_virtual(&self) -> bool {
-        matches!(*self.inner, Inner::Virtual(_))
+        matches!(*self.inner, Backend::Virtual(_))
     }
 
     /// The current time.
     pub fn now(&self) -> Time {
         match &*self.inner {
-            Inner::Real { epoch } => {
+            Backend::Real { epoch } => {
                 Time::from_nanos(u64::try_from(epoch.elapsed().as_nanos()).unwrap_or(u64::MAX))
             }
-            Inner::Virtual(s) => s.now(),
+            Backend::Virtual(s) => s.now(),
         }
     }
 
     /// The real-clock `Instant` for `t`, for OS timeouts (real clock only; `None` under the virtual one).
     pub(crate) fn instant_of(&self, t: Time) -> Option<Instant> {
         match &*self.inner {
-            Inner::Real { epoch } => Some(
+            Backend::Real { epoch } => Some(
                 epoch
                     .checked_add(Duration::from_nanos(t.as_nanos()))
                     .unwrap_or_else(|| *epoch + Duration::from_secs(86_400 * 365 * 100)),
             ),
-            Inner::Virtual(_) => None,
+            Backend::Virtual(_) => None,
         }
     }
 
     /// Blocks the calling stage until `t`. Returns [`Wake::Halted`] if the virtual run ended instead.
     pub fn sleep_until(&self, t: Time) -> Wake {
         match &*self.inner {
-            Inner::Real { .. } => {
+            Backend::Real { .. } => {
                 let now = self.now();
                 if t > now {
                     std::thread::sleep(t - now);
                 }
                 Wake::Deadline
             }
-            Inner::Virtual(s) => s.wait(&[], Some(t)),
+            Backend::Virtual(s) => s.wait(&[], Some(t)),
         }
     }
 
@@ -114,8 +114,8 @@ impl Clock {
     /// of those operations.
     pub fn compute<R>(&self, f: impl FnOnce() -> R) -> R {
         match &*self.inner {
-            Inner::Real { .. } => f(),
-            Inner::Virtual(s) => {
+            Backend::Real { .. } => f(),
+            Backend::Virtual(s) => {
                 if !s.begin_section() {
                     return f();
                 }
@@ -130,7 +130,7 @@ impl Clock {
     /// Under the virtual clock, ends the calling stage's compute section if it is in one (see
     /// [`Clock::compute`]); channels call it before they touch their queue.
     pub(crate) fn end_compute(&self) {
-        if let Inner::Virtual(s) = &*self.inner {
+        if let Backend::Virtual(s) = &*self.inner {
             s.end_section();
         }
     }
@@ -144,8 +144,8 @@ impl Clock {
     /// Real clock: not used (channels block on the OS directly); returns [`Wake::Ready`] at once.
     pub(crate) fn wait_virtual(&self, conds: &[&Arc<dyn Ready>], deadline: Option<Time>) -> Wake {
         match &*self.inner {
-            Inner::Real { .. } => Wake::Ready,
-            Inner::Virtual(s) => s.wait(conds, deadline),
+            Backend::Real { .. } => Wake::Ready,
+            Backend::Virtual(s) => s.wait(conds, deadline),
         }
     }
 
@@ -159,8 +159,8 @@ impl Clock {
     {
         let builder = std::thread::Builder::new().name(name.to_string());
         match &*self.inner {
-            Inner::Real { .. } => builder.spawn(f),
-            Inner::Virtual(s) => {
+            Backend::Real { .. } => builder.spawn(f),
+            Backend::Virtual(s) => {
                 let pid = s.register(name, priority);
                 let sched = s.clone();
                 builder.spawn(move || {
@@ -177,7 +177,7 @@ impl Clock {
     /// Virtual clock: lets the registered stages start running (call once, after spawning them).
     /// Real clock: does nothing.
     pub fn release(&self) {
-        if let Inner::Virtual(s) = &*self.inner {
+        if let Backend::Virtual(s) = &*self.inner {
             s.release();
         }
     }
@@ -185,7 +185,7 @@ impl Clock {
     /// Virtual clock: ends the run; every blocked stage wakes with [`Wake::Halted`].
     /// Real clock: does nothing (stages stop through their stop flags and channels).
     pub fn halt(&self) {
-        if let Inner::Virtual(s) = &*self.inner {
+        if let Backend::Virtual(s) = &*self.inner {
             s.halt();
         }
     }

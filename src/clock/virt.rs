@@ -41,9 +41,9 @@ thread_local! {
 pub(super) const TIER: u32 = 10;
 
 #[derive(Clone)]
-pub(super) struct Scheduler(Arc<Shared>);
+pub(super) struct Scheduler(Arc<SchedulerCore>);
 
-struct Shared {
+struct SchedulerCore {
     state: Mutex<State>,
 }
 
@@ -225,7 +225,7 @@ impl State {
 
 impl Scheduler {
     pub(super) fn new() -> Scheduler {
-        Scheduler(Arc::new(Shared {
+        Scheduler(Arc::new(SchedulerCore {
             state: Mutex::new(State {
                 now: Time::ZERO,
                 running: None,

@@ -121,7 +121,7 @@ impl CommandFusionParams {
 /// The two controllers, in the order the fusion reports them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
-pub enum Controller {
+pub enum ControllerId {
     /// The optical-flow controller (eq. 29, centring form), command `ω_R1`.
     Flow,
     /// The posture controller (eq. 30), command `ω_R2`.
@@ -213,7 +213,7 @@ impl CommandFusion {
     }
 
     /// The running variance of one controller's desired rotation, (rad/s)².
-    pub fn variance(&self, which: Controller) -> f64 {
+    pub fn variance(&self, which: ControllerId) -> f64 {
         self.variance[index(which)].variance()
     }
 
@@ -320,10 +320,10 @@ impl CommandFusion {
     }
 }
 
-fn index(which: Controller) -> usize {
+fn index(which: ControllerId) -> usize {
     match which {
-        Controller::Flow => FLOW,
-        Controller::Posture => POSTURE,
+        ControllerId::Flow => FLOW,
+        ControllerId::Posture => POSTURE,
     }
 }
 

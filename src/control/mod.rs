@@ -14,7 +14,7 @@ mod tick;
 mod trace;
 
 pub use command::{
-    CommandFusion, CommandFusionParams, Controller, ControllerCommand, ControllerReport,
+    CommandFusion, CommandFusionParams, ControllerCommand, ControllerId, ControllerReport,
     FusedCommand, Weighting,
 };
 pub use dynamics::{
@@ -27,7 +27,7 @@ pub use posture::{PostureGains, sinc, sinc_derivative};
 pub use rate::{RateError, RateEstimator, RateParams};
 pub use recovery::{Recovery, RecoveryParams, RecoveryPhase, RecoveryStep};
 pub use tick::{
-    ControlCounters, ControlError, ControlLoop, ControlMode, Stamped, StopReason, TickInputs,
+    ControlCounters, ControlError, ControlLoop, ControlMode, Measured, StopCause, TickMeasurements,
     TickOutput,
 };
 pub use trace::OdometryTrace;

@@ -5,7 +5,7 @@
 //! ```text
 //! let mut ctl = ControlLoop::new(&controller_params, &fusion_params)?;
 //! on every SIP:   ctl.push_odometry(sip_time, omega_paper)     // ω clockwise-positive (the link converts)
-//! on every tick:  let out = ctl.step(&TickInputs { now, sonar, vision, flow, mode, forward_speed });
+//! on every tick:  let out = ctl.step(&TickMeasurements { now, sonar, vision, flow, mode, forward_speed });
 //!                 send (out.forward_speed, out.omega_command); log out
 //! ```
 //!
@@ -22,9 +22,9 @@
 //! ([`ControlCounters`]): a measurement that is not finite once brought to the tick is invalid for that
 //! tick; a stage 1 output that is not finite makes the state stale and restarts the filter; a
 //! controller whose output is not finite is invalid; a stage 2 output that is not finite is a stop
-//! ([`StopReason::NonFinite`]).
+//! ([`StopCause::NonFinite`]).
 //!
-//! [`ControlLoop`] is `Clone` (a snapshot is a copy); [`TickInputs`] and [`TickOutput`] are `Copy`.
+//! [`ControlLoop`] is `Clone` (a snapshot is a copy); [`TickMeasurements`] and [`TickOutput`] are `Copy`.
 //! Nothing allocates after [`ControlLoop::new`].
 
 use nalgebra::{Matrix2, Vector2};
@@ -82,7 +82,7 @@ impl ControlMode {
 /// Why a tick asks the robot to stop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
-pub enum StopReason {
+pub enum StopCause {
     /// The nominal forward speed was not a finite number ≥ 0.
     BadSpeed,
     /// No odometry within `rate.max_age`: ω and ω̇ are unknown, so no inverse dynamics can be computed.
@@ -100,17 +100,17 @@ pub enum StopReason {
     NonFinite,
 }
 
-impl StopReason {
+impl StopCause {
     /// A short kebab-case name for telemetry.
     pub fn as_str(self) -> &'static str {
         match self {
-            StopReason::BadSpeed => "bad-speed",
-            StopReason::NoOdometry => "no-odometry",
-            StopReason::StaleState => "stale-state",
-            StopReason::NoFlow => "no-flow",
-            StopReason::NoController => "no-controller",
-            StopReason::Numerical => "numerical",
-            StopReason::NonFinite => "non-finite",
+            StopCause::BadSpeed => "bad-speed",
+            StopCause::NoOdometry => "no-odometry",
+            StopCause::StaleState => "stale-state",
+            StopCause::NoFlow => "no-flow",
+            StopCause::NoController => "no-controller",
+            StopCause::Numerical => "numerical",
+            StopCause::NonFinite => "non-finite",
         }
     }
 }
@@ -135,7 +135,7 @@ fn list(v: &[Violation]) -> String {
 
 /// A measurement and the time it was taken (not the time it arrived).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Stamped<T> {
+pub struct Measured<T> {
     /// When it was taken: a frame's capture, a sonar estimate's readings.
     pub at: Time,
     /// The measurement.
@@ -146,15 +146,15 @@ pub struct Stamped<T> {
 /// absent, too old or judged invalid by its stage), the mode and the nominal speed. A measurement is
 /// given to one tick only: the filters and variance estimators see each one once.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TickInputs {
+pub struct TickMeasurements {
     /// The tick's time.
     pub now: Time,
     /// The sonar posture (x̃₁, θ₁).
-    pub sonar: Option<Stamped<PostureMeasurement>>,
+    pub sonar: Option<Measured<PostureMeasurement>>,
     /// The perspective-lines posture (x̃₂, θ₂).
-    pub vision: Option<Stamped<PostureMeasurement>>,
+    pub vision: Option<Measured<PostureMeasurement>>,
     /// The optical flow at the two windows.
-    pub flow: Option<Stamped<FlowMeasurement>>,
+    pub flow: Option<Measured<FlowMeasurement>>,
     /// Which controllers drive.
     pub mode: ControlMode,
     /// Nominal forward speed v, m/s (≥ 0).
@@ -196,7 +196,7 @@ pub struct TickOutput {
     /// The factor applied to the nominal speed (1 when the posture controller is not in the mode).
     pub speed_factor: f64,
     /// `Some(reason)` when the robot must stop.
-    pub stop: Option<StopReason>,
+    pub stop: Option<StopCause>,
     /// A numerical failure in stage 1 or 2 this tick (the filters recovered; see their docs).
     pub error: Option<FusionError>,
 }
@@ -312,7 +312,7 @@ impl ControlLoop {
     /// A posture measurement taken at `m.at`, brought to `now` by what the odometry says the robot
     /// did meanwhile: θ + ∫ω dt, x̃ + ∫ v sin θ dt. One the trace does not cover (older than it, or no
     /// odometry yet) is taken as it is.
-    fn at_tick(&mut self, now: Time, m: Stamped<PostureMeasurement>) -> PostureMeasurement {
+    fn at_tick(&mut self, now: Time, m: Measured<PostureMeasurement>) -> PostureMeasurement {
         let p = m.value;
         if m.at >= now {
             return p;
@@ -333,7 +333,7 @@ impl ControlLoop {
     }
 
     /// One control tick (see the module doc).
-    pub fn step(&mut self, inputs: &TickInputs) -> TickOutput {
+    pub fn step(&mut self, inputs: &TickMeasurements) -> TickOutput {
         let now = inputs.now;
         let mode = inputs.mode;
         let dt = match self.last_tick {
@@ -455,19 +455,19 @@ impl ControlLoop {
             self.counters.nonfinite_command += 1;
         }
         let stop = if !speed_ok {
-            Some(StopReason::BadSpeed)
+            Some(StopCause::BadSpeed)
         } else if rates.is_none() {
-            Some(StopReason::NoOdometry)
+            Some(StopCause::NoOdometry)
         } else if fused_nonfinite {
-            Some(StopReason::NonFinite)
+            Some(StopCause::NonFinite)
         } else if fused.stop {
             Some(if fused.error.is_some() {
-                StopReason::Numerical
+                StopCause::Numerical
             } else {
                 match mode {
-                    ControlMode::Fused => StopReason::NoController,
-                    ControlMode::Flow => StopReason::NoFlow,
-                    ControlMode::Posture | ControlMode::SonarPosture => StopReason::StaleState,
+                    ControlMode::Fused => StopCause::NoController,
+                    ControlMode::Flow => StopCause::NoFlow,
+                    ControlMode::Posture | ControlMode::SonarPosture => StopCause::StaleState,
                 }
             })
         } else {
@@ -597,21 +597,21 @@ mod tests {
         Time::from_nanos(ms * 1_000_000)
     }
 
-    fn posture(x: f64, theta: f64) -> Option<Stamped<PostureMeasurement>> {
-        Some(Stamped {
+    fn posture(x: f64, theta: f64) -> Option<Measured<PostureMeasurement>> {
+        Some(Measured {
             at: at_ms(200),
             value: PostureMeasurement { x: Some(x), theta },
         })
     }
 
     /// A loop with odometry (ω = 0, v = 0.2 m/s) up to 200 ms, and the inputs of its tick at 200 ms.
-    fn loop_at_200ms() -> (ControlLoop, TickInputs) {
+    fn loop_at_200ms() -> (ControlLoop, TickMeasurements) {
         let mut ctl =
             ControlLoop::new(&ControllerParams::default(), &FusionParams::default()).unwrap();
         for ms in [0, 100, 200] {
             ctl.push_odometry(at_ms(ms), 0.0, V).unwrap();
         }
-        let inputs = TickInputs {
+        let inputs = TickMeasurements {
             now: at_ms(200),
             sonar: None,
             vision: None,
@@ -625,21 +625,21 @@ mod tests {
     #[test]
     fn a_non_finite_posture_is_not_fused_and_is_counted_per_source() {
         let (mut ctl, inputs) = loop_at_200ms();
-        let out = ctl.step(&TickInputs {
+        let out = ctl.step(&TickMeasurements {
             sonar: posture(f64::NAN, 0.0),
             vision: posture(0.1, f64::INFINITY),
             ..inputs
         });
         assert!(!out.state.sonar.present && !out.state.vision.present);
         assert!(out.state.stale, "nothing was fused");
-        assert_eq!(out.stop, Some(StopReason::NoController));
+        assert_eq!(out.stop, Some(StopCause::NoController));
         let c = ctl.counters();
         assert_eq!((c.nonfinite_sonar, c.nonfinite_vision), (1, 1));
         assert_eq!(c.nonfinite_state, 0);
         // A finite one at the next tick is fused.
-        let out = ctl.step(&TickInputs {
+        let out = ctl.step(&TickMeasurements {
             now: at_ms(400),
-            sonar: Some(Stamped {
+            sonar: Some(Measured {
                 at: at_ms(400),
                 value: PostureMeasurement {
                     x: Some(0.1),
@@ -661,13 +661,13 @@ mod tests {
             focal_length: 0.0054,
         };
         let flow = |f| {
-            Some(Stamped {
+            Some(Measured {
                 at: at_ms(200),
                 value: f,
             })
         };
         let (mut ctl, inputs) = loop_at_200ms();
-        let out = ctl.step(&TickInputs {
+        let out = ctl.step(&TickMeasurements {
             flow: flow(FlowMeasurement {
                 rdot_x2: f64::NAN,
                 ..good
@@ -676,12 +676,12 @@ mod tests {
             ..inputs
         });
         assert!(!out.flow.valid);
-        assert_eq!(out.stop, Some(StopReason::NoFlow));
+        assert_eq!(out.stop, Some(StopCause::NoFlow));
         assert_eq!(ctl.counters().nonfinite_flow, 1);
         assert_eq!(ctl.counters().nonfinite_flow_controller, 0);
         // Finite flows whose sum overflows: ω_f = −(ṙ₁ + ṙ₂)/(2K) = −∞ inside the controller.
         let (mut ctl, inputs) = loop_at_200ms();
-        let out = ctl.step(&TickInputs {
+        let out = ctl.step(&TickMeasurements {
             flow: flow(FlowMeasurement {
                 rdot_x1: f64::MAX,
                 rdot_x2: f64::MAX,
@@ -691,7 +691,7 @@ mod tests {
             ..inputs
         });
         assert!(!out.flow.valid && out.flow_detail.is_none());
-        assert_eq!(out.stop, Some(StopReason::NoFlow));
+        assert_eq!(out.stop, Some(StopCause::NoFlow));
         assert_eq!(
             (
                 ctl.counters().nonfinite_flow,
@@ -701,7 +701,7 @@ mod tests {
         );
         // The same good flow gives a finite command and counts nothing.
         let (mut ctl, inputs) = loop_at_200ms();
-        let out = ctl.step(&TickInputs {
+        let out = ctl.step(&TickMeasurements {
             flow: flow(good),
             mode: ControlMode::Flow,
             ..inputs

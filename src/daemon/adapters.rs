@@ -6,15 +6,15 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::clock::Time;
 use crate::control::{
-    ControlCounters, ControlLoop, ControlMode, FlowMeasurement, Recovery, RecoveryParams,
-    RecoveryPhase, Stamped, TickInputs as ControlInputs,
+    ControlCounters, ControlLoop, ControlMode, FlowMeasurement, Measured, Recovery, RecoveryParams,
+    RecoveryPhase, TickMeasurements,
 };
 use crate::fusion::PostureMeasurement;
 use crate::pipeline::TelemetryRow;
 use crate::pipeline::finite::counter;
 use crate::pipeline::{
-    Camera, CameraFault, Command, Controller, FlowSample, FrameEstimator, PostureSample,
-    RobotSample, TickInputs,
+    Camera, CameraFault, Controller, FlowSample, FrameEstimator, PostureSample, RobotSample,
+    TickInputs, VelocityCommand,
 };
 use crate::runtime::stats::Stats;
 use crate::vision::{Frame, LineDetector, Undistorter};
@@ -144,13 +144,13 @@ impl ControlStage {
         seq: u64,
         stamp: Time,
         value: Option<T>,
-    ) -> Option<Stamped<T>> {
+    ) -> Option<Measured<T>> {
         let v = value?;
         if self.last_seq[which] == Some(seq) {
             return None;
         }
         self.last_seq[which] = Some(seq);
-        Some(Stamped {
+        Some(Measured {
             at: stamp,
             value: v,
         })
@@ -168,7 +168,7 @@ impl Controller for ControlStage {
         }
     }
 
-    fn tick(&mut self, inputs: &TickInputs, row: &mut TelemetryRow) -> Command {
+    fn tick(&mut self, inputs: &TickInputs, row: &mut TelemetryRow) -> VelocityCommand {
         let now = inputs.now;
         let sonar = inputs.robot.and_then(|r| r.sonar.posture);
         let vision = inputs.vision.and_then(|v| v.posture);
@@ -202,7 +202,7 @@ impl Controller for ControlStage {
             && (sonar.is_some() || (vision.is_some() && self.mode != ControlMode::SonarPosture));
         let flow_seen = self.mode.uses_flow() && flow.is_some();
         let blind = self.blind_stop && !posture_seen && !flow_seen;
-        let out = self.ctl.step(&ControlInputs {
+        let out = self.ctl.step(&TickMeasurements {
             now,
             sonar: new_sonar,
             vision: new_vision,
@@ -286,7 +286,7 @@ impl Controller for ControlStage {
             tracing::debug!(reason = why.as_str(), "control requests a stop");
         }
         self.was_blind = blind;
-        Command {
+        VelocityCommand {
             stamp: inputs.now,
             speed_m_s: speed,
             omega_rad_s: omega,

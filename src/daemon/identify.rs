@@ -22,7 +22,7 @@ use crate::clock::Time;
 use crate::config::{CameraSourceKind, Config, LinkKind};
 use crate::control::RobotDynamics;
 use crate::pipeline::TelemetryRow;
-use crate::pipeline::{Command, Controller, RobotSample, TickInputs};
+use crate::pipeline::{Controller, RobotSample, TickInputs, VelocityCommand};
 use crate::sim::plant::{Plant, PlantState};
 
 use super::Inputs;
@@ -187,7 +187,7 @@ impl Controller for StepController {
         }
     }
 
-    fn tick(&mut self, inputs: &TickInputs, row: &mut TelemetryRow) -> Command {
+    fn tick(&mut self, inputs: &TickInputs, row: &mut TelemetryRow) -> VelocityCommand {
         let now = inputs.now;
         let mut r = self.record.lock().unwrap_or_else(|e| e.into_inner());
         let fresh = self
@@ -234,7 +234,7 @@ impl Controller for StepController {
         }
         row.omega_cmd_rad_s = Some(omega);
         row.speed_cmd_m_s = Some(0.0);
-        Command {
+        VelocityCommand {
             stamp: now,
             speed_m_s: 0.0,
             omega_rad_s: omega,
@@ -255,14 +255,14 @@ impl Controller for StepController {
 
 /// One fitted parameter: value and 95 % confidence half-width.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Estimate {
+pub struct FittedParameter {
     /// The value.
     pub value: f64,
     /// Half-width of its 95 % confidence interval.
     pub ci95: f64,
 }
 
-impl fmt::Display for Estimate {
+impl fmt::Display for FittedParameter {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{:.4} ± {:.4}", self.value, self.ci95)
     }
@@ -272,17 +272,17 @@ impl fmt::Display for Estimate {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Identification {
     /// Static gain k.
-    pub k: Estimate,
+    pub k: FittedParameter,
     /// a = ω_n², 1/s².
-    pub a: Estimate,
+    pub a: FittedParameter,
     /// b = 2 ζ ω_n, 1/s.
-    pub b: Estimate,
+    pub b: FittedParameter,
     /// Natural frequency ω_n, rad/s.
-    pub natural_frequency: Estimate,
+    pub natural_frequency: FittedParameter,
     /// Damping ratio ζ.
-    pub damping: Estimate,
+    pub damping: FittedParameter,
     /// The fitted delay from command to odometry, s.
-    pub delay: Estimate,
+    pub delay: FittedParameter,
     /// RMS of the fit's residuals, rad/s.
     pub residual_rms: f64,
     /// Odometry samples fitted.
@@ -597,27 +597,27 @@ fn fit(
     let var_b =
         4.0 * (wn * wn * cov[(2, 2)] + zeta * zeta * cov[(1, 1)] + 2.0 * wn * zeta * cov[(1, 2)]);
     Ok(Identification {
-        k: Estimate {
+        k: FittedParameter {
             value: k,
             ci95: z * sd(0),
         },
-        a: Estimate {
+        a: FittedParameter {
             value: wn * wn,
             ci95: z * 2.0 * wn * sd(1),
         },
-        b: Estimate {
+        b: FittedParameter {
             value: 2.0 * zeta * wn,
             ci95: z * var_b.max(0.0).sqrt(),
         },
-        natural_frequency: Estimate {
+        natural_frequency: FittedParameter {
             value: wn,
             ci95: z * sd(1),
         },
-        damping: Estimate {
+        damping: FittedParameter {
             value: zeta,
             ci95: z * sd(2),
         },
-        delay: Estimate {
+        delay: FittedParameter {
             value: tau,
             ci95: z * sd(3),
         },

@@ -10,7 +10,7 @@ use crate::clock::{Clock, Time, Wake};
 use crate::config::SafetyConfig;
 use crate::fusion::PostureMeasurement;
 use crate::p2os::emulator::{Emulator, EmulatorParams, World as EmulatedWorld};
-use crate::p2os::link::{Link, LinkEvent as P2osEvent};
+use crate::p2os::link::{Link, P2osEvent};
 use crate::p2os::robot::{paper_omega_from_rvel_deg_s, rvel_deg_s_from_paper_omega};
 use crate::p2os::transport::Transport;
 use crate::pipeline::{
@@ -342,14 +342,14 @@ impl RobotPort for LinkPort {
         }
     }
 
-    fn command(&mut self, now: Time, command: &crate::pipeline::Command) {
+    fn command(&mut self, now: Time, command: &crate::pipeline::VelocityCommand) {
         // No command older than its age limit reaches the robot, whoever hands it over late.
         let stop;
         let command = match self.max_age {
             Some(max) if !command.is_stop() && now.saturating_since(command.stamp) > max => {
                 self.stale_refused += 1;
                 tracing::warn!(age = ?now.saturating_since(command.stamp), "stale command refused: stopping the robot");
-                stop = crate::pipeline::Command::stop(now);
+                stop = crate::pipeline::VelocityCommand::stop(now);
                 &stop
             }
             _ => command,
@@ -552,8 +552,8 @@ impl SimRobot {
             for (_, c) in emu.take_log() {
                 match c {
                     // An OPEN the robot obeyed (one before the handshake is ignored by it).
-                    crate::p2os::command::Command::Open if opened => awaiting_vel = true,
-                    crate::p2os::command::Command::Vel(v) if awaiting_vel => {
+                    crate::p2os::command::ClientCommand::Open if opened => awaiting_vel = true,
+                    crate::p2os::command::ClientCommand::Vel(v) if awaiting_vel => {
                         awaiting_vel = false;
                         let c = if v == 0 { &stopped_first } else { &moved_first };
                         c.fetch_add(1, Ordering::Relaxed);

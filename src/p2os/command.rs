@@ -1,9 +1,9 @@
 //! P2OS client commands: every command of the facts sheet with its argument kind, encoding to a
-//! [`Frame`] and parsing a client packet back into a [`Command`] (for the emulator and the decode tool).
+//! [`EncodedPacket`] and parsing a client packet back into a [`ClientCommand`] (for the emulator and the decode tool).
 //!
 //! Argument encoding: a non-negative int is `3B` then 2 bytes little-endian; a negative int is `1B`
 //! then the absolute value; a string is `2B`, a length byte and the characters (plus a NUL, as ARIA
-//! sends). SYNC0/1/2 share their numbers and bytes with PULSE/OPEN/CLOSE; [`Command::from_packet`]
+//! sends). SYNC0/1/2 share their numbers and bytes with PULSE/OPEN/CLOSE; [`ClientCommand::from_packet`]
 //! returns the PULSE/OPEN/CLOSE names and the receiver decides by its state.
 //!
 //! Parsing accepts the forms real clients send, as a P2OS robot does: ARIA sends OPEN and CLOSE with an
@@ -11,7 +11,7 @@
 //! and a CONFIG request may come with or without its argument. A command that takes no argument ignores
 //! whatever follows it; CONFIG without an argument reads as `CONFIG 0`, which a robot answers the same.
 
-use super::packet::{Frame, MAX_DATA, Packet};
+use super::packet::{EncodedPacket, MAX_DATA, Packet};
 
 /// Argument type byte of a non-negative integer.
 pub const ARG_INT: u8 = 0x3B;
@@ -22,7 +22,7 @@ pub const ARG_STRING: u8 = 0x2B;
 /// Longest string argument: the packet limit less the type, length byte and trailing NUL.
 pub const MAX_STRING: usize = MAX_DATA - 3;
 
-/// Command numbers of the facts sheet.
+/// ClientCommand numbers of the facts sheet.
 pub mod num {
     /// PULSE / SYNC0.
     pub const PULSE: u8 = 0;
@@ -128,7 +128,7 @@ pub enum ArgKind {
 
 /// A P2OS client command with its argument, in P2OS units.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Command {
+pub enum ClientCommand {
     /// SYNC0 (0): first handshake packet; same bytes as PULSE.
     Sync0,
     /// SYNC1 (1): second handshake packet; same bytes as OPEN.
@@ -210,13 +210,13 @@ pub enum CommandError {
     /// The command needs an argument and none came.
     #[error("command {cmd} is missing its argument")]
     MissingArgument {
-        /// Command number.
+        /// ClientCommand number.
         cmd: u8,
     },
     /// The argument type byte does not suit the command.
     #[error("command {cmd}: unexpected argument type 0x{found:02X}")]
     BadArgumentType {
-        /// Command number.
+        /// ClientCommand number.
         cmd: u8,
         /// The type byte received.
         found: u8,
@@ -224,13 +224,13 @@ pub enum CommandError {
     /// The integer is outside the signed 16-bit range.
     #[error("command {cmd}: integer argument out of range")]
     IntOutOfRange {
-        /// Command number.
+        /// ClientCommand number.
         cmd: u8,
     },
     /// A string argument's length byte exceeds the data.
     #[error("command {cmd}: string length {len} exceeds the packet")]
     BadStringLength {
-        /// Command number.
+        /// ClientCommand number.
         cmd: u8,
         /// Length byte received.
         len: u8,
@@ -238,7 +238,7 @@ pub enum CommandError {
     /// Bytes remain after the argument.
     #[error("command {cmd}: {extra} unexpected trailing bytes")]
     TrailingBytes {
-        /// Command number.
+        /// ClientCommand number.
         cmd: u8,
         /// How many.
         extra: usize,
@@ -252,10 +252,10 @@ enum Arg {
     Str(CmdString),
 }
 
-impl Command {
+impl ClientCommand {
     /// The command number on the wire.
     pub fn number(&self) -> u8 {
-        use Command::*;
+        use ClientCommand::*;
         match self {
             Sync0 | Pulse => num::PULSE,
             Sync1 | Open => num::OPEN,
@@ -304,7 +304,7 @@ impl Command {
 
     /// The command's name as in the P2OS manual.
     pub fn name(&self) -> &'static str {
-        use Command::*;
+        use ClientCommand::*;
         match self {
             Sync0 => "SYNC0",
             Sync1 => "SYNC1",
@@ -342,7 +342,7 @@ impl Command {
     }
 
     fn arg(&self) -> Arg {
-        use Command::*;
+        use ClientCommand::*;
         match *self {
             Sync0 | Sync1 | Sync2 | Pulse | Open | Close | SetO | Stop | EStop => Arg::None,
             Polling(s) | Say(s) => Arg::Str(s),
@@ -363,7 +363,7 @@ impl Command {
     }
 
     /// The bytes on the wire for this command.
-    pub fn encode(&self) -> Frame {
+    pub fn encode(&self) -> EncodedPacket {
         self.packet().frame()
     }
 
@@ -400,10 +400,10 @@ impl Command {
     }
 
     /// Parses a client packet into a command. Numbers 0, 1, 2 give PULSE, OPEN, CLOSE.
-    pub fn from_packet(p: &Packet) -> Result<Command, CommandError> {
-        use Command::*;
+    pub fn from_packet(p: &Packet) -> Result<ClientCommand, CommandError> {
+        use ClientCommand::*;
         let cmd = p.kind();
-        let kind = Command::arg_kind(cmd).ok_or(CommandError::Unknown(cmd))?;
+        let kind = ClientCommand::arg_kind(cmd).ok_or(CommandError::Unknown(cmd))?;
         let data = p.data();
         match kind {
             // Whatever follows a command without argument is ignored (ARIA's OPEN 1 and CLOSE 1, the
@@ -524,17 +524,17 @@ mod tests {
     #[test]
     fn int_sign_forms_and_limits() {
         assert_eq!(
-            Command::Vel(-32768).encode().as_bytes()[4..7],
+            ClientCommand::Vel(-32768).encode().as_bytes()[4..7],
             [0x1B, 0x00, 0x80]
         );
         let p = Packet::new(num::VEL, &[0x3B, 0x00, 0x80]).unwrap();
         assert_eq!(
-            Command::from_packet(&p),
+            ClientCommand::from_packet(&p),
             Err(CommandError::IntOutOfRange { cmd: num::VEL })
         );
         let p = Packet::new(num::VEL, &[0x2B, 0x01, 0x00]).unwrap();
         assert_eq!(
-            Command::from_packet(&p),
+            ClientCommand::from_packet(&p),
             Err(CommandError::BadArgumentType {
                 cmd: num::VEL,
                 found: 0x2B
@@ -542,11 +542,11 @@ mod tests {
         );
         let p = Packet::new(num::VEL, &[0x3B, 0x01]).unwrap();
         assert!(matches!(
-            Command::from_packet(&p),
+            ClientCommand::from_packet(&p),
             Err(CommandError::MissingArgument { .. })
         ));
         assert_eq!(
-            Command::from_packet(&Packet::new(99, &[]).unwrap()),
+            ClientCommand::from_packet(&Packet::new(99, &[]).unwrap()),
             Err(CommandError::Unknown(99))
         );
     }
@@ -554,28 +554,28 @@ mod tests {
     #[test]
     fn vel2_bytes() {
         // left −2 (0xFE) in the high byte, right +5 in the low byte.
-        let f = Command::Vel2 { left: -2, right: 5 }.encode();
+        let f = ClientCommand::Vel2 { left: -2, right: 5 }.encode();
         assert_eq!(&f.as_bytes()[3..7], &[0x20, 0x3B, 0x05, 0xFE]);
         let p = Packet::new(num::VEL2, &[0x3B, 0x05, 0xFE]).unwrap();
         assert_eq!(
-            Command::from_packet(&p),
-            Ok(Command::Vel2 { left: -2, right: 5 })
+            ClientCommand::from_packet(&p),
+            Ok(ClientCommand::Vel2 { left: -2, right: 5 })
         );
     }
 
     #[test]
     fn string_with_and_without_nul() {
         let s = CmdString::new(&[1, 2, 1, 2]).unwrap();
-        let f = Command::Polling(s).encode();
+        let f = ClientCommand::Polling(s).encode();
         // Hand-computed checksum: 0x032B + 0x0401 + 0x0201 + 0x0200 = 0x0B2D.
         assert_eq!(
             f.as_bytes(),
             &[0xFA, 0xFB, 0x0A, 0x03, 0x2B, 4, 1, 2, 1, 2, 0, 0x0B, 0x2D]
         );
         let p = Packet::new(num::POLLING, &[0x2B, 2, 7, 8]).unwrap();
-        let c = Command::from_packet(&p).unwrap();
-        assert_eq!(c, Command::Polling(CmdString::new(&[7, 8]).unwrap()));
+        let c = ClientCommand::from_packet(&p).unwrap();
+        assert_eq!(c, ClientCommand::Polling(CmdString::new(&[7, 8]).unwrap()));
         let p = Packet::new(num::SAY, &[0x2B, 5, 7, 8]).unwrap();
-        assert!(Command::from_packet(&p).is_err());
+        assert!(ClientCommand::from_packet(&p).is_err());
     }
 }

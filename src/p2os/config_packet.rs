@@ -12,7 +12,7 @@
 //! fit in the remaining data reads as 0 (or `""`) without consuming anything, a string running to the
 //! end of the data without a NUL ends there, and HighTemperatureShutdown reads −128 when absent.
 
-use super::packet::{Frame, MAX_DATA, Packet};
+use super::packet::{DataReader, EncodedPacket, MAX_DATA, Packet};
 use super::sip::TYPE_CONFIG;
 
 /// Number of fields ARIA's reader knows.
@@ -52,24 +52,6 @@ pub enum ConfigPacketError {
     NoSuchField(usize),
 }
 
-/// Reads fields from the data part, ARIA-style: nothing is consumed by a field that does not fit.
-struct Reader<'a> {
-    data: &'a [u8],
-    pos: usize,
-}
-
-impl Reader<'_> {
-    fn bytes<const N: usize>(&mut self) -> Option<[u8; N]> {
-        let b: [u8; N] = self
-            .data
-            .get(self.pos..self.pos.saturating_add(N))?
-            .try_into()
-            .ok()?;
-        self.pos += N;
-        Some(b)
-    }
-}
-
 /// Collects the data part; counts bytes past the packet limit so that the error can report them.
 struct Writer {
     buf: [u8; MAX_DATA],
@@ -88,7 +70,7 @@ impl Writer {
 /// A wire field type.
 trait Wire: Sized {
     /// Reads the field; `None` when it does not fit in the remaining data.
-    fn get(r: &mut Reader<'_>) -> Option<Self>;
+    fn get(r: &mut DataReader<'_>) -> Option<Self>;
     /// Writes the field; `false` when the value has no wire form (a string with a NUL).
     fn put(&self, w: &mut Writer) -> bool;
 }
@@ -96,7 +78,7 @@ trait Wire: Sized {
 macro_rules! wire_int {
     ($($t:ty),*) => {$(
         impl Wire for $t {
-            fn get(r: &mut Reader<'_>) -> Option<$t> {
+            fn get(r: &mut DataReader<'_>) -> Option<$t> {
                 r.bytes().map(<$t>::from_le_bytes)
             }
             fn put(&self, w: &mut Writer) -> bool {
@@ -110,7 +92,7 @@ wire_int!(u8, i8, u16, i16, u32);
 
 impl Wire for String {
     /// Like `ArBasePacket::bufToStr`: up to a NUL (consumed) or the end of the data; lossy UTF-8.
-    fn get(r: &mut Reader<'_>) -> Option<String> {
+    fn get(r: &mut DataReader<'_>) -> Option<String> {
         let rest = r.data.get(r.pos..).filter(|rest| !rest.is_empty())?;
         let (text, used) = match rest.iter().position(|&b| b == 0) {
             Some(nul) => (rest.get(..nul).unwrap_or(&[]), nul + 1),
@@ -156,7 +138,7 @@ macro_rules! config_packet {
         pub const FIELDS: [(usize, &str); FIELD_COUNT] = [$( ($num, stringify!($name)), )*];
 
         impl ConfigPacket {
-            fn read_fields(r: &mut Reader<'_>) -> ConfigPacket {
+            fn read_fields(r: &mut DataReader<'_>) -> ConfigPacket {
                 // Struct-literal fields are evaluated in the order written: the wire order.
                 ConfigPacket {
                     $( $name: Wire::get(r).unwrap_or_else(|| absent!($($absent)?)), )*
@@ -323,7 +305,7 @@ impl ConfigPacket {
         if p.kind() != TYPE_CONFIG {
             return Err(ConfigPacketError::WrongType(p.kind()));
         }
-        Ok(ConfigPacket::read_fields(&mut Reader {
+        Ok(ConfigPacket::read_fields(&mut DataReader {
             data: p.data(),
             pos: 0,
         }))
@@ -333,7 +315,7 @@ impl ConfigPacket {
     /// [`AMRISIM_LAST_FIELD`] or [`FIELD_COUNT`]), so that both the full and the short forms can be
     /// produced. Errors if it would not fit in one P2OS packet, if a string holds a NUL, or if
     /// `last_field` is not in `1..=FIELD_COUNT`.
-    pub fn encode(&self, last_field: usize) -> Result<Frame, ConfigPacketError> {
+    pub fn encode(&self, last_field: usize) -> Result<EncodedPacket, ConfigPacketError> {
         if !(1..=FIELD_COUNT).contains(&last_field) {
             return Err(ConfigPacketError::NoSuchField(last_field));
         }
@@ -346,7 +328,8 @@ impl ConfigPacket {
             .buf
             .get(..w.len)
             .ok_or(ConfigPacketError::TooLong { len: w.len })?;
-        Frame::encode(TYPE_CONFIG, data).map_err(|_| ConfigPacketError::TooLong { len: w.len })
+        EncodedPacket::encode(TYPE_CONFIG, data)
+            .map_err(|_| ConfigPacketError::TooLong { len: w.len })
     }
 
     /// The values a P2OS Pioneer 2-DX reports (for the emulator).
@@ -424,7 +407,7 @@ mod tests {
     #[test]
     fn short_numeric_field_consumes_nothing() {
         // ARIA's bufToUByte2 with one byte left returns 0 and leaves the byte for the next read.
-        let mut r = Reader { data: &[7], pos: 0 };
+        let mut r = DataReader { data: &[7], pos: 0 };
         assert_eq!(u16::get(&mut r), None);
         assert_eq!(u8::get(&mut r), Some(7));
         assert_eq!(String::get(&mut r), None);
@@ -432,14 +415,14 @@ mod tests {
 
     #[test]
     fn string_without_nul_ends_at_data_end() {
-        let mut r = Reader {
+        let mut r = DataReader {
             data: b"ab\0cd",
             pos: 0,
         };
         assert_eq!(String::get(&mut r).as_deref(), Some("ab"));
         assert_eq!(String::get(&mut r).as_deref(), Some("cd"));
         assert_eq!(r.pos, 5);
-        let mut r = Reader {
+        let mut r = DataReader {
             data: &[0xFF, b'x', 0],
             pos: 0,
         };

@@ -9,7 +9,7 @@ use std::io::Write;
 
 use crate::clock::Time;
 
-use super::command::Command;
+use super::command::ClientCommand;
 use super::config_packet::ConfigPacket;
 use super::packet::{DecodeEvent, DecodeStats, DropKind, Packet, StreamDecoder};
 use super::robot::RobotParams;
@@ -91,7 +91,7 @@ pub fn describe_packet(p: &Packet, robot: &RobotParams) -> String {
     let mut views: Vec<String> = Vec::new();
     let data = p.data();
     // As a client command.
-    if let Ok(c) = Command::from_packet(p) {
+    if let Ok(c) = ClientCommand::from_packet(p) {
         let name = match p.kind() {
             0 => "SYNC0/PULSE".to_string(),
             1 => "SYNC1/OPEN".to_string(),
@@ -99,8 +99,8 @@ pub fn describe_packet(p: &Packet, robot: &RobotParams) -> String {
             _ => c.name().to_string(),
         };
         let arg = match c {
-            Command::Polling(s) | Command::Say(s) => format!(" {:02X?}", s.as_bytes()),
-            Command::Vel2 { left, right } => format!(" left={left} right={right}"),
+            ClientCommand::Polling(s) | ClientCommand::Say(s) => format!(" {:02X?}", s.as_bytes()),
+            ClientCommand::Vel2 { left, right } => format!(" left={left} right={right}"),
             _ => int_arg(&c).map(|v| format!(" {v}")).unwrap_or_default(),
         };
         views.push(format!("client {name}{arg}"));
@@ -208,8 +208,8 @@ fn describe_config(c: &ConfigPacket, len: usize) -> String {
     )
 }
 
-fn int_arg(c: &Command) -> Option<i16> {
-    use Command::*;
+fn int_arg(c: &ClientCommand) -> Option<i16> {
+    use ClientCommand::*;
     match *c {
         Enable(v) | SetA(v) | SetV(v) | Move(v) | Rotate(v) | SetRv(v) | Vel(v) | Head(v)
         | DHead(v) | Config(v) | Encoder(v) | RVel(v) | DcHead(v) | SetRa(v) | Sonar(v)

@@ -21,9 +21,9 @@ use crate::check::Checker;
 use crate::clock::{Clock, Time};
 use crate::runtime::delay::DelayLine;
 
-use super::command::{Command, num};
+use super::command::{ClientCommand, num};
 use super::config_packet::{ConfigPacket, FIELD_COUNT};
-use super::packet::{DecodeStats, Frame, StreamDecoder};
+use super::packet::{DecodeStats, EncodedPacket, StreamDecoder};
 use super::robot::{
     P2DX_SONAR_RING, RobotParams, SONAR_COUNT, ccw_rad_s_from_paper_omega,
     paper_omega_from_ccw_rad_s,
@@ -326,7 +326,7 @@ pub struct Emulator<W: World> {
     disc: [usize; 2],
     pending: [Option<u16>; SONAR_COUNT],
     stats: EmulatorStats,
-    log: Option<Vec<(Time, Command)>>,
+    log: Option<Vec<(Time, ClientCommand)>>,
     /// The link's latency each way, and the bytes it is holding.
     to_robot: DelayLine,
     to_client: DelayLine,
@@ -417,7 +417,7 @@ impl<W: World> Emulator<W> {
     }
 
     /// The commands recorded since the last call (see [`Emulator::set_logging`]).
-    pub fn take_log(&mut self) -> Vec<(Time, Command)> {
+    pub fn take_log(&mut self) -> Vec<(Time, ClientCommand)> {
         self.log.as_mut().map(std::mem::take).unwrap_or_default()
     }
 
@@ -475,7 +475,7 @@ impl<W: World> Emulator<W> {
                 self.tripped = false;
                 tracing::info!("emulator: client packet after the watchdog: drives resume");
             }
-            match Command::from_packet(&p) {
+            match ClientCommand::from_packet(&p) {
                 Ok(c) => self.obey(now, c, out),
                 Err(e) => {
                     self.stats.bad_commands += 1;
@@ -512,11 +512,11 @@ impl<W: World> Emulator<W> {
         self.pending = [None; SONAR_COUNT];
     }
 
-    fn send(out: &mut Vec<u8>, f: Frame) {
+    fn send(out: &mut Vec<u8>, f: EncodedPacket) {
         out.extend_from_slice(f.as_bytes());
     }
 
-    fn obey(&mut self, now: Time, c: Command, out: &mut Vec<u8>) {
+    fn obey(&mut self, now: Time, c: ClientCommand, out: &mut Vec<u8>) {
         self.stats.commands += 1;
         if let Some(log) = self.log.as_mut() {
             log.push((now, c));
@@ -528,41 +528,41 @@ impl<W: World> Emulator<W> {
         let max_v = self.p.robot.max_velocity_mm_s;
         let max_w = self.p.robot.max_rot_velocity_deg_s;
         match c {
-            Command::Close => {
+            ClientCommand::Close => {
                 tracing::info!("emulator: closed by the client");
                 self.close();
             }
-            Command::Config(_) => self.send_config(out),
-            Command::Enable(v) => {
+            ClientCommand::Config(_) => self.send_config(out),
+            ClientCommand::Enable(v) => {
                 self.motors = v != 0;
                 if !self.motors {
                     self.target_v = 0.0;
                     self.target_w = 0.0;
                 }
             }
-            Command::Sonar(v) => {
+            ClientCommand::Sonar(v) => {
                 self.sonar_on = v != 0;
                 if !self.sonar_on {
                     self.pending = [None; SONAR_COUNT];
                 }
             }
-            Command::Vel(v) if self.motors => {
+            ClientCommand::Vel(v) if self.motors => {
                 self.target_v = f64::from(v).clamp(-max_v, max_v);
             }
-            Command::RVel(w) if self.motors => {
+            ClientCommand::RVel(w) if self.motors => {
                 self.target_w = f64::from(w).clamp(-max_w, max_w);
             }
-            Command::Stop => {
+            ClientCommand::Stop => {
                 self.target_v = 0.0;
                 self.target_w = 0.0;
             }
-            Command::EStop => {
+            ClientCommand::EStop => {
                 self.target_v = 0.0;
                 self.target_w = 0.0;
                 self.v = 0.0;
                 self.w = 0.0;
             }
-            Command::SetA(a) if a != 0 => {
+            ClientCommand::SetA(a) if a != 0 => {
                 let a = f64::from(a);
                 if a > 0.0 {
                     self.accel.0 = a;
@@ -570,7 +570,7 @@ impl<W: World> Emulator<W> {
                     self.accel.1 = -a;
                 }
             }
-            Command::SetRa(a) if a != 0 => {
+            ClientCommand::SetRa(a) if a != 0 => {
                 let a = f64::from(a);
                 if a > 0.0 {
                     self.accel.2 = a;
@@ -578,7 +578,7 @@ impl<W: World> Emulator<W> {
                     self.accel.3 = -a;
                 }
             }
-            Command::SetO => {
+            ClientCommand::SetO => {
                 self.x = 0.0;
                 self.y = 0.0;
                 self.th = 0.0;
@@ -593,14 +593,14 @@ impl<W: World> Emulator<W> {
     /// the last; after SYNC2 the robot waits for OPEN and ignores a PULSE (the same bytes as SYNC0),
     /// while CLOSE returns it to waiting for SYNC0 (ARIA's recovery of a robot left synced). Anything
     /// else is ignored, never echoed.
-    fn obey_unopened(&mut self, now: Time, c: Command, out: &mut Vec<u8>) {
+    fn obey_unopened(&mut self, now: Time, c: ClientCommand, out: &mut Vec<u8>) {
         match (self.sync_state, c.number()) {
             (0..=2, num::PULSE) => {
-                Self::send(out, Command::Sync0.encode());
+                Self::send(out, ClientCommand::Sync0.encode());
                 self.sync_state = 1;
             }
             (1, num::OPEN) => {
-                Self::send(out, Command::Sync1.encode());
+                Self::send(out, ClientCommand::Sync1.encode());
                 self.sync_state = 2;
             }
             (2, num::CLOSE) => {
@@ -614,7 +614,7 @@ impl<W: World> Emulator<W> {
                     }
                     n += b.len() + 1;
                 }
-                if let Ok(f) = Frame::encode(num::CLOSE, data.get(..n).unwrap_or(&[])) {
+                if let Ok(f) = EncodedPacket::encode(num::CLOSE, data.get(..n).unwrap_or(&[])) {
                     Self::send(out, f);
                 }
                 self.sync_state = 3;

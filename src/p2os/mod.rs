@@ -20,7 +20,7 @@ pub mod sip;
 pub mod sonar_table;
 pub mod transport;
 
-pub use command::Command;
+pub use command::ClientCommand;
 
-pub use packet::{DecodeStats, Frame, Packet, StreamDecoder};
+pub use packet::{DecodeStats, EncodedPacket, Packet, StreamDecoder};
 pub use robot::{RobotConfig, RobotParams};

@@ -1,6 +1,6 @@
 //! P2OS packet framing: `FA FB`, count, type/command byte, data, 16-bit checksum (high byte first).
 //!
-//! Owns the checksum rule, a fixed-buffer encoder ([`Frame`]) and the streaming decoder
+//! Owns the checksum rule, a fixed-buffer encoder ([`EncodedPacket`]) and the streaming decoder
 //! ([`StreamDecoder`]) that takes arbitrary byte chunks, yields whole packets, resynchronises on the next
 //! `FA FB` after garbage, a bad checksum, a truncated packet or an out-of-range count, and counts each
 //! kind of drop. Nothing here allocates or panics on any input.
@@ -88,9 +88,9 @@ impl Packet {
     }
 
     /// The whole packet on the wire, with header, count and checksum.
-    pub fn frame(&self) -> Frame {
+    pub fn frame(&self) -> EncodedPacket {
         // The data length is bounded by construction, so this cannot fail.
-        Frame::encode(self.kind, self.data()).unwrap_or(Frame::EMPTY)
+        EncodedPacket::encode(self.kind, self.data()).unwrap_or(EncodedPacket::EMPTY)
     }
 }
 
@@ -116,23 +116,23 @@ impl std::fmt::Debug for Packet {
 
 /// An encoded packet in a fixed buffer: the exact bytes to write.
 #[derive(Clone, Copy)]
-pub struct Frame {
+pub struct EncodedPacket {
     len: u8,
     buf: [u8; MAX_FRAME],
 }
 
-impl Frame {
-    const EMPTY: Frame = Frame {
+impl EncodedPacket {
+    const EMPTY: EncodedPacket = EncodedPacket {
         len: 0,
         buf: [0; MAX_FRAME],
     };
 
     /// Encodes a packet of type/command `kind` with `data` (no allocation).
-    pub fn encode(kind: u8, data: &[u8]) -> Result<Frame, PacketError> {
+    pub fn encode(kind: u8, data: &[u8]) -> Result<EncodedPacket, PacketError> {
         if data.len() > MAX_DATA {
             return Err(PacketError::TooLong { len: data.len() });
         }
-        let mut f = Frame::EMPTY;
+        let mut f = EncodedPacket::EMPTY;
         let count = 1 + data.len() + 2;
         let total = 3 + count;
         f.buf[0] = HEADER[0];
@@ -165,16 +165,16 @@ impl Frame {
     }
 }
 
-impl PartialEq for Frame {
-    fn eq(&self, other: &Frame) -> bool {
+impl PartialEq for EncodedPacket {
+    fn eq(&self, other: &EncodedPacket) -> bool {
         self.as_bytes() == other.as_bytes()
     }
 }
-impl Eq for Frame {}
+impl Eq for EncodedPacket {}
 
-impl std::fmt::Debug for Frame {
+impl std::fmt::Debug for EncodedPacket {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("Frame[")?;
+        f.write_str("EncodedPacket[")?;
         for (i, b) in self.as_bytes().iter().enumerate() {
             if i > 0 {
                 f.write_str(" ")?;
@@ -546,6 +546,53 @@ impl Iterator for Packets<'_> {
     }
 }
 
+/// Reads little-endian fields from a packet's data part, ARIA-style: a field that does not fit in
+/// what remains reads as `None` and consumes nothing. The SIP and CONFIG decoders share it.
+pub(crate) struct DataReader<'a> {
+    /// The data part.
+    pub(crate) data: &'a [u8],
+    /// The next byte to read.
+    pub(crate) pos: usize,
+}
+
+impl<'a> DataReader<'a> {
+    /// A reader at the start of `data`.
+    pub(crate) fn new(data: &'a [u8]) -> DataReader<'a> {
+        DataReader { data, pos: 0 }
+    }
+
+    /// Bytes not read yet.
+    pub(crate) fn remaining(&self) -> usize {
+        self.data.len().saturating_sub(self.pos)
+    }
+
+    /// The next `N` bytes.
+    pub(crate) fn bytes<const N: usize>(&mut self) -> Option<[u8; N]> {
+        let b: [u8; N] = self
+            .data
+            .get(self.pos..self.pos.saturating_add(N))?
+            .try_into()
+            .ok()?;
+        self.pos += N;
+        Some(b)
+    }
+
+    /// The next byte.
+    pub(crate) fn u8(&mut self) -> Option<u8> {
+        self.bytes::<1>().map(|[b]| b)
+    }
+
+    /// The next little-endian u16.
+    pub(crate) fn u16(&mut self) -> Option<u16> {
+        self.bytes().map(u16::from_le_bytes)
+    }
+
+    /// The next little-endian i16.
+    pub(crate) fn i16(&mut self) -> Option<i16> {
+        self.bytes().map(i16::from_le_bytes)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -563,16 +610,16 @@ mod tests {
 
     #[test]
     fn encode_rejects_oversize() {
-        assert!(Frame::encode(0, &[0; MAX_DATA]).is_ok());
+        assert!(EncodedPacket::encode(0, &[0; MAX_DATA]).is_ok());
         assert_eq!(
-            Frame::encode(0, &[0; MAX_DATA + 1]),
+            EncodedPacket::encode(0, &[0; MAX_DATA + 1]),
             Err(PacketError::TooLong { len: MAX_DATA + 1 })
         );
     }
 
     #[test]
     fn byte_by_byte_equals_whole() {
-        let f = Frame::encode(0x0B, &[0x3B, 0xC8, 0x00]).unwrap();
+        let f = EncodedPacket::encode(0x0B, &[0x3B, 0xC8, 0x00]).unwrap();
         let mut d = StreamDecoder::default();
         let mut got = Vec::new();
         for b in f.as_bytes() {
@@ -585,7 +632,7 @@ mod tests {
 
     #[test]
     fn timeout_drops_partial_then_recovers() {
-        let f = Frame::encode(0x0B, &[0x3B, 0xC8, 0x00]).unwrap();
+        let f = EncodedPacket::encode(0x0B, &[0x3B, 0xC8, 0x00]).unwrap();
         let mut d = StreamDecoder::new(Duration::from_millis(50));
         let bytes = f.as_bytes();
         assert_eq!(d.decode(Time::from_millis(0), &bytes[..5]).count(), 0);

@@ -2,7 +2,7 @@
 //! optional trailing fields), classifying other robot packets as skipped, and odometry unwrapping with
 //! unit conversion through [`RobotParams`].
 
-use super::packet::{Frame, MAX_DATA, Packet, PacketError};
+use super::packet::{DataReader, EncodedPacket, MAX_DATA, Packet, PacketError};
 use super::robot::RobotParams;
 
 /// SIP type sent while the motors are stopped (and always by AMRISim).
@@ -248,31 +248,6 @@ pub enum SipError {
     },
 }
 
-struct Reader<'a> {
-    data: &'a [u8],
-    pos: usize,
-}
-
-impl Reader<'_> {
-    fn remaining(&self) -> usize {
-        self.data.len().saturating_sub(self.pos)
-    }
-    fn u8(&mut self) -> Option<u8> {
-        let b = self.data.get(self.pos).copied()?;
-        self.pos += 1;
-        Some(b)
-    }
-    fn u16(&mut self) -> Option<u16> {
-        let lo = *self.data.get(self.pos)?;
-        let hi = *self.data.get(self.pos + 1)?;
-        self.pos += 2;
-        Some(u16::from_le_bytes([lo, hi]))
-    }
-    fn i16(&mut self) -> Option<i16> {
-        self.u16().map(|v| v as i16)
-    }
-}
-
 impl Sip {
     /// Decodes a SIP packet. Trailing optional fields are read only when bytes remain.
     pub fn decode(p: &Packet) -> Result<Sip, SipError> {
@@ -287,7 +262,7 @@ impl Sip {
         if data.len() < HEAD_LEN + TAIL_LEN {
             return Err(short(HEAD_LEN + TAIL_LEN));
         }
-        let mut r = Reader { data, pos: 0 };
+        let mut r = DataReader::new(data);
         let need_head = short(HEAD_LEN + TAIL_LEN);
         let mut s = Sip {
             kind: p.kind(),
@@ -336,7 +311,7 @@ impl Sip {
     }
 
     /// Encodes the SIP (used by the emulator). Trailing fields are written in order while present.
-    pub fn encode(&self) -> Result<Frame, PacketError> {
+    pub fn encode(&self) -> Result<EncodedPacket, PacketError> {
         let mut buf = [0u8; MAX_DATA + 8];
         let mut n = 0usize;
         let mut put = |bytes: &[u8]| {
@@ -379,7 +354,7 @@ impl Sip {
         if n > MAX_DATA {
             return Err(PacketError::TooLong { len: n });
         }
-        Frame::encode(self.kind, buf.get(..n).unwrap_or(&[]))
+        EncodedPacket::encode(self.kind, buf.get(..n).unwrap_or(&[]))
     }
 
     /// Whether the motors are enabled (FLAGS bit 0).

@@ -5,7 +5,7 @@
 //! loop checks its own internal boundaries (stage 1, the controllers, stage 2) and the control stage
 //! publishes those counts under the same prefix (`daemon::adapters::ControlStage::with_stats`).
 
-use super::msg::{Command, FlowSample, PostureSample, RobotSample};
+use super::msg::{FlowSample, PostureSample, RobotSample, VelocityCommand};
 
 /// The counters' names, one per stage boundary.
 pub mod counter {
@@ -85,11 +85,11 @@ pub fn check_robot(sample: &mut RobotSample) -> RobotFaults {
 }
 
 /// `cmd` when both its speed and rotation are finite; otherwise a stop with its stamp.
-pub fn finite_command(cmd: Command) -> Result<Command, Command> {
+pub fn finite_command(cmd: VelocityCommand) -> Result<VelocityCommand, VelocityCommand> {
     if cmd.speed_m_s.is_finite() && cmd.omega_rad_s.is_finite() {
         Ok(cmd)
     } else {
-        Err(Command::stop(cmd.stamp))
+        Err(VelocityCommand::stop(cmd.stamp))
     }
 }
 
@@ -229,7 +229,7 @@ mod tests {
     #[test]
     fn a_non_finite_command_becomes_a_stop_with_its_stamp() {
         let at = Time::from_nanos(1_400_000_000);
-        let ok = Command {
+        let ok = VelocityCommand {
             stamp: at,
             speed_m_s: 0.2,
             omega_rad_s: -0.35,
@@ -240,7 +240,7 @@ mod tests {
             (0.2, f64::INFINITY),
             (f64::NEG_INFINITY, f64::NAN),
         ] {
-            let stop = finite_command(Command {
+            let stop = finite_command(VelocityCommand {
                 stamp: at,
                 speed_m_s: v,
                 omega_rad_s: w,

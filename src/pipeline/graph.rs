@@ -31,7 +31,7 @@ use crate::runtime::stage::{Ctx, Latest, StopReason, Supervisor, Ticker};
 use crate::vision::Frame;
 
 use super::finite::{self, Finite};
-use super::msg::{Command, FlowSample, PostureSample, RobotSample, TruthSample};
+use super::msg::{FlowSample, PostureSample, RobotSample, TruthSample, VelocityCommand};
 use super::ports::{
     Camera, CameraFault, Controller, FrameEstimator, LinkEvent, RobotPort, RobotPortError,
     SinkError, TelemetrySink, TickInputs,
@@ -183,7 +183,7 @@ pub struct RunReport {
     /// Commands the link sent to the robot.
     pub commands_sent: u64,
     /// The last command the link sent before shutting down (a stop, always).
-    pub last_command: Option<Command>,
+    pub last_command: Option<VelocityCommand>,
     /// The robot link's health over the run.
     pub link: LinkHealth,
     /// The last control tick had no sensing source: the run ended with the robot blind.
@@ -226,7 +226,7 @@ struct ControlReport {
 #[derive(Debug, Clone, Copy, Default)]
 struct LinkReport {
     sent: u64,
-    last: Option<Command>,
+    last: Option<VelocityCommand>,
     health: LinkHealth,
 }
 
@@ -240,7 +240,7 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Gra
         move |source| GraphError::Spawn { stage, source }
     };
 
-    let (cmd_tx, cmd_rx) = channel::<Command>(
+    let (cmd_tx, cmd_rx) = channel::<VelocityCommand>(
         &clock,
         &stats,
         "commands",
@@ -530,7 +530,7 @@ fn link_stage(
     ctx: &Ctx,
     s: &Settings,
     port: &mut dyn RobotPort,
-    commands: Receiver<Command>,
+    commands: Receiver<VelocityCommand>,
     robot: Sender<RobotSample>,
     report: &std::sync::Mutex<LinkReport>,
 ) -> Result<(), StageError> {
@@ -547,17 +547,17 @@ fn link_stage(
     let nonfinite_sonar = ctx.stats.counter(finite::counter::SONAR);
     let nonfinite_odometry = ctx.stats.counter(finite::counter::ODOMETRY);
     let mut events = Vec::with_capacity(16);
-    let mut last: Option<Command> = None;
+    let mut last: Option<VelocityCommand> = None;
     let mut health = LinkHealth::default();
     let mut down_since: Option<Time> = None;
     let mut outcome = Ok(());
-    let note = |cmd: Command, health: &LinkHealth| {
+    let note = |cmd: VelocityCommand, health: &LinkHealth| {
         let mut r = report.lock().unwrap_or_else(|e| e.into_inner());
         r.sent += 1;
         r.last = Some(cmd);
         r.health = *health;
     };
-    let too_old = |cmd: &Command, now: Time| {
+    let too_old = |cmd: &VelocityCommand, now: Time| {
         !cmd.is_stop() && now.saturating_since(cmd.stamp) > s.command_max_age
     };
     let mut stop_seen: Option<Time> = None;
@@ -582,7 +582,7 @@ fn link_stage(
         {
             stale.fetch_add(1, Ordering::Relaxed);
             tracing::warn!(age = ?now.saturating_since(cmd.stamp), "no fresh command: stopping the robot");
-            let stop = Command::stop(now);
+            let stop = VelocityCommand::stop(now);
             port.command(now, &stop);
             note(stop, &health);
             last = Some(stop);
@@ -656,7 +656,7 @@ fn link_stage(
         health.down += now.saturating_since(t);
         health.down_at_end = true;
     }
-    let stop = Command::stop(now);
+    let stop = VelocityCommand::stop(now);
     port.command(now, &stop);
     note(stop, &health);
     report.lock().unwrap_or_else(|e| e.into_inner()).health = health;
@@ -682,7 +682,7 @@ fn control_stage(
     s: &Settings,
     controller: &mut dyn Controller,
     inputs: ControlInputs,
-    commands: Sender<Command>,
+    commands: Sender<VelocityCommand>,
     telemetry: Sender<TelemetryRow>,
     report: &ControlReport,
 ) -> Result<(), StageError> {
@@ -772,7 +772,7 @@ fn control_stage(
         .ended_blind
         .store(controller.blind(), Ordering::Relaxed);
     // The last word to the robot is always a stop.
-    let _ = commands.send(Command::stop(last_tick.max(clock.now())));
+    let _ = commands.send(VelocityCommand::stop(last_tick.max(clock.now())));
     Ok(())
 }
 

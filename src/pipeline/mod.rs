@@ -9,7 +9,7 @@ pub mod ports;
 pub mod row;
 
 pub use graph::{ExtraStage, GraphError, LinkHealth, Parts, RunReport, Settings, StageError, run};
-pub use msg::{Command, FlowSample, PostureSample, RobotSample, TruthSample};
+pub use msg::{FlowSample, PostureSample, RobotSample, TruthSample, VelocityCommand};
 pub use ports::{
     Camera, CameraFault, Controller, FrameEstimator, LinkEvent, RobotPort, RobotPortError,
     SinkError, TelemetrySink, TickInputs,

@@ -94,7 +94,7 @@ impl Stamped for TruthSample {
 
 /// A motion command for the robot link, in the paper's convention (the link converts to P2OS units).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Command {
+pub struct VelocityCommand {
     /// The control tick that produced it.
     pub stamp: Time,
     /// Forward speed v, m/s.
@@ -103,10 +103,10 @@ pub struct Command {
     pub omega_rad_s: f64,
 }
 
-impl Command {
+impl VelocityCommand {
     /// Zero velocity, stamped `stamp`.
-    pub fn stop(stamp: Time) -> Command {
-        Command {
+    pub fn stop(stamp: Time) -> VelocityCommand {
+        VelocityCommand {
             stamp,
             speed_m_s: 0.0,
             omega_rad_s: 0.0,
@@ -119,7 +119,7 @@ impl Command {
     }
 }
 
-impl Stamped for Command {
+impl Stamped for VelocityCommand {
     fn stamp(&self) -> Time {
         self.stamp
     }

@@ -7,7 +7,7 @@ use crate::p2os::connect::ConnectFailure;
 use crate::p2os::transport::TransportError;
 use crate::vision::Frame;
 
-use super::msg::{Command, FlowSample, PostureSample, RobotSample};
+use super::msg::{FlowSample, PostureSample, RobotSample, VelocityCommand};
 use super::row::TelemetryRow;
 
 /// Why a camera produced no frame.
@@ -76,7 +76,7 @@ pub trait RobotPort: Send {
     ) -> Result<(), RobotPortError>;
     /// Sends a motion command (the port saturates it to the robot's limits and converts units). It
     /// cannot fail: a command while the link is down is dropped and counted by the port.
-    fn command(&mut self, now: Time, command: &Command);
+    fn command(&mut self, now: Time, command: &VelocityCommand);
     /// Stops the drives, disables the motors and closes the connection.
     fn shutdown(&mut self, now: Time) -> Result<(), RobotPortError>;
 }
@@ -102,7 +102,7 @@ pub trait Controller: Send {
     /// Every robot sample, in order, as it arrives (odometry for the rate estimator).
     fn on_robot(&mut self, sample: &RobotSample);
     /// One control tick: fills the controller's columns of `row` and returns the command.
-    fn tick(&mut self, inputs: &TickInputs, row: &mut TelemetryRow) -> Command;
+    fn tick(&mut self, inputs: &TickInputs, row: &mut TelemetryRow) -> VelocityCommand;
     /// `Some(reason)` once the controller has given up: the run ends with it.
     fn gave_up(&self) -> Option<String> {
         None

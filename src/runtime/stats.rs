@@ -35,11 +35,11 @@ impl ChannelStats {
 /// The run's registry of counters. Cheap to clone; clones share the counters.
 #[derive(Clone, Default)]
 pub struct Stats {
-    inner: Arc<Mutex<Inner>>,
+    inner: Arc<Mutex<Registry>>,
 }
 
 #[derive(Default)]
-struct Inner {
+struct Registry {
     channels: Vec<Arc<ChannelStats>>,
     counters: Vec<(String, Arc<AtomicU64>)>,
 }
@@ -69,7 +69,7 @@ impl Stats {
         Stats::default()
     }
 
-    fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Registry> {
         self.inner.lock().unwrap_or_else(|e| e.into_inner())
     }
 

@@ -36,7 +36,7 @@ struct TruthImage {
 }
 
 #[derive(Debug, Clone, Deserialize)]
-struct Truth {
+struct PhotoTruth {
     camera: TruthCamera,
     image: Vec<TruthImage>,
 }
@@ -67,7 +67,7 @@ pub struct PhotoResult {
 
 /// Totals over a directory.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Summary {
+pub struct EvalTotals {
     /// Photos.
     pub photos: usize,
     /// Photos whose forward vanishing point is in the frame.
@@ -109,7 +109,7 @@ pub fn evaluate(
         path: truth_path.clone(),
         source,
     })?;
-    let truth: Truth = toml::from_str(&text).map_err(|e| VisionError::Codec {
+    let truth: PhotoTruth = toml::from_str(&text).map_err(|e| VisionError::Codec {
         path: truth_path.clone(),
         what: e.to_string(),
     })?;
@@ -266,7 +266,7 @@ fn quantile(sorted: &[f64], q: f64) -> Option<f64> {
 }
 
 /// The totals of `results`.
-pub fn summarise(results: &[PhotoResult]) -> Summary {
+pub fn summarise(results: &[PhotoResult]) -> EvalTotals {
     let in_frame: Vec<&PhotoResult> = results.iter().filter(|r| r.in_frame).collect();
     let mut errs: Vec<f64> = in_frame.iter().filter_map(|r| r.error_px).collect();
     errs.sort_by(f64::total_cmp);
@@ -300,7 +300,7 @@ pub fn summarise(results: &[PhotoResult]) -> Summary {
         v.sort_by(f64::total_cmp);
         quantile(&v, 0.5)
     };
-    Summary {
+    EvalTotals {
         photos: results.len(),
         in_frame: in_frame.len(),
         valid_in_frame: errs.len(),

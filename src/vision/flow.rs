@@ -30,9 +30,9 @@ pub struct FlowParams {
     pub window_offset_px: f64,
     /// r_y of the windows' centre row (negative: above the principal point), pixels, in [−240, 240].
     pub window_center_y_px: f64,
-    /// Window width, pixels, in [16, 320].
+    /// TrackWindow width, pixels, in [16, 320].
     pub window_width_px: f64,
-    /// Window height, pixels, in [16, 480].
+    /// TrackWindow height, pixels, in [16, 480].
     pub window_height_px: f64,
     /// Largest horizontal image motion between frames searched for, pixels, in [4, 320].
     pub max_motion_px: f64,
@@ -239,7 +239,7 @@ pub struct FlowEstimate {
     pub dt_s: f64,
     /// Outcome.
     pub status: FlowStatus,
-    /// Window 1 (left, r_x1 = −r) and window 2 (right, r_x2 = +r).
+    /// TrackWindow 1 (left, r_x1 = −r) and window 2 (right, r_x2 = +r).
     pub windows: [WindowFlow; 2],
     /// (ṙ_x1, ṙ_x2) in sensor metres per second (pixels ÷ α_x); `Some` exactly when `status` is `Valid`.
     pub rdot_m_s: Option<[f64; 2]>,
@@ -267,7 +267,7 @@ pub struct Track {
 }
 
 /// Per-window tracking state and reused buffers.
-struct Window {
+struct TrackWindow {
     /// The window itself, full-image pixels.
     rect: Rect,
     /// The window plus the search margin: the crop LK runs on.
@@ -294,7 +294,7 @@ struct Window {
 pub struct FlowTracker {
     params: FlowParams,
     camera: CameraModel,
-    windows: [Window; 2],
+    windows: [TrackWindow; 2],
     prev: Option<Frame>,
     win: Size,
     criteria: TermCriteria,
@@ -326,7 +326,7 @@ impl FlowTracker {
         let (w, h) = camera.image_size();
         let s = w as f64 / 640.0;
         let pp = camera.principal_point();
-        let make = |sign: f64| -> Result<Window, VisionError> {
+        let make = |sign: f64| -> Result<TrackWindow, VisionError> {
             let r_x = sign * params.window_offset_px * s;
             let (ww, wh) = (params.window_width_px * s, params.window_height_px * s);
             let (u0, v0) = (
@@ -358,7 +358,7 @@ impl FlowTracker {
             let (cc, cd) = clip(va - my, vb + my, 0.0, h as f64);
             let crop = Rect::new(ca as i32, cc as i32, (cb - ca) as i32, (cd - cc) as i32);
             let n = params.max_features as usize;
-            Ok(Window {
+            Ok(TrackWindow {
                 rect,
                 crop,
                 r_x,

@@ -5,8 +5,8 @@
 use std::time::Duration;
 
 use agvd::clock::{Clock, Time};
-use agvd::p2os::Command;
-use agvd::p2os::link::{Link, LinkEvent, RobotUpdate};
+use agvd::p2os::ClientCommand;
+use agvd::p2os::link::{Link, P2osEvent, RobotUpdate};
 
 /// Polls `link` until an event matches `pred` or `within` has passed; every event goes into `all`,
 /// stamped when the caller saw it. The time of the matching event, if any.
@@ -14,8 +14,8 @@ pub fn poll_until(
     link: &mut Link,
     clock: &Clock,
     within: Duration,
-    all: &mut Vec<(Time, LinkEvent)>,
-    pred: impl Fn(&LinkEvent) -> bool,
+    all: &mut Vec<(Time, P2osEvent)>,
+    pred: impl Fn(&P2osEvent) -> bool,
 ) -> Option<Time> {
     let end = clock.now() + within;
     let mut ev = Vec::new();
@@ -35,31 +35,31 @@ pub fn poll_until(
 }
 
 /// Polls `link` for `d`, collecting its events into `all`.
-pub fn poll_for(link: &mut Link, clock: &Clock, d: Duration, all: &mut Vec<(Time, LinkEvent)>) {
+pub fn poll_for(link: &mut Link, clock: &Clock, d: Duration, all: &mut Vec<(Time, P2osEvent)>) {
     poll_until(link, clock, d, all, |_| false);
 }
 
 /// The newest robot update among `all`.
-pub fn last_robot_update(all: &[(Time, LinkEvent)]) -> Option<RobotUpdate> {
+pub fn last_robot_update(all: &[(Time, P2osEvent)]) -> Option<RobotUpdate> {
     all.iter().rev().find_map(|(_, e)| match e {
-        LinkEvent::Robot(u) => Some(*u),
+        P2osEvent::Robot(u) => Some(*u),
         _ => None,
     })
 }
 
 /// Where `log` has an ENABLE 1.
-pub fn enable_positions(log: &[Command]) -> Vec<usize> {
+pub fn enable_positions(log: &[ClientCommand]) -> Vec<usize> {
     log.iter()
         .enumerate()
-        .filter(|(_, c)| **c == Command::Enable(1))
+        .filter(|(_, c)| **c == ClientCommand::Enable(1))
         .map(|(i, _)| i)
         .collect()
 }
 
 /// The link's shutdown sequence, which must end the emulator's command log.
-pub const SHUTDOWN: [Command; 4] = [
-    Command::Vel(0),
-    Command::RVel(0),
-    Command::Enable(0),
-    Command::Close,
+pub const SHUTDOWN: [ClientCommand; 4] = [
+    ClientCommand::Vel(0),
+    ClientCommand::RVel(0),
+    ClientCommand::Enable(0),
+    ClientCommand::Close,
 ];

@@ -3,7 +3,7 @@
 //!
 //! Single-threaded and driven by the caller: [`Link::poll`] reads what the transport has (waiting at
 //! most `read_timeout_ms`, the only real wait), advances the state machine on the `now` it is given and
-//! appends [`LinkEvent`]s; [`Link::command`] sends a velocity command; [`Link::shutdown`] stops the robot
+//! appends [`P2osEvent`]s; [`Link::command`] sends a velocity command; [`Link::shutdown`] stops the robot
 //! and closes. Every timer runs on the `Time` values passed in, so a test with the mock transport and a
 //! zero read timeout runs without sleeping. Call `poll` at least every 100 ms.
 //!
@@ -24,10 +24,10 @@
 //!    packet is logged when it comes).
 //!
 //! With [`Link::give_up_after`], no connection within that time from [`Link::connect`] is a failure:
-//! [`LinkEvent::Failed`] with what was heard ([`ConnectFailure`]), and the link shuts. Later losses never
+//! [`P2osEvent::Failed`] with what was heard ([`ConnectFailure`]), and the link shuts. Later losses never
 //! give up. While running, the current motion command (or PULSE) is re-sent whenever `keepalive_ms` passed
 //! without a write; no valid packet for `loss_timeout_ms`, or a closed transport, is a loss: the caller
-//! gets [`LinkEvent::Lost`], the transport is reopened with exponential backoff, and after a reconnect the
+//! gets [`P2osEvent::Lost`], the transport is reopened with exponential backoff, and after a reconnect the
 //! robot is stopped and no earlier command is replayed; motion resumes only with the caller's next
 //! [`Link::command`].
 
@@ -42,7 +42,7 @@ mod params;
 pub use motion::MotionCommand;
 pub use params::{LinkParams, LinkStats};
 
-use super::command::Command;
+use super::command::ClientCommand;
 use super::config_packet::ConfigPacket;
 pub use super::connect::{ConnectFailure, Heard, RobotId};
 use super::model::RobotModel;
@@ -78,7 +78,7 @@ pub enum LossReason {
 /// What the link reports to the control loop.
 #[derive(Debug, Clone, PartialEq)]
 #[allow(clippy::large_enum_variant)] // Kept inline: no allocation per SIP.
-pub enum LinkEvent {
+pub enum P2osEvent {
     /// First connection made: the robot is open, enabled, its sonar on and its velocity zero.
     Connected(RobotId),
     /// Connected again after a loss; the robot was stopped and no earlier command is in force.
@@ -138,7 +138,7 @@ pub struct Link {
     motion: Option<(i16, i16)>,
     /// The robot's CONFIG packet was logged for this connection.
     config_seen: bool,
-    pending: Vec<LinkEvent>,
+    pending: Vec<P2osEvent>,
     stats: LinkStats,
 }
 
@@ -167,7 +167,7 @@ fn loss_reason(e: &TransportError) -> LossReason {
 impl Link {
     /// Starts connecting over an open `transport` at `now` (see the module doc: listen, then SYNC0).
     /// `robot` is the `[robot]` section: the sub-model (or `auto`) and its overrides. Drive it with
-    /// [`Link::poll`] until [`LinkEvent::Connected`].
+    /// [`Link::poll`] until [`P2osEvent::Connected`].
     pub fn connect(
         transport: Box<dyn Transport>,
         robot: &RobotConfig,
@@ -204,7 +204,7 @@ impl Link {
     }
 
     /// Gives up when no robot has completed the handshake `timeout` after [`Link::connect`]: the next
-    /// poll then reports [`LinkEvent::Failed`] and the link shuts. Only the first connection can fail so;
+    /// poll then reports [`P2osEvent::Failed`] and the link shuts. Only the first connection can fail so;
     /// after a loss the link reconnects for as long as it is polled.
     pub fn give_up_after(mut self, timeout: Duration) -> Link {
         self.give_up_at = Some((self.started_at + timeout, timeout));
@@ -282,7 +282,7 @@ impl Link {
         self.transport.describe()
     }
 
-    fn write(&mut self, cmds: &[Command], now: Time) -> Result<(), TransportError> {
+    fn write(&mut self, cmds: &[ClientCommand], now: Time) -> Result<(), TransportError> {
         // One write for the whole batch where it fits: a simulator that reads a packet split across two
         // reads may lose it (AMRISim's receiver), so packets are never split between writes.
         let mut buf = [0u8; 128];
@@ -345,7 +345,7 @@ impl Link {
 
     /// Sends CLOSE and waits `close_settle_ms` before listening again.
     fn close_robot(&mut self, now: Time) {
-        match self.write(&[Command::Close], now) {
+        match self.write(&[ClientCommand::Close], now) {
             Ok(()) => {
                 self.heard.closes_sent += 1;
                 self.phase = Phase::Settle {
@@ -372,7 +372,7 @@ impl Link {
         self.backoff = (self.backoff * 2).min(Duration::from_millis(self.params.backoff_max_ms));
     }
 
-    fn lose(&mut self, now: Time, reason: LossReason, events: &mut Vec<LinkEvent>) {
+    fn lose(&mut self, now: Time, reason: LossReason, events: &mut Vec<P2osEvent>) {
         let was_running = self.phase == Phase::Running;
         self.transport.close();
         self.motion = None;
@@ -384,21 +384,21 @@ impl Link {
                 ?reason,
                 "robot link lost"
             );
-            events.push(LinkEvent::Lost { reason, at: now });
+            events.push(P2osEvent::Lost { reason, at: now });
         }
     }
 
     /// Shuts the link for good with `failure`, reported at the next event drain.
-    fn fail(&mut self, failure: ConnectFailure, events: &mut Vec<LinkEvent>) {
+    fn fail(&mut self, failure: ConnectFailure, events: &mut Vec<P2osEvent>) {
         tracing::error!("{failure}");
         self.transport.close();
         self.phase = Phase::Shut;
         self.motion = None;
-        events.push(LinkEvent::Failed(failure));
+        events.push(P2osEvent::Failed(failure));
     }
 
     /// Reads the transport, advances the state machine to `now` and appends what happened to `events`.
-    pub fn poll(&mut self, now: Time, events: &mut Vec<LinkEvent>) {
+    pub fn poll(&mut self, now: Time, events: &mut Vec<P2osEvent>) {
         events.append(&mut self.pending);
         if let Some((at, timeout)) = self.give_up_at
             && !self.ever_connected
@@ -469,7 +469,7 @@ impl Link {
         self.timers(now, events);
     }
 
-    fn timers(&mut self, now: Time, events: &mut Vec<LinkEvent>) {
+    fn timers(&mut self, now: Time, events: &mut Vec<P2osEvent>) {
         let ms = Duration::from_millis;
         match self.phase {
             Phase::Listen { until } => {
@@ -517,8 +517,10 @@ impl Link {
                 }
                 if now.saturating_since(self.last_tx) >= ms(self.params.keepalive_ms) {
                     let r = match self.motion {
-                        Some((v, w)) => self.write(&[Command::Vel(v), Command::RVel(w)], now),
-                        None => self.write(&[Command::Pulse], now),
+                        Some((v, w)) => {
+                            self.write(&[ClientCommand::Vel(v), ClientCommand::RVel(w)], now)
+                        }
+                        None => self.write(&[ClientCommand::Pulse], now),
                     };
                     self.stats.keepalives += 1;
                     if let Err(e) = r {
@@ -530,7 +532,7 @@ impl Link {
         }
     }
 
-    fn handle(&mut self, now: Time, p: &super::packet::Packet, events: &mut Vec<LinkEvent>) {
+    fn handle(&mut self, now: Time, p: &super::packet::Packet, events: &mut Vec<P2osEvent>) {
         let kind = p.kind();
         let waiting_for = match self.phase {
             Phase::Listen { .. } => None,
@@ -587,7 +589,7 @@ impl Link {
         &mut self,
         now: Time,
         p: &super::packet::Packet,
-        events: &mut Vec<LinkEvent>,
+        events: &mut Vec<P2osEvent>,
     ) {
         self.last_rx = now;
         if p.kind() == super::sip::TYPE_CONFIG {
@@ -611,7 +613,7 @@ impl Link {
                         now,
                     );
                 }
-                events.push(LinkEvent::Robot(RobotUpdate {
+                events.push(P2osEvent::Robot(RobotUpdate {
                     at: now,
                     sip,
                     state,
@@ -625,7 +627,7 @@ impl Link {
         }
     }
 
-    fn open(&mut self, now: Time, id: RobotId, events: &mut Vec<LinkEvent>) {
+    fn open(&mut self, now: Time, id: RobotId, events: &mut Vec<P2osEvent>) {
         let Some(resolved) = self.config.resolve(&id.subclass) else {
             let failure = ConnectFailure::UnknownModel {
                 endpoint: self.transport.describe().to_string(),
@@ -638,12 +640,12 @@ impl Link {
         };
         let r = self.write(
             &[
-                Command::Open,
-                Command::Enable(1),
-                Command::Sonar(1),
-                Command::Vel(0),
-                Command::RVel(0),
-                Command::Config(1),
+                ClientCommand::Open,
+                ClientCommand::Enable(1),
+                ClientCommand::Sonar(1),
+                ClientCommand::Vel(0),
+                ClientCommand::RVel(0),
+                ClientCommand::Config(1),
             ],
             now,
         );
@@ -703,9 +705,9 @@ impl Link {
         self.heard = Heard::default();
         self.heard_decode_base = self.decoder.stats();
         events.push(if self.ever_connected {
-            LinkEvent::Reconnected(id)
+            P2osEvent::Reconnected(id)
         } else {
-            LinkEvent::Connected(id)
+            P2osEvent::Connected(id)
         });
         self.ever_connected = true;
     }
@@ -764,7 +766,10 @@ impl Link {
         self.stats.commands_saturated += u64::from(m.saturated);
         self.stats.commands_nonfinite += u64::from(m.nonfinite);
         match self.write(
-            &[Command::Vel(m.vel_mm_s), Command::RVel(m.rvel_deg_s)],
+            &[
+                ClientCommand::Vel(m.vel_mm_s),
+                ClientCommand::RVel(m.rvel_deg_s),
+            ],
             now,
         ) {
             Ok(()) => {
@@ -787,10 +792,10 @@ impl Link {
         let r = match self.phase {
             Phase::Running => self.write(
                 &[
-                    Command::Vel(0),
-                    Command::RVel(0),
-                    Command::Enable(0),
-                    Command::Close,
+                    ClientCommand::Vel(0),
+                    ClientCommand::RVel(0),
+                    ClientCommand::Enable(0),
+                    ClientCommand::Close,
                 ],
                 now,
             ),
@@ -822,10 +827,10 @@ impl Drop for Link {
     }
 }
 
-fn sync_command(step: u8) -> Command {
+fn sync_command(step: u8) -> ClientCommand {
     match step {
-        0 => Command::Sync0,
-        1 => Command::Sync1,
-        _ => Command::Sync2,
+        0 => ClientCommand::Sync0,
+        1 => ClientCommand::Sync1,
+        _ => ClientCommand::Sync2,
     }
 }

@@ -12,7 +12,7 @@ use tungstenite::http::HeaderValue;
 use tungstenite::{Error as WsError, Message, WebSocket};
 
 use super::protocol::{self, ClientOp, SUBPROTOCOL};
-use super::{CLIENT_QUEUE, POLL, Shared, Viewer};
+use super::{CLIENT_QUEUE, POLL, ServerShared, Viewer};
 
 /// How long a write to a viewer may block before the viewer is dropped.
 const WRITE_TIMEOUT: Duration = Duration::from_secs(2);
@@ -26,7 +26,7 @@ fn offers_subprotocol(req: &Request) -> bool {
 }
 
 /// Serves the viewer on `stream` until it leaves or the server stops.
-pub(super) fn serve(stream: TcpStream, peer: SocketAddr, id: u64, shared: &Shared) {
+pub(super) fn serve(stream: TcpStream, peer: SocketAddr, id: u64, shared: &ServerShared) {
     let _ = stream.set_nonblocking(false);
     let _ = stream.set_nodelay(true);
     let _ = stream.set_read_timeout(Some(WRITE_TIMEOUT));
@@ -88,7 +88,7 @@ fn run(
     ws: &mut WebSocket<TcpStream>,
     rx: &crossbeam_channel::Receiver<Vec<u8>>,
     id: u64,
-    shared: &Shared,
+    shared: &ServerShared,
 ) -> &'static str {
     loop {
         if shared.stop.load(Ordering::Relaxed) {
@@ -129,7 +129,7 @@ fn run(
 }
 
 /// Applies a client's message to its subscriptions; returns a status to send back, if any.
-fn handle(text: &str, id: u64, shared: &Shared) -> Option<String> {
+fn handle(text: &str, id: u64, shared: &ServerShared) -> Option<String> {
     let op = match protocol::parse_client(text) {
         Ok(op) => op,
         Err(e) => return Some(protocol::status(2, &e.to_string())),

@@ -98,7 +98,7 @@ struct Viewer {
 }
 
 /// What the server's threads share.
-struct Shared {
+struct ServerShared {
     viewers: Mutex<Vec<Viewer>>,
     stop: AtomicBool,
     client_dropped: Arc<AtomicU64>,
@@ -144,7 +144,7 @@ impl LivePublisher {
 pub struct LiveServer {
     addr: SocketAddr,
     publisher: LivePublisher,
-    shared: Arc<Shared>,
+    shared: Arc<ServerShared>,
     threads: Vec<JoinHandle<()>>,
 }
 
@@ -165,7 +165,7 @@ impl LiveServer {
                 addr: parsed,
                 source,
             })?;
-        let shared = Arc::new(Shared {
+        let shared = Arc::new(ServerShared {
             viewers: Mutex::new(Vec::new()),
             stop: AtomicBool::new(false),
             client_dropped: stats.counter(counter::CLIENT_DROPPED),
@@ -223,7 +223,7 @@ impl LiveServer {
     }
 }
 
-fn accept_loop(listener: &TcpListener, shared: &Arc<Shared>) {
+fn accept_loop(listener: &TcpListener, shared: &Arc<ServerShared>) {
     let mut next_id = 0u64;
     while !shared.stop.load(Ordering::Relaxed) {
         match listener.accept() {
@@ -248,7 +248,7 @@ fn accept_loop(listener: &TcpListener, shared: &Arc<Shared>) {
     }
 }
 
-fn fan_out(rx: &Receiver<Offer>, shared: &Shared, decimated: &AtomicU64) {
+fn fan_out(rx: &Receiver<Offer>, shared: &ServerShared, decimated: &AtomicU64) {
     let mut last_frame: Option<Time> = None;
     let mut buf = Vec::with_capacity(4096);
     loop {

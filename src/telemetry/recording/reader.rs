@@ -11,7 +11,7 @@ use std::sync::Arc;
 use mcap::records::{ChunkHeader, Record};
 use prost::Message as _;
 
-use super::schema::{self, CompressedImage, RobotBytes, Truth};
+use super::schema::{self, CompressedImage, RobotBytes, TruthMsg};
 use super::{FORMAT_VERSION, METADATA_NAME, Topic, attachment};
 use crate::clock::Time;
 use crate::pipeline::TruthSample;
@@ -460,7 +460,7 @@ impl Recording {
                             robot.push((at, m.data));
                         }
                         Topic::Truth => {
-                            let m = Truth::decode(&*data).map_err(|e| bad(e.to_string()))?;
+                            let m = TruthMsg::decode(&*data).map_err(|e| bad(e.to_string()))?;
                             truth.push(TruthSample {
                                 stamp: at,
                                 lateral_m: m.lateral_m,

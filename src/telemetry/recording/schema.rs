@@ -77,7 +77,7 @@ pub struct RobotBytes {
 
 /// `agvd.Truth`: the simulator's ground truth at the message's log time.
 #[derive(Clone, Copy, PartialEq, Message)]
-pub struct Truth {
+pub struct TruthMsg {
     /// True lateral offset x̃, m.
     #[prost(double, tag = "1")]
     pub lateral_m: f64,
@@ -248,7 +248,7 @@ pub fn telemetry() -> Schema {
 
 /// `agvd.Estimate`: one stage's estimate as a control tick used it (absent fields: no valid value).
 #[derive(Clone, Copy, PartialEq, Message)]
-pub struct Estimate {
+pub struct EstimateMsg {
     /// Lateral offset x̃, m.
     #[prost(double, optional, tag = "1")]
     pub lateral_m: Option<f64>,
@@ -280,7 +280,7 @@ pub struct Estimate {
 
 /// `agvd.Command`: what a control tick decided and what the odometry measured.
 #[derive(Clone, Copy, PartialEq, Message)]
-pub struct Command {
+pub struct CommandMsg {
     /// The flow controller's ω_R1, rad/s.
     #[prost(double, optional, tag = "1")]
     pub omega_flow_rad_s: Option<f64>,

@@ -9,7 +9,7 @@
 //! y = −x̃, a heading θ (positive toward the right wall) a yaw of −θ.
 
 use super::foxglove::{FrameTransform, Quaternion, Vector3};
-use super::schema::{Command, Estimate, Timestamp};
+use super::schema::{CommandMsg, EstimateMsg, Timestamp};
 use super::{Recorder, Topic};
 use crate::clock::Time;
 use crate::pipeline::TelemetryRow;
@@ -82,19 +82,19 @@ impl TickPublisher {
         let estimates = [
             (
                 Topic::SonarEstimate,
-                Estimate {
+                EstimateMsg {
                     lateral_m: r.sonar_lateral_m,
                     heading_rad: r.sonar_heading_rad,
                     lateral_var_m2: r.sonar_lateral_var_m2,
                     heading_var_rad2: r.sonar_heading_var_rad2,
                     fresh: Some(r.sonar_fresh),
                     age_ms: r.sonar_age_ms,
-                    ..Estimate::default()
+                    ..EstimateMsg::default()
                 },
             ),
             (
                 Topic::VisionEstimate,
-                Estimate {
+                EstimateMsg {
                     lateral_m: r.vision_lateral_m,
                     heading_rad: r.vision_heading_rad,
                     lateral_var_m2: r.vision_lateral_var_m2,
@@ -102,34 +102,34 @@ impl TickPublisher {
                     fresh: Some(r.vision_fresh),
                     age_ms: r.vision_age_ms,
                     pitch_rad: r.vision_pitch_rad,
-                    ..Estimate::default()
+                    ..EstimateMsg::default()
                 },
             ),
             (
                 Topic::FlowEstimate,
-                Estimate {
+                EstimateMsg {
                     fresh: Some(r.flow_fresh),
                     age_ms: r.flow_age_ms,
                     flow_left_m_s: r.flow_left_m_s,
                     flow_right_m_s: r.flow_right_m_s,
-                    ..Estimate::default()
+                    ..EstimateMsg::default()
                 },
             ),
             (
                 Topic::FusedEstimate,
-                Estimate {
+                EstimateMsg {
                     lateral_m: r.fused_lateral_m,
                     heading_rad: r.fused_heading_rad,
                     lateral_var_m2: r.fused_lateral_var_m2,
                     heading_var_rad2: r.fused_heading_var_rad2,
-                    ..Estimate::default()
+                    ..EstimateMsg::default()
                 },
             ),
         ];
         for (topic, e) in &estimates {
             rec.publish(*topic, now, now, e);
         }
-        let command = Command {
+        let command = CommandMsg {
             omega_flow_rad_s: r.omega_flow_rad_s,
             omega_posture_rad_s: r.omega_posture_rad_s,
             weight_flow: r.weight_flow,

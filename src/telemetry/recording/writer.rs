@@ -36,7 +36,7 @@ use mcap::{Attachment, Compression, WriteOptions};
 use prost::Message as _;
 
 use super::report::{RecordError, RecordingReport, counter};
-use super::schema::{self, CompressedImage, RobotBytes, Timestamp, Truth};
+use super::schema::{self, CompressedImage, RobotBytes, Timestamp, TruthMsg};
 use super::{FORMAT_VERSION, METADATA_NAME, Topic, attachment};
 use crate::clock::{Clock, Time};
 use crate::pipeline::TelemetryRow;
@@ -575,7 +575,7 @@ pub(crate) fn encode(
         }
         .encode(out)
         .map_err(full),
-        Payload::Truth(t) => Truth {
+        Payload::Truth(t) => TruthMsg {
             lateral_m: t.lateral_m,
             heading_rad: t.heading_rad,
             along_m: t.along_m,
