@@ -124,7 +124,7 @@ pub struct InspectReport {
     pub quality: Option<f64>,
     /// The two chosen lines (`null` when invalid).
     pub lines: Option<ReportLines>,
-    /// The consensus vanishing point of the whole frame (`src/vision/vanishing.rs`) that the lines were
+    /// The consensus vanishing point of the whole frame (`src/vision/vanishing/`) that the lines were
     /// looked for at.
     pub consensus: ReportConsensus,
     /// The camera used.
