@@ -11,9 +11,8 @@
 //!
 //! `cargo bench --bench render`; the whole mission's real-time factor is `cargo bench --bench mission`.
 
-use agvd::vision::{
-    CameraModel, CameraParams, CorridorScene, Renderer, RobotPose, Undistorter, Vibration,
-};
+use agvd::sim::{CorridorScene, Renderer, Vibration};
+use agvd::vision::{CameraModel, CameraParams, RobotPose, Undistorter};
 use criterion::{Criterion, criterion_group, criterion_main};
 
 fn cluttered() -> CorridorScene {

@@ -19,12 +19,13 @@ use std::path::Path;
 use std::sync::Arc;
 
 use agvd::clock::Time;
-use agvd::vision::fixtures::read_truth;
+use agvd::sim::fixtures::read_truth;
+use agvd::sim::{CorridorScene, Renderer};
 use agvd::vision::segments::{SegmentDetector, SegmentParams};
 use agvd::vision::vanishing::{VanishingParams, VanishingPointFinder};
 use agvd::vision::{
-    CameraModel, CameraParams, CorridorScene, FlowParams, FlowTracker, Frame, GrayImage,
-    LineDetector, LineParams, Renderer, RobotPose,
+    CameraModel, CameraParams, FlowParams, FlowTracker, Frame, GrayImage, LineDetector, LineParams,
+    RobotPose,
 };
 use std::time::Duration;
 

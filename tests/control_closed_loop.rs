@@ -17,7 +17,7 @@ use agvd::control::{
 };
 use agvd::fusion::{FusionParams, PostureMeasurement};
 use agvd::sim::plant::{Plant, PlantState, corridor_flow};
-use agvd::vision::render::SplitMix64;
+use agvd::sim::random::SplitMix64;
 
 /// `value` taken at `at`.
 fn stamp<T>(at: Time, value: Option<T>) -> Option<Stamped<T>> {

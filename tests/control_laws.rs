@@ -8,7 +8,7 @@ use agvd::control::{
     RobotDynamics, inverse_dynamics, sinc, sinc_derivative,
 };
 use agvd::sim::plant::{Plant, PlantState};
-use agvd::vision::render::SplitMix64;
+use agvd::sim::random::SplitMix64;
 
 /// The worst |ω̃(t) − analytic| over 2 s with the controller at period `h` (exact ω, ω̇).
 fn inverse_dynamics_deviation(h: f64) -> f64 {

@@ -12,12 +12,10 @@
 //! - Determinism: same seed, same bytes, whatever the number of threads.
 //! - Config: every key is validated under its own name; unknown keys are denied.
 
-use agvd::vision::render::Material;
-use agvd::vision::scene::{Side, Surface, WallSection};
-use agvd::vision::{
-    CameraModel, CameraParams, CorridorScene, GrayImage, Renderer, RobotPose, Undistorter,
-    Vibration,
-};
+use agvd::sim::render::Material;
+use agvd::sim::scene::{Side, Surface, WallSection};
+use agvd::sim::{CorridorScene, Renderer, Vibration};
+use agvd::vision::{CameraModel, CameraParams, GrayImage, RobotPose, Undistorter};
 use nalgebra::{Vector2, Vector3};
 
 /// A corridor whose every surface is flat: plain walls, untextured floor, no lighting variation, no
@@ -109,7 +107,7 @@ fn skirting_is_darker_just_above_the_floor() {
 #[test]
 fn door_frames_surround_the_doors() {
     let mut scene = flat(20.0);
-    scene.doors = vec![agvd::vision::scene::Door {
+    scene.doors = vec![agvd::sim::scene::Door {
         side: Side::Left,
         y_m: 5.5,
         ..Default::default()

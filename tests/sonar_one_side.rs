@@ -5,10 +5,10 @@
 
 use agvd::clock::Time;
 use agvd::p2os::robot::P2DX_SONAR_RING;
+use agvd::sim::scene::{CorridorScene, Door, Side};
 use agvd::sim::sonar::SonarModel;
 use agvd::sonar::{Sides, SonarParams, SonarTable, estimate};
 use agvd::vision::RobotPose;
-use agvd::vision::scene::{CorridorScene, Door, Side};
 
 fn table_at(scene: &CorridorScene, pose: &RobotPose) -> SonarTable {
     let model = SonarModel::default();

@@ -4,10 +4,10 @@
 
 use std::path::{Path, PathBuf};
 
+use agvd::sim::CorridorScene;
+use agvd::sim::scene::{Door, Side, Surface, WallSection};
 use agvd::telemetry::plot::{FIGURES, PlotParams, TelemetryTable, render_all};
 use agvd::telemetry::{CsvWriter, PlotError, TelemetryRow, plot};
-use agvd::vision::CorridorScene;
-use agvd::vision::scene::{Door, Side, Surface, WallSection};
 
 /// A fresh, empty directory under the target's temporary area.
 fn tmp_dir(name: &str) -> PathBuf {

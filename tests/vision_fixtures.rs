@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use agvd::clock::Time;
-use agvd::vision::fixtures::{read_truth, record_fixtures};
+use agvd::sim::fixtures::{read_truth, record_fixtures};
 use agvd::vision::{
     CameraModel, CameraParams, FlowParams, FlowTracker, Frame, GrayImage, LineDetector, LineParams,
     VanishingParams,
@@ -85,7 +85,7 @@ fn fixtures_are_reproducible_and_small() {
     std::fs::remove_dir_all(&tmp).unwrap();
 }
 
-fn frames(dir: &Path) -> Vec<(Frame, agvd::vision::fixtures::TruthRow)> {
+fn frames(dir: &Path) -> Vec<(Frame, agvd::sim::fixtures::TruthRow)> {
     read_truth(dir)
         .unwrap()
         .into_iter()

@@ -3,12 +3,12 @@
 use std::sync::Arc;
 
 use agvd::clock::Time;
+use agvd::sim::random::SplitMix64;
+use agvd::sim::scene::{Surface, WallSection};
+use agvd::sim::{CorridorScene, Renderer};
 use agvd::vision::flow::Track;
-use agvd::vision::render::SplitMix64;
-use agvd::vision::scene::{Surface, WallSection};
 use agvd::vision::{
-    CameraModel, CameraParams, CorridorScene, FlowParams, FlowStatus, FlowTracker, Frame, Renderer,
-    RobotPose,
+    CameraModel, CameraParams, FlowParams, FlowStatus, FlowTracker, Frame, RobotPose,
 };
 
 /// Eq. (7) in pixels: ṙ_x = r_x v / Z − ω (f + r_x² / f).

@@ -3,9 +3,9 @@
 
 use std::path::{Path, PathBuf};
 
+use agvd::sim::{CorridorScene, Renderer};
 use agvd::vision::{
-    CameraModel, CameraParams, CorridorScene, GrayImage, Renderer, RobotPose, VisionError,
-    VisionParams, inspect,
+    CameraModel, CameraParams, GrayImage, RobotPose, VisionError, VisionParams, inspect,
 };
 
 fn temp_dir(name: &str) -> PathBuf {

@@ -5,11 +5,12 @@ use std::path::Path;
 use std::sync::Arc;
 
 use agvd::clock::Time;
-use agvd::vision::render::SplitMix64;
-use agvd::vision::scene::{Door, Side, Surface, WallSection};
+use agvd::sim::random::SplitMix64;
+use agvd::sim::scene::{Door, Side, Surface, WallSection};
+use agvd::sim::{CorridorScene, Renderer};
 use agvd::vision::{
-    CameraModel, CameraParams, CorridorScene, Frame, GrayImage, LineDetector, LineParams,
-    LineStatus, Renderer, RobotPose, VanishingParams,
+    CameraModel, CameraParams, Frame, GrayImage, LineDetector, LineParams, LineStatus, RobotPose,
+    VanishingParams,
 };
 
 /// The rendered corridors' width (`CorridorScene`'s default and the paper's), metres.

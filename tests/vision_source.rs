@@ -5,10 +5,10 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use agvd::clock::Time;
+use agvd::sim::{CorridorScene, RenderSource, Renderer};
 use agvd::vision::{
-    CameraParams, CorridorScene, FaultMonitor, FaultParams, Frame, FrameSource, Grab, GrayImage,
-    ImageDir, RenderSource, Renderer, RobotPose, SupervisedSource, V4l2Camera, VideoFile,
-    VisionError,
+    CameraParams, FaultMonitor, FaultParams, Frame, FrameSource, Grab, GrayImage, ImageDir,
+    RobotPose, SupervisedSource, V4l2Camera, VideoFile, VisionError,
 };
 use opencv::core::Size;
 use opencv::prelude::*;

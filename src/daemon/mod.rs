@@ -28,6 +28,7 @@ use crate::runtime::stats::Stats;
 use crate::sim::faults::{FaultPlan, FaultyCamera, FaultyTransport, SonarFaults};
 use crate::sim::pipe::pipe;
 use crate::sim::world::{World, WorldError};
+use crate::sim::{RenderSource, Renderer};
 use crate::telemetry::live::{LiveError, LiveServer};
 use crate::telemetry::recording::replay::{self, ReplayCamera, ReplayTransport};
 use crate::telemetry::recording::report::RecordError;
@@ -35,8 +36,8 @@ use crate::telemetry::recording::tap::{self, RecordingCamera, RecordingSink, Rec
 use crate::telemetry::recording::{Recorder, Recording};
 use crate::telemetry::{CsvWriter, TelemetryError};
 use crate::vision::{
-    CameraModel, FlowTracker, FrameSource, ImageDir, LineDetector, RenderSource, Renderer,
-    Undistorter, V4l2Camera, VideoFile, VisionError,
+    CameraModel, FlowTracker, FrameSource, ImageDir, LineDetector, Undistorter, V4l2Camera,
+    VideoFile, VisionError,
 };
 
 use adapters::{ControlStage, FlowStage, LinesStage, SourceCamera, UndistortCamera};

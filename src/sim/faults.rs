@@ -17,7 +17,7 @@ use crate::clock::{Clock, Time};
 use crate::p2os::transport::{Transport, TransportError};
 use crate::pipeline::{Camera, CameraFault};
 use crate::runtime::stats::Stats;
-use crate::vision::render::SplitMix64;
+use crate::sim::random::SplitMix64;
 use crate::vision::{Frame, GrayImage};
 
 /// What goes wrong.

@@ -11,9 +11,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::check::Checker;
 use crate::p2os::robot::SonarPose;
+use crate::sim::random::SplitMix64;
+use crate::sim::scene::{CorridorScene, Side};
 use crate::vision::RobotPose;
-use crate::vision::render::SplitMix64;
-use crate::vision::scene::{CorridorScene, Side};
 
 /// The sonar model's parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -158,7 +158,7 @@ impl SonarModel {
 mod tests {
     use super::*;
     use crate::p2os::robot::P2DX_SONAR_RING;
-    use crate::vision::scene::Door;
+    use crate::sim::scene::Door;
 
     fn scene() -> CorridorScene {
         CorridorScene {

@@ -9,9 +9,9 @@ use crate::p2os::emulator::EmulatorParams;
 use crate::p2os::model::{self, RobotModel};
 use crate::p2os::robot::SONAR_COUNT;
 use crate::sim::plant::{Plant, PlantConfig, PlantError, PlantState};
+use crate::sim::random::SplitMix64;
+use crate::sim::scene::{CorridorScene, Vibration};
 use crate::sim::sonar::SonarModel;
-use crate::vision::render::SplitMix64;
-use crate::vision::scene::{CorridorScene, Vibration};
 use crate::vision::{CameraParams, RobotPose};
 
 /// The `[world]` config section.

@@ -18,8 +18,8 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use serde::{Deserialize, Serialize};
 
 use crate::check::Checker;
-use crate::vision::CorridorScene;
-use crate::vision::scene::{Side, Surface, WallSection};
+use crate::sim::scene::CorridorScene;
+use crate::sim::scene::{Side, Surface, WallSection};
 
 /// Why a telemetry file could not be read or plotted.
 #[derive(Debug, thiserror::Error)]

@@ -1,4 +1,5 @@
-//! Vision: camera model, frame sources, Lucas–Kanade lateral flow, Hough perspective lines and the corridor renderer.
+//! Vision: camera model, frame sources, Lucas–Kanade lateral flow and the perspective lines. A leaf
+//! domain: it imports nothing of the simulator (the corridor scene and its renderer live in `sim`).
 //!
 //! The pieces, in pipeline order:
 //! - [`image`]: [`GrayImage`], the frame buffer passed between threads, and [`Frame`] (a stamped image);
@@ -6,20 +7,17 @@
 //! - [`camera`]: the pinhole camera on the robot ([`CameraParams`], [`CameraModel`], [`RobotPose`]), with
 //!   optional Brown–Conrady lens distortion ([`Distortion`]); [`undistort`]: the [`Undistorter`] that
 //!   turns a distorted frame into the pinhole frame the line and flow stages assume.
-//! - [`scene`] and [`render`]: a corridor description and a deterministic ray-cast renderer with ground truth.
-//! - [`source`]: the [`FrameSource`] trait (V4L2 camera, video file, image directory, renderer) and fault checks.
+//! - [`source`]: the [`FrameSource`] trait (V4L2 camera, video file, image directory) and fault checks.
 //! - [`flow`]: lateral optical flow in two symmetric windows and the flow-based rotation estimate ω_f.
 //! - [`vanishing`]: the corridor's vanishing point by consensus of every segment in the frame.
 //! - [`lines`]: the floor–wall perspective lines, vanishing point and the posture estimate (θ₂, x̃₂).
 //! - [`pipeline`]: [`VisionPipeline`], both stages per frame; [`params`]: [`VisionParams`], every parameter.
 //! - [`mod@inspect`]: one-shot analysis of image files for `agvd inspect`; [`eval`]: the vanishing point
 //!   against photographs with ground truth (`agvd eval-vp`).
-//! - [`fixtures`]: recording rendered frame sequences with per-frame ground truth.
 
 pub mod camera;
 pub mod error;
 pub mod eval;
-pub mod fixtures;
 pub mod flow;
 pub mod image;
 mod imagefile;
@@ -27,9 +25,7 @@ pub mod inspect;
 pub mod lines;
 pub mod params;
 pub mod pipeline;
-pub mod render;
 pub mod resample;
-pub mod scene;
 pub mod segments;
 pub mod source;
 pub mod undistort;
@@ -37,18 +33,15 @@ pub mod vanishing;
 
 pub use camera::{CameraModel, CameraParams, Distortion, RobotPose};
 pub use error::VisionError;
-pub use fixtures::record_fixtures;
 pub use flow::{FlowEstimate, FlowParams, FlowStatus, FlowTracker, WindowFlow};
 pub use image::{DEFAULT_MAX_IMAGE_PIXELS, Frame, GrayImage};
 pub use inspect::{InspectReport, inspect};
 pub use lines::{FloorLines, LineDetector, LineEstimate, LineMeasurement, LineParams, LineStatus};
 pub use params::VisionParams;
 pub use pipeline::{VisionEstimate, VisionPipeline};
-pub use render::Renderer;
-pub use scene::{Clutter, CorridorScene, Exposure, Vibration};
 pub use source::{
-    FaultMonitor, FaultParams, FrameSource, Grab, ImageDir, RenderSource, ReopenBackoff,
-    SupervisedSource, V4l2Camera, VideoFile, open_source,
+    FaultMonitor, FaultParams, FrameSource, Grab, ImageDir, ReopenBackoff, SupervisedSource,
+    V4l2Camera, VideoFile, open_source,
 };
 pub use undistort::Undistorter;
 pub use vanishing::{VanishingParams, VanishingPointFinder, VanishingResult, VanishingStatus};

@@ -74,32 +74,34 @@ impl VisionPipeline {
 
 #[cfg(test)]
 mod tests {
+    use std::path::Path;
     use std::sync::Arc;
 
     use super::*;
     use crate::clock::Time;
-    use crate::vision::{CorridorScene, Renderer, RobotPose};
+    use crate::vision::GrayImage;
 
     #[test]
     fn both_stages_on_rendered_frames() {
+        // The recorded textured stretch (`fixtures/frames`, rendered by the simulator) with its truth:
+        // `truth.csv` columns 5 and 6 are θ and x̃.
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/frames/640x480/textured");
+        let truth = std::fs::read_to_string(dir.join("truth.csv")).unwrap();
         let params = VisionParams::default();
-        let r = Renderer::new(&CorridorScene::default(), &params.camera).unwrap();
         let mut p = VisionPipeline::new(&params, 2.0).unwrap();
-        for k in 0..3u64 {
-            let pose = RobotPose {
-                x: 0.9,
-                y: 4.0 + 0.04 * k as f64,
-                theta: 0.03,
-            };
+        for (k, row) in truth.lines().skip(1).take(3).enumerate() {
+            let cols: Vec<&str> = row.split(',').collect();
+            let (theta, x_tilde): (f64, f64) = (cols[5].parse().unwrap(), cols[6].parse().unwrap());
+            let k = k as u64;
             let e = p.process(&Frame {
                 seq: k,
                 stamp: Time::from_millis(200 * k),
-                image: Arc::new(r.render(&pose, k).unwrap()),
+                image: Arc::new(GrayImage::load(&dir.join(cols[1])).unwrap()),
             });
             assert_eq!((e.lines.seq, e.flow.seq), (k, k));
             let m = e.lines.measurement.unwrap();
-            assert!((m.heading_rad - 0.03).abs() < 0.5f64.to_radians());
-            assert!((m.lateral_offset_m().unwrap() + 0.1).abs() < 0.02);
+            assert!((m.heading_rad - theta).abs() < 0.5f64.to_radians());
+            assert!((m.lateral_offset_m().unwrap() - x_tilde).abs() < 0.02);
             assert_eq!(e.flow.valid(), k > 0);
         }
         let mut bad = VisionParams::default();

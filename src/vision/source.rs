@@ -1,7 +1,8 @@
 //! Frame sources: one trait, [`FrameSource`], for a V4L2 camera ([`V4l2Camera`]), a video file
-//! ([`VideoFile`]), a directory of images in name order ([`ImageDir`], recorded fixtures) and the corridor
-//! renderer ([`RenderSource`], a pose per grab). Every frame is stamped with its capture time (the
-//! clock time passed to `grab`, or for a V4L2 camera its buffer's timestamp) and numbered from 0.
+//! ([`VideoFile`]) and a directory of images in name order ([`ImageDir`], recorded fixtures); the
+//! simulator's rendered camera (`sim::camera::RenderSource`) implements it too. Every frame is
+//! stamped with its capture time (the clock time passed to `grab`, or for a V4L2 camera its buffer's
+//! timestamp) and numbered from 0.
 //!
 //! Faults are reported as errors the runtime can act on, never as panics: a camera that cannot be opened
 //! ([`VisionError::CameraMissing`]), one that stops delivering ([`VisionError::CameraDisappeared`]), frozen
@@ -21,8 +22,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::check::Checker;
 use crate::clock::Time;
-use crate::vision::camera::RobotPose;
-use crate::vision::render::{Renderer, mix64};
 use crate::vision::{Frame, GrayImage, VisionError};
 
 /// The next frame of a source: `img` stamped `now` with the source's next sequence number.
@@ -143,19 +142,14 @@ impl FaultMonitor {
     }
 }
 
-/// A 64-bit hash of an image's size and pixels.
+/// A 64-bit hash of an image's size and pixels (only ever compared with the previous frame's, in
+/// one run).
 fn image_hash(img: &GrayImage) -> u64 {
-    let mut h = mix64((img.width() as u64) << 32 | img.height() as u64);
-    let mut chunks = img.data().chunks_exact(8);
-    for c in &mut chunks {
-        let mut b = [0u8; 8];
-        b.copy_from_slice(c);
-        h = mix64(h ^ u64::from_le_bytes(b));
-    }
-    for &b in chunks.remainder() {
-        h = mix64(h ^ u64::from(b));
-    }
-    h
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    (img.width(), img.height()).hash(&mut h);
+    img.data().hash(&mut h);
+    h.finish()
 }
 
 /// Exponential backoff for reopening a failed camera: `ready(now)` says when to try again.
@@ -573,50 +567,9 @@ impl FrameSource for ImageDir {
     }
 }
 
-/// The corridor renderer as a camera: each grab renders the pose the pose function gives for `now`.
-pub struct RenderSource {
-    renderer: Renderer,
-    pose: Box<dyn FnMut(Time) -> RobotPose + Send>,
-    seq: u64,
-}
-
-impl RenderSource {
-    /// A source rendering `renderer`'s corridor at `pose(now)` (e.g. the simulator's true pose).
-    pub fn new(renderer: Renderer, pose: Box<dyn FnMut(Time) -> RobotPose + Send>) -> RenderSource {
-        RenderSource {
-            renderer,
-            pose,
-            seq: 0,
-        }
-    }
-
-    /// The renderer (its scene and camera; ground truth through `hit_at` and `depth_map`).
-    pub fn renderer(&self) -> &Renderer {
-        &self.renderer
-    }
-}
-
-impl FrameSource for RenderSource {
-    fn grab(&mut self, now: Time) -> Result<Frame, VisionError> {
-        let pose = (self.pose)(now);
-        // The sequence number keys the sensor noise: every frame has fresh noise, deterministically.
-        let img = self.renderer.render(&pose, self.seq)?;
-        Ok(numbered(&mut self.seq, now, img))
-    }
-
-    fn reopen(&mut self) -> Result<(), VisionError> {
-        Ok(())
-    }
-
-    fn describe(&self) -> String {
-        let (w, h) = self.renderer.camera().image_size();
-        format!("rendered corridor camera ({w}x{h})")
-    }
-}
-
 /// Opens the camera the config names (`[camera]`: a V4L2 device, a video file or an image directory) at
 /// the size of `params.camera`. Returns `Ok(None)` for `source = "none"` (sonar-only) and for
-/// `source = "sim"`, whose [`RenderSource`] the simulator builds (it owns the true pose). A camera that
+/// `source = "sim"`, whose rendered camera the simulator builds (it owns the true pose). A camera that
 /// cannot be opened is [`VisionError::CameraMissing`] (the caller decides, from `allow_missing`, whether
 /// to run on sonar alone).
 pub fn open_source(

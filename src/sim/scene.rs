@@ -7,8 +7,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::check::{Checker, Violation};
+use crate::sim::random::{SplitMix64, mix64};
 use crate::vision::VisionError;
-use crate::vision::render::{SplitMix64, mix64};
 
 /// Why a corridor scene is unusable (the first problem found).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -665,7 +665,7 @@ impl Clutter {
 /// before the sensor noise, like an auto-exposure wandering. Frame k (the renderer's noise key) has
 /// gain g(k) = 2^(drift_stops · n(k / period_frames)), where n is smooth seeded value noise in [−1, 1]:
 /// uniform values at the integers, blended by smoothstep between them. A pure function of the seed
-/// and k ([`crate::vision::Renderer::exposure_gain`]).
+/// and k ([`crate::sim::render::Renderer::exposure_gain`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Exposure {
@@ -706,7 +706,7 @@ impl Exposure {
 /// long drive is the configured one). Pitch is positive up (adds to `vision.camera.gamma_deg`); roll is
 /// about the optical axis, positive with the camera's right side down (a horizontal world line then
 /// rises to the right in the image). All default 0 (off). See
-/// [`crate::vision::Renderer::camera_jitter`].
+/// [`crate::sim::render::Renderer::camera_jitter`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Vibration {

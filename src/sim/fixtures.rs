@@ -13,11 +13,11 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::sim::render::{HitKind, Renderer};
+use crate::sim::scene::{CorridorScene, Surface};
 use crate::vision::VisionError;
 use crate::vision::camera::{CameraModel, CameraParams, RobotPose};
 use crate::vision::flow::FlowParams;
-use crate::vision::render::{HitKind, Renderer};
-use crate::vision::scene::{CorridorScene, Surface};
 
 /// One recorded stretch: a scene, a start pose and a weaving drive.
 #[derive(Debug, Clone, PartialEq)]
