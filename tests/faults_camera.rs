@@ -124,10 +124,13 @@ fn a_camera_that_disappears_is_reopened_with_backoff_when_it_comes_back() {
         &[],
     ));
     assert_vision_out_control_on(&r, 10.8, 18.0);
-    // Grab fails, then every reopen during the window fails; with a doubling backoff from 0.5 s
-    // capped at 5 s an 8 s outage sees a handful of attempts, not one per frame.
+    // The 10.0 s grab fails; the backoff from vision.faults.reopen_initial_s (0.5 s) doubling up to
+    // reopen_max_s (8 s) tries at 10.5, 11.5, 13.5 and 17.5 s, all inside the outage, then waits 8 s:
+    // the fault and four failed reopenings, and the reopening at 25.5 s succeeds.
+    let f = &r.cfg.vision.faults;
+    assert_eq!((f.reopen_initial_s, f.reopen_max_s), (0.5, 8.0));
     let faults = r.counter("camera.faults");
-    assert!((3..=8).contains(&faults), "{faults} faults");
+    assert_eq!(faults, 5, "{faults} faults");
     assert_eq!(r.counter("faults.camera.reopens"), 1);
     let back = vision_back(&r, 18.0);
     assert!(

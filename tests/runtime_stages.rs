@@ -47,8 +47,8 @@ struct Faults {
     command_cost: Option<Duration>,
     /// The sink takes this long per row.
     sink_cost: Option<Duration>,
-    /// The camera is unplugged from .0 to .1 (ms).
-    camera_gone: Option<(u64, u64)>,
+    /// The camera is unplugged from .0 to .1 (ms), in each of these outages.
+    camera_gone: Vec<(u64, u64)>,
     /// The controller stalls this long at this tick, then returns its (by then old) command.
     control_stall: Option<(u64, Duration)>,
 }
@@ -56,8 +56,8 @@ struct Faults {
 struct FakeCamera {
     seq: u64,
     jitter: Jitter,
-    /// Unplugged over this interval: grabs and reopens fail.
-    gone: Option<(Time, Time)>,
+    /// Unplugged over these intervals: grabs and reopens fail.
+    gone: Vec<(Time, Time)>,
     /// When each reopen was tried.
     reopens: Arc<Mutex<Vec<Time>>>,
 }
@@ -67,12 +67,12 @@ impl FakeCamera {
         FakeCamera {
             seq: 0,
             jitter,
-            gone: None,
+            gone: Vec::new(),
             reopens: Arc::default(),
         }
     }
     fn unplugged(&self, now: Time) -> bool {
-        self.gone.is_some_and(|(a, b)| now >= a && now < b)
+        self.gone.iter().any(|&(a, b)| now >= a && now < b)
     }
 }
 
@@ -321,7 +321,9 @@ fn run_with(settings: Settings, faults: Faults, jitter: bool) -> Outcome {
         camera: Some(Box::new(FakeCamera {
             gone: faults
                 .camera_gone
-                .map(|(a, b)| (Time::from_millis(a), Time::from_millis(b))),
+                .iter()
+                .map(|&(a, b)| (Time::from_millis(a), Time::from_millis(b)))
+                .collect(),
             reopens: reopens.clone(),
             ..FakeCamera::new(jitter)
         })),
@@ -654,7 +656,7 @@ fn the_same_graph_runs_on_the_real_clock() {
 fn an_unplugged_camera_makes_vision_absent_and_is_reopened_with_backoff() {
     // Unplugged from 3.0 s to 6.2 s; the reopen backoff starts at 500 ms and doubles.
     let faults = Faults {
-        camera_gone: Some((3000, 6200)),
+        camera_gone: vec![(3000, 6200)],
         ..Faults::default()
     };
     let out = run_with(secs(12), faults, false);
@@ -688,6 +690,35 @@ fn an_unplugged_camera_makes_vision_absent_and_is_reopened_with_backoff() {
             .skip(1)
             .all(|c| !c.is_empty())
     );
+}
+
+#[test]
+fn the_camera_backoff_doubles_to_its_cap_counts_every_failure_and_restarts_after_a_good_frame() {
+    // Unplugged from 3.0 s to 30.0 s, then again from 33.0 s to 34.2 s; the backoff starts at
+    // 500 ms and doubles up to 5 s (`Settings::default`).
+    let faults = Faults {
+        camera_gone: vec![(3000, 30_000), (33_000, 34_200)],
+        ..Faults::default()
+    };
+    let out = run_with(secs(40), faults, false);
+    assert_eq!(out.report.reason, Some(StopReason::Duration));
+    // Hand-computed: the fault at the 3.0 s frame; waits of 0.5, 1, 2, 4, then 5 s (the cap) until the
+    // attempt at 30.5 s succeeds. The camera's frames restart at 30.5 s, every 200 ms: the 33.1 s
+    // frame fails, and the good frames since the reopening have reset the wait to 0.5 s: attempts at
+    // 33.6 s (still unplugged) and, after 1 s, 34.6 s.
+    let tries: Vec<u64> = out
+        .camera_reopens
+        .iter()
+        .map(|t| t.as_nanos() / 1_000_000)
+        .collect();
+    assert_eq!(
+        tries,
+        [
+            3500, 4500, 6500, 10_500, 15_500, 20_500, 25_500, 30_500, 33_600, 34_600
+        ]
+    );
+    // Two faults and eight failed attempts (seven in the first outage, one in the second).
+    assert_eq!(out.ctx.stats.get("camera.faults"), 10);
 }
 
 #[test]

@@ -1,19 +1,19 @@
 //! Frame sources: order, stamps and sequence numbers, recordings, the renderer, and the faults the runtime
-//! acts on (missing camera, end of a recording, frozen and black frames).
+//! acts on (missing camera, end of a recording, frozen and black frames). The camera stage's reopening
+//! with backoff is tested in tests/runtime_stages.rs and through the daemon in tests/faults_camera.rs.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use agvd::clock::Time;
 use agvd::sim::{CorridorScene, RenderSource, Renderer};
 use agvd::vision::{
-    CameraParams, FaultMonitor, FaultParams, Frame, FrameSource, Grab, GrayImage, ImageDir,
-    RobotPose, SupervisedSource, V4l2Camera, VideoFile, VisionError,
+    CameraParams, FaultMonitor, FaultParams, FrameSource, GrayImage, ImageDir, RobotPose,
+    V4l2Camera, VideoFile, VisionError,
 };
 use opencv::core::Size;
 use opencv::prelude::*;
 use opencv::videoio;
-use std::collections::VecDeque;
 
 fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("agvd-{name}-{}", std::process::id()));
@@ -158,23 +158,8 @@ fn missing_camera_is_a_clear_error() {
     assert!(matches!(e, VisionError::CameraMissing { .. }), "{e:?}");
     let msg = e.to_string();
     assert!(msg.contains("/dev/agvd-no-such-camera") && msg.contains("could not be opened"));
-    // Through the config: the same error; "none" and "sim" open nothing here.
-    let mut cfg = agvd::config::CameraConfig {
-        source: agvd::config::CameraSourceKind::V4l2,
-        device: PathBuf::from("/dev/agvd-no-such-camera"),
-        ..agvd::config::CameraConfig::default()
-    };
-    let params = agvd::vision::VisionParams::default();
-    assert!(matches!(
-        agvd::vision::open_source(&cfg, &params),
-        Err(VisionError::CameraMissing { .. })
-    ));
-    cfg.source = agvd::config::CameraSourceKind::None;
-    assert!(agvd::vision::open_source(&cfg, &params).unwrap().is_none());
-    cfg.source = agvd::config::CameraSourceKind::Images;
-    cfg.path = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/frames/640x480/door");
-    let mut src = agvd::vision::open_source(&cfg, &params).unwrap().unwrap();
-    assert_eq!(src.grab(Time::ZERO).unwrap().image.width(), 640);
+    // The daemon turns this into exit 2 or, with camera.allow_missing, a sonar-only run
+    // (tests/cli_run.rs).
 }
 
 #[test]
@@ -218,115 +203,4 @@ fn frozen_and_black_streams_are_detected() {
     let mut black = GrayImage::filled(160, 120, 2);
     black.data_mut()[77] = 9;
     assert!(matches!(m.check(&black), Err(VisionError::Black { .. })));
-}
-
-/// A scripted camera: each grab pops the next result, each reopen the next success flag.
-struct Script {
-    grabs: VecDeque<Result<GrayImage, VisionError>>,
-    reopens: VecDeque<bool>,
-    seq: u64,
-}
-
-impl FrameSource for Script {
-    fn grab(&mut self, now: Time) -> Result<Frame, VisionError> {
-        let img = self
-            .grabs
-            .pop_front()
-            .unwrap_or(Err(VisionError::EndOfStream))?;
-        self.seq += 1;
-        Ok(Frame {
-            seq: self.seq - 1,
-            stamp: now,
-            image: Arc::new(img),
-        })
-    }
-
-    fn reopen(&mut self) -> Result<(), VisionError> {
-        if self.reopens.pop_front().unwrap_or(false) {
-            Ok(())
-        } else {
-            Err(VisionError::CameraMissing {
-                device: "/dev/video9".into(),
-            })
-        }
-    }
-
-    fn describe(&self) -> String {
-        "scripted camera".into()
-    }
-}
-
-#[test]
-fn supervised_source_marks_faults_and_reopens_with_backoff() {
-    let img = |v: u8| {
-        let mut g = GrayImage::filled(8, 8, 100);
-        g.data_mut()[0] = v;
-        Ok(g)
-    };
-    let gone = || {
-        Err(VisionError::CameraDisappeared {
-            device: "/dev/video9".into(),
-        })
-    };
-    let mut grabs: VecDeque<_> = VecDeque::new();
-    grabs.push_back(img(1));
-    for _ in 0..5 {
-        grabs.push_back(img(2)); // the same frame five times: frozen on the fifth
-    }
-    grabs.push_back(img(3));
-    grabs.push_back(gone());
-    grabs.push_back(Ok(GrayImage::filled(8, 8, 1))); // black
-    grabs.push_back(img(4));
-    let script = Script {
-        grabs,
-        reopens: [true, false, true, true].into_iter().collect(),
-        seq: 0,
-    };
-    let mut s = SupervisedSource::new(Box::new(script), &FaultParams::default());
-    let mut log = Vec::new();
-    for ms in [
-        0, 200, 400, 600, 800, 1000, 1200, 1600, 1800, 2000, 2400, 3000, 3400, 3600, 5400, 5600,
-        5800,
-    ] {
-        let what = match s.grab(Time::from_millis(ms)) {
-            Grab::Frame(f) => {
-                assert_eq!(f.stamp, Time::from_millis(ms));
-                format!("frame{}", f.seq)
-            }
-            Grab::Fault(VisionError::Frozen { count }) => format!("frozen{count}"),
-            Grab::Fault(VisionError::Black { .. }) => "black".into(),
-            Grab::Fault(VisionError::CameraDisappeared { .. }) => "gone".into(),
-            Grab::Fault(VisionError::CameraMissing { .. }) => "missing".into(),
-            Grab::Fault(VisionError::EndOfStream) => "end".into(),
-            Grab::Fault(e) => format!("{e}"),
-            Grab::Waiting => "wait".into(),
-        };
-        log.push(format!("{ms}:{what}"));
-    }
-    // Backoff: 0.5 s after the first fault; after a good frame it restarts at 0.5 s, then doubles while
-    // the faults go on (1 s, 2 s), and resets on the next good frame.
-    assert_eq!(
-        log,
-        [
-            "0:frame0",
-            "200:frame1",
-            "400:frame2",
-            "600:frame3",
-            "800:frame4",
-            "1000:frozen5",
-            "1200:wait",
-            "1600:frame6",
-            "1800:gone",
-            "2000:wait",
-            "2400:missing",
-            "3000:wait",
-            "3400:black",
-            "3600:wait",
-            "5400:frame8",
-            "5600:end",
-            "5800:end",
-        ]
-    );
-    assert_eq!((s.faults(), s.reopens()), (4, 3));
-    assert_eq!(s.next_attempt(), None);
 }

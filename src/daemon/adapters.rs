@@ -386,8 +386,9 @@ impl FrameEstimator<FlowSample> for FlowStage {
     }
 }
 
-/// A vision frame source (camera, video, images, renderer) behind the [`Camera`] port. Its own fault
-/// monitor reports frozen and black frames; every fault marks vision invalid until a reopen succeeds.
+/// A vision frame source (camera, video, images, renderer) behind the [`Camera`] port. A V4L2 camera's
+/// own fault monitor reports frozen and black frames (in simulation the fault layer's does); every
+/// fault marks vision invalid until the camera stage's reopening with backoff succeeds.
 pub struct SourceCamera(pub Box<dyn crate::vision::FrameSource>);
 
 impl Camera for SourceCamera {

@@ -39,9 +39,6 @@ pub use inspect::{InspectReport, inspect};
 pub use lines::{FloorLines, LineDetector, LineEstimate, LineMeasurement, LineParams, LineStatus};
 pub use params::VisionParams;
 pub use pipeline::{VisionEstimate, VisionPipeline};
-pub use source::{
-    FaultMonitor, FaultParams, FrameSource, Grab, ImageDir, ReopenBackoff, SupervisedSource,
-    V4l2Camera, VideoFile, open_source,
-};
+pub use source::{FaultMonitor, FaultParams, FrameSource, ImageDir, V4l2Camera, VideoFile};
 pub use undistort::Undistorter;
 pub use vanishing::{VanishingParams, VanishingPointFinder, VanishingResult, VanishingStatus};

@@ -7,10 +7,12 @@
 //! Faults are reported as errors the runtime can act on, never as panics: a camera that cannot be opened
 //! ([`VisionError::CameraMissing`]), one that stops delivering ([`VisionError::CameraDisappeared`]), frozen
 //! ([`VisionError::Frozen`], identical frames) or black ([`VisionError::Black`]) frames, the end of a
-//! recording ([`VisionError::EndOfStream`]). [`FaultMonitor`] does the frozen/black checks,
-//! [`ReopenBackoff`] schedules reopening attempts with exponential backoff, and [`SupervisedSource`]
-//! puts the three around any source: the runtime's camera thread calls its `grab` and gets a frame, a
-//! fault (vision invalid for that frame) or "waiting for the next reopening attempt".
+//! recording ([`VisionError::EndOfStream`]). [`FaultMonitor`] does the frozen/black checks (a
+//! [`V4l2Camera`] runs its own). Supervision is the daemon's: `daemon::open_camera` opens the configured
+//! source (a camera missing at start is an error unless `camera.allow_missing`), and the camera stage
+//! (`pipeline::graph`) reopens a failed one with exponential backoff (`[vision.faults]`
+//! `reopen_initial_s` doubling up to `reopen_max_s`), counting every fault and failed reopening in
+//! `camera.faults`.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -47,7 +49,8 @@ pub trait FrameSource: Send {
     fn describe(&self) -> String;
 }
 
-/// Fault-detection thresholds and the reopening backoff (config section `[vision.faults]`).
+/// Fault-detection thresholds and the reopening backoff (config section `[vision.faults]`); the
+/// daemon's camera stage applies the backoff.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FaultParams {
@@ -150,52 +153,6 @@ fn image_hash(img: &GrayImage) -> u64 {
     (img.width(), img.height()).hash(&mut h);
     img.data().hash(&mut h);
     h.finish()
-}
-
-/// Exponential backoff for reopening a failed camera: `ready(now)` says when to try again.
-#[derive(Debug, Clone)]
-pub struct ReopenBackoff {
-    initial: Duration,
-    max: Duration,
-    delay: Duration,
-    next: Time,
-}
-
-impl ReopenBackoff {
-    /// A backoff starting at `reopen_initial_s`, doubling up to `reopen_max_s`.
-    pub fn new(params: &FaultParams) -> ReopenBackoff {
-        let initial = Duration::from_secs_f64(params.reopen_initial_s.clamp(1e-3, 600.0));
-        let max = Duration::from_secs_f64(params.reopen_max_s.clamp(1e-3, 600.0)).max(initial);
-        ReopenBackoff {
-            initial,
-            max,
-            delay: initial,
-            next: Time::ZERO,
-        }
-    }
-
-    /// Whether an attempt is due at `now`.
-    pub fn ready(&self, now: Time) -> bool {
-        now >= self.next
-    }
-
-    /// Records a failed attempt (or the fault itself) at `now`: the next attempt waits the current delay,
-    /// which then doubles.
-    pub fn failed(&mut self, now: Time) {
-        self.next = now.saturating_add(self.delay);
-        self.delay = (self.delay * 2).min(self.max);
-    }
-
-    /// Records a success: the delay returns to its initial value.
-    pub fn succeeded(&mut self) {
-        self.delay = self.initial;
-        self.next = Time::ZERO;
-    }
-
-    /// When the next attempt is due.
-    pub fn next_attempt(&self) -> Time {
-        self.next
-    }
 }
 
 /// Reads one frame from a capture into a grey image of the expected size.
@@ -567,133 +524,6 @@ impl FrameSource for ImageDir {
     }
 }
 
-/// Opens the camera the config names (`[camera]`: a V4L2 device, a video file or an image directory) at
-/// the size of `params.camera`. Returns `Ok(None)` for `source = "none"` (sonar-only) and for
-/// `source = "sim"`, whose rendered camera the simulator builds (it owns the true pose). A camera that
-/// cannot be opened is [`VisionError::CameraMissing`] (the caller decides, from `allow_missing`, whether
-/// to run on sonar alone).
-pub fn open_source(
-    cfg: &crate::config::CameraConfig,
-    params: &crate::vision::VisionParams,
-) -> Result<Option<Box<dyn FrameSource>>, VisionError> {
-    use crate::config::CameraSourceKind;
-    let (w, h) = (
-        params.camera.image_width_px as usize,
-        params.camera.image_height_px as usize,
-    );
-    Ok(match cfg.source {
-        CameraSourceKind::V4l2 => Some(Box::new(V4l2Camera::open(
-            &cfg.device,
-            w,
-            h,
-            cfg.fps,
-            &params.faults,
-        )?)),
-        CameraSourceKind::Video => Some(Box::new(VideoFile::open(&cfg.path, w, h)?)),
-        CameraSourceKind::Images => Some(Box::new(
-            ImageDir::open(&cfg.path, w, h)?.with_max_image_pixels(params.max_image_pixels),
-        )),
-        CameraSourceKind::Sim | CameraSourceKind::None => None,
-    })
-}
-
-/// What [`SupervisedSource::grab`] produced.
-#[derive(Debug)]
-pub enum Grab {
-    /// A good frame.
-    Frame(Frame),
-    /// A fault: no frame now (vision is invalid); the source is reopened with backoff unless the fault is
-    /// the end of a recording.
-    Fault(VisionError),
-    /// The source failed earlier and the next reopening attempt is not due yet.
-    Waiting,
-}
-
-/// A frame source with fault detection (frozen, black, disappeared, wrong size) and reopening with
-/// exponential backoff. Never panics; the end of a recording is final. (A [`V4l2Camera`] also checks
-/// its own frames; the second check is redundant but harmless.)
-pub struct SupervisedSource {
-    source: Box<dyn FrameSource>,
-    monitor: FaultMonitor,
-    backoff: ReopenBackoff,
-    failed: bool,
-    ended: bool,
-    faults: u64,
-    reopens: u64,
-}
-
-impl SupervisedSource {
-    /// Supervises `source` with the thresholds and backoff of `params`.
-    pub fn new(source: Box<dyn FrameSource>, params: &FaultParams) -> SupervisedSource {
-        SupervisedSource {
-            source,
-            monitor: FaultMonitor::new(params),
-            backoff: ReopenBackoff::new(params),
-            failed: false,
-            ended: false,
-            faults: 0,
-            reopens: 0,
-        }
-    }
-
-    /// The next frame at `now`, a fault, or `Waiting` while a failed source waits for its next attempt.
-    pub fn grab(&mut self, now: Time) -> Grab {
-        if self.ended {
-            return Grab::Fault(VisionError::EndOfStream);
-        }
-        if self.failed {
-            if !self.backoff.ready(now) {
-                return Grab::Waiting;
-            }
-            if let Err(e) = self.source.reopen() {
-                self.faults += 1;
-                self.backoff.failed(now);
-                return Grab::Fault(e);
-            }
-            tracing::info!("{}: reopened", self.source.describe());
-            self.reopens += 1;
-            self.failed = false;
-            self.monitor.reset();
-        }
-        let got = self
-            .source
-            .grab(now)
-            .and_then(|f| self.monitor.check(&f.image).map(|()| f));
-        match got {
-            Ok(f) => {
-                self.backoff.succeeded();
-                Grab::Frame(f)
-            }
-            Err(VisionError::EndOfStream) => {
-                self.ended = true;
-                Grab::Fault(VisionError::EndOfStream)
-            }
-            Err(e) => {
-                tracing::warn!("{}: {e}", self.source.describe());
-                self.faults += 1;
-                self.failed = true;
-                self.backoff.failed(now);
-                Grab::Fault(e)
-            }
-        }
-    }
-
-    /// Faults seen so far (including failed reopening attempts).
-    pub fn faults(&self) -> u64 {
-        self.faults
-    }
-
-    /// Successful reopenings so far.
-    pub fn reopens(&self) -> u64 {
-        self.reopens
-    }
-
-    /// When the next reopening attempt is due, while the source is failed.
-    pub fn next_attempt(&self) -> Option<Time> {
-        self.failed.then(|| self.backoff.next_attempt())
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -733,26 +563,6 @@ mod tests {
         std::thread::sleep(Duration::from_millis(20));
         let b = monotonic_ms();
         assert!(a > 0.0 && b - a >= 20.0 && b - a < 10_000.0, "{a} {b}");
-    }
-
-    #[test]
-    fn backoff_doubles_up_to_the_maximum_and_resets() {
-        let mut b = ReopenBackoff::new(&FaultParams::default());
-        assert!(b.ready(Time::ZERO));
-        b.failed(Time::from_millis(1000));
-        assert_eq!(b.next_attempt(), Time::from_millis(1500));
-        assert!(!b.ready(Time::from_millis(1499)) && b.ready(Time::from_millis(1500)));
-        let mut t = 1500;
-        let mut delays = Vec::new();
-        for _ in 0..6 {
-            b.failed(Time::from_millis(t));
-            delays.push(b.next_attempt().as_nanos() / 1_000_000 - t);
-            t = b.next_attempt().as_nanos() / 1_000_000;
-        }
-        assert_eq!(delays, [1000, 2000, 4000, 8000, 8000, 8000]);
-        b.succeeded();
-        b.failed(Time::from_millis(t));
-        assert_eq!(b.next_attempt(), Time::from_millis(t + 500));
     }
 
     #[test]
