@@ -939,7 +939,7 @@ fn robot_sim(
         Err(code) => return code,
     };
     let world = match agvd::sim::world::World::new(&cfg.world, cfg.run.seed) {
-        Ok(w) => agvd::daemon::robot::EmulatedCorridor::new(Arc::new(Mutex::new(w))),
+        Ok(w) => agvd::sim::emulated::EmulatedCorridor::new(Arc::new(Mutex::new(w))),
         Err(e) => {
             eprintln!("agvd: {e}");
             return ExitCode::from(EXIT_CONFIG);

@@ -8,7 +8,7 @@ use std::time::Duration;
 use agvd::clock::Time;
 use agvd::config::SafetyConfig;
 use agvd::daemon::robot::{LinkPort, SlewLimiter};
-use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
+use agvd::p2os::emulator::{Emulator, EmulatorParams};
 use agvd::p2os::link::{Link, LinkEvent, LinkParams};
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::{MockTransport, Transport, mock_pair};
@@ -16,11 +16,14 @@ use agvd::pipeline::{Command, RobotPort};
 use agvd::sonar::SonarParams;
 
 mod faults_common;
+use agvd::sim::emulated::EmulatedCorridor;
+
+mod corridor_common;
 
 /// agvd's link port connected to the emulator over the mock pair, stepped by hand.
 struct Rig {
     port: LinkPort,
-    emu: Emulator<CorridorWorld>,
+    emu: Emulator<EmulatedCorridor>,
     robot_end: MockTransport,
     t: Time,
 }
@@ -29,7 +32,7 @@ impl Rig {
     fn new() -> Rig {
         let (link_end, mut robot_end, _ctl) = mock_pair();
         let mut emu = Emulator::new(
-            CorridorWorld::new(2.0, 0.0, 0.0),
+            corridor_common::corridor(0.0, 0.0),
             EmulatorParams::default(),
             Time::ZERO,
         );

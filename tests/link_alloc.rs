@@ -7,11 +7,13 @@ use std::cell::Cell;
 use std::time::Duration;
 
 use agvd::clock::Time;
-use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
+use agvd::p2os::emulator::{Emulator, EmulatorParams};
 use agvd::p2os::link::{Link, LinkEvent, LinkParams};
 use agvd::p2os::packet::StreamDecoder;
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::{Transport, mock_pair};
+
+mod corridor_common;
 
 struct Counting;
 
@@ -85,7 +87,7 @@ fn link_and_emulator_steady_state_allocate_nothing() {
         Time::ZERO,
     );
     let mut emu = Emulator::new(
-        CorridorWorld::new(2.0, 0.1, 0.0),
+        corridor_common::corridor(0.1, 0.0),
         EmulatorParams::default(),
         Time::ZERO,
     );

@@ -1,19 +1,22 @@
 //! agvd's link against the robot emulator over the in-process mock transport, on a virtual timeline
 //! (zero read timeout: no test here sleeps). Truth is the emulator's own state and command log, and the
-//! corridor world's pose.
+//! simulated world's pose.
 
 use std::time::Duration;
 
 use agvd::clock::Time;
 use agvd::p2os::Command;
-use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
+use agvd::p2os::emulator::{Emulator, EmulatorParams};
 use agvd::p2os::link::{Link, LinkEvent, LinkParams, LossReason};
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::{MockControl, MockTransport, Transport, mock_pair};
 use agvd::sonar::{SonarParams, estimate};
 
 mod p2os_wire;
+use agvd::sim::emulated::EmulatedCorridor;
 use p2os_wire as wire;
+
+mod corridor_common;
 
 /// How the robot side reacts when the link closes the mock: a serial robot does not notice (it stays
 /// open), a TCP simulator drops the client.
@@ -25,7 +28,7 @@ enum Semantics {
 
 struct Rig {
     link: Link,
-    emu: Emulator<CorridorWorld>,
+    emu: Emulator<EmulatedCorridor>,
     robot_end: MockTransport,
     ctl: MockControl,
     t: Time,
@@ -46,7 +49,7 @@ fn params() -> LinkParams {
 }
 
 impl Rig {
-    fn new(world: CorridorWorld, semantics: Semantics) -> Rig {
+    fn new(world: EmulatedCorridor, semantics: Semantics) -> Rig {
         let (link_end, robot_end, ctl) = mock_pair();
         let mut emu = Emulator::new(world, EmulatorParams::default(), Time::ZERO);
         emu.set_logging(true);
@@ -133,7 +136,7 @@ impl Rig {
 
 #[test]
 fn connects_names_the_robot_and_opens_it() {
-    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    let mut rig = Rig::new(corridor_common::corridor(0.0, 0.0), Semantics::Tcp);
     let t = rig.connect();
     // 250 ms of listening (link.timing.listen_ms), then SYNC0, SYNC1, SYNC2 and their replies, one
     // 10 ms tick of the rig each way.
@@ -177,7 +180,7 @@ fn connects_names_the_robot_and_opens_it() {
 #[test]
 fn drives_with_the_paper_sign_and_reads_the_sonar_posture() {
     // Start 0.2 m right of centre, straight.
-    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.2, 0.0), Semantics::Tcp);
+    let mut rig = Rig::new(corridor_common::corridor(0.2, 0.0), Semantics::Tcp);
     rig.connect();
     rig.run_ms(600);
     // Standing still: the sonar estimate from the link's table is the world's pose.
@@ -198,9 +201,10 @@ fn drives_with_the_paper_sign_and_reads_the_sonar_posture() {
     let m = rig.link.command(0.2, 0.1, rig.t).unwrap();
     assert_eq!((m.vel_mm_s, m.rvel_deg_s), (200, -6));
     rig.run_ms(1500);
-    let w = rig.emu.world();
-    assert!(w.theta_rad > 0.05, "θ = {}", w.theta_rad);
-    assert!(w.y_m > 0.15, "y = {}", w.y_m);
+    let w = rig.emu.world().truth();
+    assert!(w.pose.theta > 0.05, "θ = {}", w.pose.theta);
+    let moved = w.pose.y - corridor_common::START_ALONG_M;
+    assert!(moved > 0.15, "moved {moved} m");
     let s = rig.emu.status();
     assert_eq!((s.target_v_mm_s, s.target_w_deg_s), (200.0, -6.0));
     // The link's odometry and velocities agree with the robot's.
@@ -220,23 +224,23 @@ fn drives_with_the_paper_sign_and_reads_the_sonar_posture() {
     // Back on a straight course: stop turning, the sonar sees the heading.
     rig.link.command(0.0, 0.0, rig.t).unwrap();
     rig.run_ms(1500);
-    let w = rig.emu.world().clone();
+    let w = rig.emu.world().truth();
     let e = estimate(rig.link.sonar(), rig.t, &SonarParams::default()).expect("sonar valid");
     assert!(
-        (e.theta_rad - w.theta_rad).abs() < 0.01,
+        (e.theta_rad - w.pose.theta).abs() < 0.01,
         "{e:?} vs {}",
-        w.theta_rad
+        w.pose.theta
     );
     assert!(
-        (e.x_tilde_m - w.x_tilde_m()).abs() < 0.005,
+        (e.x_tilde_m - w.lateral_m).abs() < 0.005,
         "{e:?} vs {}",
-        w.x_tilde_m()
+        w.lateral_m
     );
 }
 
 #[test]
 fn keep_alive_feeds_the_watchdog_without_commands() {
-    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    let mut rig = Rig::new(corridor_common::corridor(0.0, 0.0), Semantics::Tcp);
     rig.connect();
     rig.emu.take_log();
     rig.run_ms(10_000);
@@ -267,7 +271,7 @@ fn keep_alive_feeds_the_watchdog_without_commands() {
 
 #[test]
 fn silence_is_a_loss_within_one_second_and_reconnect_stops_first() {
-    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Serial);
+    let mut rig = Rig::new(corridor_common::corridor(0.0, 0.0), Semantics::Serial);
     rig.connect();
     rig.link.command(0.3, 0.05, rig.t).unwrap();
     rig.run_ms(1000);
@@ -337,7 +341,7 @@ fn silence_is_a_loss_within_one_second_and_reconnect_stops_first() {
 
 #[test]
 fn a_robot_left_open_is_closed_and_resynced() {
-    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Serial);
+    let mut rig = Rig::new(corridor_common::corridor(0.0, 0.0), Semantics::Serial);
     rig.connect();
     // A new agvd process takes over the same port: the robot is open and streaming.
     let (link_end, robot_end, ctl) = mock_pair();
@@ -361,7 +365,7 @@ fn a_robot_left_open_is_closed_and_resynced() {
 
 #[test]
 fn a_silent_robot_fails_sync_and_is_retried_with_backoff() {
-    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    let mut rig = Rig::new(corridor_common::corridor(0.0, 0.0), Semantics::Tcp);
     rig.robot_mute = true;
     rig.run_ms(20_000);
     let s = rig.link.stats();
@@ -386,7 +390,7 @@ fn a_silent_robot_fails_sync_and_is_retried_with_backoff() {
 
 #[test]
 fn socket_close_is_a_loss_at_once_and_the_link_reconnects() {
-    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    let mut rig = Rig::new(corridor_common::corridor(0.0, 0.0), Semantics::Tcp);
     rig.connect();
     rig.link.command(0.2, 0.0, rig.t).unwrap();
     rig.run_ms(500);
@@ -410,7 +414,7 @@ fn socket_close_is_a_loss_at_once_and_the_link_reconnects() {
 
 #[test]
 fn shutdown_stops_disables_and_closes() {
-    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Serial);
+    let mut rig = Rig::new(corridor_common::corridor(0.0, 0.0), Semantics::Serial);
     rig.connect();
     rig.link.command(0.2, -0.1, rig.t).unwrap();
     rig.run_ms(300);
@@ -445,7 +449,7 @@ fn shutdown_stops_disables_and_closes() {
 fn a_link_dropped_while_open_stops_disables_and_closes_the_robot() {
     // A link's owner that unwinds (a panic) or forgets the shutdown drops the link: the drop itself
     // stops the robot. Truth: the bytes the robot received, decoded by hand, and the robot's state.
-    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Serial);
+    let mut rig = Rig::new(corridor_common::corridor(0.0, 0.0), Semantics::Serial);
     rig.connect();
     rig.link.command(0.2, -0.1, rig.t).unwrap();
     rig.run_ms(300);
@@ -496,7 +500,7 @@ fn a_link_dropped_before_it_is_open_sends_nothing() {
 
 #[test]
 fn refused_reopens_back_off_then_reconnect() {
-    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    let mut rig = Rig::new(corridor_common::corridor(0.0, 0.0), Semantics::Tcp);
     rig.connect();
     rig.ctl.cut();
     rig.ctl.refuse_reopen(true);
@@ -536,7 +540,7 @@ fn refused_reopens_back_off_then_reconnect() {
 
 #[test]
 fn next_wakeup_follows_the_timers() {
-    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    let mut rig = Rig::new(corridor_common::corridor(0.0, 0.0), Semantics::Tcp);
     // Listening until 250 ms, then SYNC0.
     assert_eq!(rig.link.next_wakeup(), Some(Time::from_millis(250)));
     rig.connect();
@@ -625,7 +629,7 @@ fn hostile_robot_bytes_never_break_the_link() {
     // Random SIP-typed frames reached a running link: counted as SIPs or as bad SIPs.
     println!("{s:?}");
     // A real robot on a fresh pair: connects.
-    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    let mut rig = Rig::new(corridor_common::corridor(0.0, 0.0), Semantics::Tcp);
     rig.link = link;
     rig.ctl = ctl.clone();
     rig.robot_end = robot_end;
@@ -638,9 +642,9 @@ fn hostile_robot_bytes_never_break_the_link() {
 
 #[test]
 fn a_robot_of_an_unknown_sub_model_fails_the_connection_and_the_link_shuts() {
-    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    let mut rig = Rig::new(corridor_common::corridor(0.0, 0.0), Semantics::Tcp);
     rig.emu = Emulator::new(
-        CorridorWorld::new(2.0, 0.0, 0.0),
+        corridor_common::corridor(0.0, 0.0),
         EmulatorParams {
             subclass: "P9ZZ".to_string(),
             ..EmulatorParams::default()
@@ -665,7 +669,7 @@ fn a_robot_of_an_unknown_sub_model_fails_the_connection_and_the_link_shuts() {
 #[test]
 fn the_config_can_force_a_sub_model_over_the_robots_own() {
     let (link_end, robot_end, ctl) = mock_pair();
-    let mut rig = Rig::new(CorridorWorld::new(2.0, 0.0, 0.0), Semantics::Tcp);
+    let mut rig = Rig::new(corridor_common::corridor(0.0, 0.0), Semantics::Tcp);
     rig.robot_end = robot_end;
     rig.ctl = ctl;
     rig.link = Link::connect(

@@ -12,13 +12,15 @@ use std::time::Duration;
 
 use agvd::clock::Clock;
 use agvd::p2os::Command;
-use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
+use agvd::p2os::emulator::{Emulator, EmulatorParams};
 use agvd::p2os::link::{Link, LinkEvent, LinkParams, LossReason};
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::SerialTransport;
 use agvd::sonar::{SonarParams, estimate};
 use link_common::{SHUTDOWN, enable_positions, last_robot_update, poll_for, poll_until};
 use serialport::SerialPort;
+
+mod corridor_common;
 
 #[test]
 fn pty_connect_drive_sonar_silence_resync_shutdown() {
@@ -31,7 +33,7 @@ fn pty_connect_drive_sonar_silence_resync_shutdown() {
         std::thread::spawn(move || {
             let clock = Clock::real();
             let mut emu = Emulator::new(
-                CorridorWorld::new(2.0, -0.15, 0.0),
+                corridor_common::corridor(-0.15, 0.0),
                 EmulatorParams::default(),
                 clock.now(),
             );
@@ -151,7 +153,7 @@ fn serve_pty_serves_a_link_that_opens_the_path() {
         std::thread::spawn(move || {
             serve_pty(
                 EmulatorParams::default(),
-                CorridorWorld::new(2.0, 0.0, 0.0),
+                corridor_common::corridor(0.0, 0.0),
                 stop,
                 |path| {
                     let _ = tx.send(path.to_string());

@@ -9,12 +9,14 @@ use std::time::Duration;
 
 use agvd::clock::Clock;
 use agvd::p2os::Command;
-use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams, RobotServer};
+use agvd::p2os::emulator::{Emulator, EmulatorParams, RobotServer};
 use agvd::p2os::link::{Link, LinkEvent, LinkParams, LossReason};
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::TcpTransport;
 use agvd::sonar::{SonarParams, estimate};
 use link_common::{SHUTDOWN, enable_positions, last_robot_update, poll_for, poll_until};
+
+mod corridor_common;
 
 #[test]
 fn tcp_connect_drive_sonar_socket_close_reconnect() {
@@ -24,7 +26,7 @@ fn tcp_connect_drive_sonar_socket_close_reconnect() {
     let robot = std::thread::spawn(move || {
         let clock = Clock::real();
         let mut emu = Emulator::new(
-            CorridorWorld::new(2.0, 0.2, 0.0),
+            corridor_common::corridor(0.2, 0.0),
             EmulatorParams::default(),
             clock.now(),
         );
@@ -134,7 +136,7 @@ fn serve_tcp_serves_until_stopped_and_reports_a_busy_port() {
     let r = serve_tcp(
         addr,
         EmulatorParams::default(),
-        CorridorWorld::new(2.0, 0.0, 0.0),
+        corridor_common::corridor(0.0, 0.0),
         stop.clone(),
     );
     match r {
@@ -149,7 +151,7 @@ fn serve_tcp_serves_until_stopped_and_reports_a_busy_port() {
             serve_tcp(
                 addr,
                 EmulatorParams::default(),
-                CorridorWorld::new(2.0, 0.0, 0.0),
+                corridor_common::corridor(0.0, 0.0),
                 stop,
             )
         })
@@ -223,7 +225,7 @@ fn a_link_started_before_the_simulator_connects_when_it_comes_up() {
     let robot = std::thread::spawn(move || {
         let clock = Clock::real();
         let mut emu = Emulator::new(
-            CorridorWorld::new(2.0, 0.0, 0.0),
+            corridor_common::corridor(0.0, 0.0),
             EmulatorParams::default(),
             clock.now(),
         );

@@ -4,7 +4,7 @@
 
 use agvd::clock::Time;
 use agvd::p2os::Command;
-use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
+use agvd::p2os::emulator::{Emulator, EmulatorParams, World};
 use agvd::p2os::packet::{Packet, StreamDecoder};
 use agvd::p2os::robot::RobotParams;
 use agvd::p2os::sip::{Odometry, Sip, wrap_pi};
@@ -27,9 +27,27 @@ fn sips(b: &[u8]) -> Vec<Sip> {
         .collect()
 }
 
+/// A world of fixed sonar ranges whose drives move exactly as commanded: the emulator's own behaviour is
+/// under test here, not a corridor's (the simulator's corridor drives it in the link tests).
+struct FixedRanges;
+
+impl FixedRanges {
+    /// Transducer `i`'s range, mm: 500 + 250 i for the even ones, no echo for the odd ones.
+    fn range(i: usize) -> Option<f64> {
+        i.is_multiple_of(2).then_some(500.0 + 250.0 * i as f64)
+    }
+}
+
+impl World for FixedRanges {
+    fn step(&mut self, _v_m_s: f64, _omega_paper_rad_s: f64, _dt_s: f64) {}
+    fn sonar_range(&self, i: usize) -> Option<f64> {
+        FixedRanges::range(i)
+    }
+}
+
 /// An emulator opened (and enabled) at t = 0 with the default parameters.
-fn opened(params: EmulatorParams) -> Emulator<CorridorWorld> {
-    let mut e = Emulator::new(CorridorWorld::new(2.0, 0.0, 0.0), params, Time::ZERO);
+fn opened(params: EmulatorParams) -> Emulator<FixedRanges> {
+    let mut e = Emulator::new(FixedRanges, params, Time::ZERO);
     let mut out = Vec::new();
     e.handle(
         Time::ZERO,
@@ -47,11 +65,7 @@ fn opened(params: EmulatorParams) -> Emulator<CorridorWorld> {
 
 #[test]
 fn handshake_replies_byte_for_byte() {
-    let mut e = Emulator::new(
-        CorridorWorld::new(2.0, 0.0, 0.0),
-        EmulatorParams::default(),
-        Time::ZERO,
-    );
+    let mut e = Emulator::new(FixedRanges, EmulatorParams::default(), Time::ZERO);
     let mut out = Vec::new();
     // SYNC1 before SYNC0 is ignored.
     e.handle(Time::ZERO, &bytes(&[Command::Sync1]), &mut out);
@@ -109,13 +123,17 @@ fn sips_every_100_ms_and_only_new_sonar_readings() {
     }
     // Each disc of an 8-disc array is read every 320 ms: 10 times in 3.2 s.
     assert_eq!(seen, [10; 16]);
-    // The side transducers see the walls 864 mm away (raw × 0.268).
-    let r0 = all
-        .iter()
-        .flat_map(|(_, s)| s.sonar.as_slice().to_vec())
-        .find(|r| r.number == 0)
-        .unwrap();
-    assert!((f64::from(r0.range_raw) * 0.268 - 864.0).abs() <= 0.134 + 1e-9);
+    // Every reading is the world's range in units of RangeConvFactor (0.268 mm: within half a unit), or
+    // the 5000 mm maximum where the world has no echo.
+    for r in all.iter().flat_map(|(_, s)| s.sonar.as_slice().to_vec()) {
+        let want = FixedRanges::range(usize::from(r.number)).unwrap_or(5000.0);
+        let got = f64::from(r.range_raw) * 0.268;
+        assert!(
+            (got - want).abs() <= 0.134 + 1e-9,
+            "S{}: {got} vs {want}",
+            r.number
+        );
+    }
     // Stopped: type 0x32, motors-enabled and sonar flag bits set.
     assert_eq!(all[0].1.kind, 0x32);
     assert_eq!(all[0].1.flags, 0b111);

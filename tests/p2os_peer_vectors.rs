@@ -18,9 +18,12 @@ use std::time::Duration;
 
 use agvd::clock::Time;
 use agvd::p2os::config_packet::ConfigPacket;
-use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams};
+use agvd::p2os::emulator::{Emulator, EmulatorParams};
 use agvd::p2os::packet::{Packet, StreamDecoder};
 use agvd::p2os::sip::Sip;
+use agvd::sim::emulated::EmulatedCorridor;
+
+mod corridor_common;
 
 const SYNC0: &[u8] = &[0xFA, 0xFB, 0x03, 0x00, 0x00, 0x00];
 const SYNC1: &[u8] = &[0xFA, 0xFB, 0x03, 0x01, 0x00, 0x01];
@@ -51,7 +54,7 @@ const STOP: &[u8] = &[0xFA, 0xFB, 0x03, 0x1D, 0x00, 0x1D];
 
 /// The emulator and its clock, fed with raw client bytes.
 struct Robot {
-    emu: Emulator<CorridorWorld>,
+    emu: Emulator<EmulatedCorridor>,
     t: Time,
 }
 
@@ -59,7 +62,7 @@ impl Robot {
     fn new() -> Robot {
         Robot {
             emu: Emulator::new(
-                CorridorWorld::new(2.0, 0.0, 0.0),
+                corridor_common::corridor(0.0, 0.0),
                 EmulatorParams::default(),
                 Time::ZERO,
             ),

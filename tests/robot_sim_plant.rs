@@ -9,12 +9,12 @@ use std::time::Duration;
 
 use agvd::clock::Time;
 use agvd::control::RobotDynamics;
-use agvd::daemon::robot::EmulatedCorridor;
 use agvd::p2os::Command;
 use agvd::p2os::emulator::Emulator;
 use agvd::p2os::packet::StreamDecoder;
 use agvd::p2os::robot::RobotParams;
 use agvd::p2os::sip::Sip;
+use agvd::sim::emulated::EmulatedCorridor;
 use agvd::sim::plant::PlantConfig;
 use agvd::sim::world::{World, WorldConfig};
 

@@ -11,7 +11,7 @@ use std::time::Duration;
 use agvd::clock::{Clock, Time, Wake};
 use agvd::daemon::robot::LinkPort;
 use agvd::fusion::PostureMeasurement;
-use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams, EmulatorStatus};
+use agvd::p2os::emulator::{Emulator, EmulatorParams, EmulatorStatus};
 use agvd::p2os::link::{Link, LinkParams};
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::Transport;
@@ -29,6 +29,8 @@ use agvd::vision::{Frame, GrayImage};
 
 mod p2os_wire;
 use p2os_wire as wire;
+
+mod corridor_common;
 
 /// When the chosen stage panics (virtual time since the start): the robot is connected and driving.
 const PANIC_AT: Duration = Duration::from_secs(3);
@@ -225,7 +227,7 @@ fn run_with_panic_in(at: Where) -> Outcome {
         body: Box::new(move |ctx: Ctx| {
             let clock = ctx.clock.clone();
             let mut emu = Emulator::new(
-                CorridorWorld::new(2.0, 0.0, 0.0),
+                corridor_common::corridor(0.0, 0.0),
                 EmulatorParams::default(),
                 clock.now(),
             );

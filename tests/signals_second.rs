@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use agvd::clock::{Clock, Time};
 use agvd::daemon::robot::LinkPort;
 use agvd::daemon::signals::{self, LAST_STOP_WAIT};
-use agvd::p2os::emulator::{CorridorWorld, Emulator, EmulatorParams, EmulatorStatus};
+use agvd::p2os::emulator::{Emulator, EmulatorParams, EmulatorStatus};
 use agvd::p2os::link::{Link, LinkParams};
 use agvd::p2os::robot::RobotConfig;
 use agvd::p2os::transport::{MockTransport, Transport, mock_pair};
@@ -25,12 +25,15 @@ use agvd::sonar::SonarParams;
 use agvd::telemetry::{TelemetryError, TelemetryRow};
 
 mod p2os_wire;
+use agvd::sim::emulated::EmulatedCorridor;
 use p2os_wire as wire;
+
+mod corridor_common;
 
 /// The robot's side of the mock line: the emulator and every byte it read.
 struct RobotSide {
     end: MockTransport,
-    emu: Emulator<CorridorWorld>,
+    emu: Emulator<EmulatedCorridor>,
     rx: Vec<u8>,
     out: Vec<u8>,
 }
@@ -101,7 +104,7 @@ fn a_second_signal_stops_the_robot_before_it_exits() {
     let side = Arc::new(Mutex::new(RobotSide {
         end: robot_end,
         emu: Emulator::new(
-            CorridorWorld::new(2.0, 0.0, 0.0),
+            corridor_common::corridor(0.0, 0.0),
             EmulatorParams::default(),
             clock.now(),
         ),

@@ -9,7 +9,7 @@ use std::time::Duration;
 use crate::clock::{Clock, Time, Wake};
 use crate::config::SafetyConfig;
 use crate::fusion::PostureMeasurement;
-use crate::p2os::emulator::{Emulator, EmulatorParams, World as EmulatedWorld};
+use crate::p2os::emulator::{Emulator, EmulatorParams};
 use crate::p2os::link::{Link, LinkEvent as P2osEvent};
 use crate::p2os::robot::{paper_omega_from_rvel_deg_s, rvel_deg_s_from_paper_omega};
 use crate::p2os::transport::Transport;
@@ -19,6 +19,7 @@ use crate::pipeline::{
 use crate::runtime::chan::Sender;
 use crate::runtime::stage::{Ctx, StopReason};
 use crate::runtime::stats::Stats;
+use crate::sim::emulated::EmulatedCorridor;
 use crate::sim::faults::SonarFaults;
 use crate::sim::pipe::PipeEnd;
 use crate::sim::world::{Truth, World};
@@ -388,54 +389,6 @@ impl RobotPort for LinkPort {
     }
 }
 
-/// The simulated world as the emulator's world: the emulator hands it the velocities its drives run
-/// at; its sonar ranges come from the corridor model.
-pub struct EmulatedCorridor {
-    world: Arc<Mutex<World>>,
-    /// Injected sonar faults, with the time of the step being taken.
-    faults: Option<(SonarFaults, Time)>,
-    /// The range each transducer read at its last firing (the emulator asks per transducer).
-    ranges: [Option<f64>; 16],
-    /// The odometric (v, ω) of the last step: the plant's actual motion, with encoder noise.
-    actual: (f64, f64),
-}
-
-impl EmulatedCorridor {
-    /// The emulator's view of `world`.
-    pub fn new(world: Arc<Mutex<World>>) -> EmulatedCorridor {
-        EmulatedCorridor {
-            world,
-            faults: None,
-            ranges: [None; 16],
-            actual: (0.0, 0.0),
-        }
-    }
-}
-
-impl EmulatedWorld for EmulatedCorridor {
-    fn step(&mut self, v_m_s: f64, omega_paper_rad_s: f64, dt_s: f64) {
-        let mut w = self.world.lock().unwrap_or_else(|e| e.into_inner());
-        if let Err(e) = w.step(v_m_s, omega_paper_rad_s, dt_s) {
-            tracing::error!(error = %e, "simulated world step failed");
-        }
-        for (i, r) in self.ranges.iter_mut().enumerate() {
-            *r = w.fire_sonar(i);
-            if let Some((f, now)) = &mut self.faults {
-                *r = f.apply(*now, i, *r);
-            }
-        }
-        self.actual = w.odometry();
-    }
-
-    fn sonar_range(&self, i: usize) -> Option<f64> {
-        self.ranges.get(i).copied().flatten()
-    }
-
-    fn actual_motion(&self) -> Option<(f64, f64)> {
-        Some(self.actual)
-    }
-}
-
 /// The simulated robot's counters as the run's counters (`robot.*`): what it sent, and the client
 /// packets its decoder dropped.
 struct EmulatorCounters {
@@ -509,12 +462,10 @@ impl SimRobot {
     /// The stage body.
     pub fn run(mut self, ctx: &Ctx) {
         let clock = &ctx.clock;
-        let corridor = EmulatedCorridor {
-            world: self.world.clone(),
-            faults: self.sonar_faults.take().map(|f| (f, clock.now())),
-            ranges: [None; 16],
-            actual: (0.0, 0.0),
-        };
+        let mut corridor = EmulatedCorridor::new(self.world.clone());
+        if let Some(f) = self.sonar_faults.take() {
+            corridor = corridor.with_sonar_faults(f, clock.now());
+        }
         let mut emu = Emulator::new(corridor, self.emulator.clone(), clock.now());
         // The robot's side of "stop first": after every OPEN, is the first VEL a zero one?
         emu.set_logging(true);
@@ -537,9 +488,7 @@ impl SimRobot {
                     emu.disconnect();
                 }
             }
-            if let Some((_, t)) = &mut emu.world_mut().faults {
-                *t = now;
-            }
+            emu.world_mut().set_time(now);
             let n = match self.pipe.read(&mut input, Duration::ZERO) {
                 Ok(n) => n,
                 // The link hung up: the run is over once its last bytes have reached the robot.

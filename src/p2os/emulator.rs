@@ -5,7 +5,8 @@
 //! `sonar_period_ms` and reports only the readings new since the last SIP, obeys VEL, RVEL, ENABLE,
 //! SONAR, STOP, E_STOP, SETA/SETRA, SETO and CLOSE with acceleration limits, stops the drives when its
 //! watchdog expires and resumes on the next packet, and drops bad packets silently (counted). Motion and
-//! sonar ranges come from a pluggable [`World`]; [`CorridorWorld`] is a straight corridor with doors.
+//! sonar ranges come from a pluggable [`World`] (the simulator's corridor is one: `sim::emulated`; this
+//! module knows no corridor).
 //!
 //! Sans-IO and driven by `Time`: [`Emulator::handle`] advances to `now` and takes client bytes,
 //! appending the robot's bytes to an output buffer. [`RobotServer`] / [`serve_tcp`] serve it over TCP on
@@ -25,8 +26,7 @@ use super::command::{Command, num};
 use super::config_packet::{ConfigPacket, FIELD_COUNT};
 use super::packet::{DecodeStats, Frame, StreamDecoder};
 use super::robot::{
-    P2DX_SONAR_RING, RobotParams, SONAR_COUNT, ccw_rad_s_from_paper_omega,
-    paper_omega_from_ccw_rad_s,
+    RobotParams, SONAR_COUNT, ccw_rad_s_from_paper_omega, paper_omega_from_ccw_rad_s,
 };
 use super::sip::{HEADING_UNITS, POS_MASK, SIP_MOVING, SIP_STOPPED, Sip, SonarReading};
 
@@ -42,105 +42,6 @@ pub trait World: Send {
     /// them, as a real robot's encoders follow its wheels. `None`: the commanded velocities are exact.
     fn actual_motion(&self) -> Option<(f64, f64)> {
         None
-    }
-}
-
-/// An opening in a corridor wall.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Door {
-    /// On the left wall (x = 0) or the right one (x = width).
-    pub left: bool,
-    /// Start along the corridor, m.
-    pub y0_m: f64,
-    /// End along the corridor, m.
-    pub y1_m: f64,
-    /// How far the room's back wall lies behind the corridor wall, m.
-    pub depth_m: f64,
-}
-
-/// A straight corridor along +y (the frame of `method.md`): left wall at x = 0, right wall at x =
-/// `width_m`, with optional doors. The robot follows eq. (1): ẋ = v sin θ, ẏ = v cos θ, θ̇ = ω.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CorridorWorld {
-    /// Corridor width, m.
-    pub width_m: f64,
-    /// Robot centre across the corridor, m from the left wall.
-    pub x_m: f64,
-    /// Robot centre along the corridor, m.
-    pub y_m: f64,
-    /// Heading, rad, positive toward the right wall.
-    pub theta_rad: f64,
-    /// Openings in the walls.
-    pub doors: Vec<Door>,
-    /// A wall echoes only when its normal lies within this angle of the beam axis, deg.
-    pub beam_half_angle_deg: f64,
-    /// No echo beyond this range, mm.
-    pub max_range_mm: f64,
-}
-
-impl CorridorWorld {
-    /// A corridor `width_m` wide with the robot at lateral error `x_tilde_m` and heading `theta_rad`.
-    pub fn new(width_m: f64, x_tilde_m: f64, theta_rad: f64) -> CorridorWorld {
-        CorridorWorld {
-            width_m,
-            x_m: width_m / 2.0 + x_tilde_m,
-            y_m: 0.0,
-            theta_rad,
-            doors: Vec::new(),
-            beam_half_angle_deg: 17.0,
-            max_range_mm: 5000.0,
-        }
-    }
-
-    /// The lateral error x̃ = x − d/2, m.
-    pub fn x_tilde_m(&self) -> f64 {
-        self.x_m - self.width_m / 2.0
-    }
-}
-
-impl World for CorridorWorld {
-    fn step(&mut self, v_m_s: f64, omega_paper_rad_s: f64, dt_s: f64) {
-        // Midpoint rule on the heading: exact for constant v and ω to second order.
-        let mid = self.theta_rad + omega_paper_rad_s * dt_s / 2.0;
-        self.x_m += v_m_s * mid.sin() * dt_s;
-        self.y_m += v_m_s * mid.cos() * dt_s;
-        self.theta_rad += omega_paper_rad_s * dt_s;
-    }
-
-    fn sonar_range(&self, i: usize) -> Option<f64> {
-        let s = P2DX_SONAR_RING.get(i)?;
-        let th = self.theta_rad;
-        let (fx, fy) = (th.sin(), th.cos());
-        let (lx, ly) = (-th.cos(), th.sin());
-        let (sx, sy) = (s.x_mm / 1000.0, s.y_mm / 1000.0);
-        let px = self.x_m + sx * fx + sy * lx;
-        let py = self.y_m + sx * fy + sy * ly;
-        let phi = s.heading_deg.to_radians();
-        let dx = phi.cos() * fx + phi.sin() * lx;
-        let dy = phi.cos() * fy + phi.sin() * ly;
-        // Incidence on a wall of constant x: the angle between the beam and the wall's normal.
-        if dx.abs() < self.beam_half_angle_deg.to_radians().cos() {
-            return None;
-        }
-        let left = dx < 0.0;
-        let wall = if left { 0.0 } else { self.width_m };
-        let mut t = (wall - px) / dx;
-        if t < 0.0 {
-            return None;
-        }
-        let y_hit = py + t * dy;
-        for d in &self.doors {
-            if d.left == left && (d.y0_m..=d.y1_m).contains(&y_hit) {
-                let back = if left {
-                    -d.depth_m
-                } else {
-                    self.width_m + d.depth_m
-                };
-                t = (back - px) / dx;
-            }
-        }
-        let mm = t * 1000.0;
-        (mm < self.max_range_mm).then_some(mm)
     }
 }
 

@@ -1,9 +1,11 @@
-//! The simulated world that stands in for the hardware: the corridor ([`scene`]), the robot's plant in
-//! it, its sonar ring, the rendered camera ([`render`], [`camera`]), the robot emulator glue, the byte
-//! pipe that stands in for the serial cable, fault injection, and the recorded frame fixtures. Only
-//! sources and sinks live here; the logic the daemon runs is the same as on the robot.
+//! The simulated world that stands in for the hardware: the corridor ([`scene`], the one model of it),
+//! the robot's plant in it, its sonar ring and collisions ([`world`]), the rendered camera ([`render`],
+//! [`camera`]), the world as the P2OS emulator's ([`emulated`]), the byte pipe that stands in for the
+//! serial cable, fault injection, and the recorded frame fixtures. Only sources and sinks live here;
+//! the logic the daemon runs is the same as on the robot.
 
 pub mod camera;
+pub mod emulated;
 pub mod faults;
 pub mod fixtures;
 pub mod pipe;
