@@ -27,14 +27,6 @@ const LAYERS: &[&str] = &[
     "daemon",
 ];
 
-/// Known upward references, each with the change that removes it: (file, module it names). The test
-/// fails on any other, and on an entry here that no longer occurs, so the list can only shrink.
-const KNOWN_UPWARD: &[(&str, &str)] = &[
-    // `vision::source::open_source` reads `config::CameraConfig`: one of the two camera-supervision
-    // stacks issue 14 merges into one; the other (the daemon's) already lives above `config`.
-    ("src/vision/source.rs", "config"),
-];
-
 /// One reference from a file to a top-level module.
 #[derive(Debug, Clone, PartialEq, Eq)]
 struct Edge {
@@ -250,7 +242,6 @@ fn every_top_level_module_only_refers_to_lower_layers() {
     let rank = |m: &str| LAYERS.iter().position(|l| *l == m);
     let mut modules = BTreeSet::new();
     let mut violations = Vec::new();
-    let mut known_seen = BTreeSet::new();
     let mut total = 0usize;
     for f in &files {
         let rel = f.strip_prefix(&src).expect("under src");
@@ -276,13 +267,6 @@ fn every_top_level_module_only_refers_to_lower_layers() {
             }
             match rank(&e.to) {
                 Some(to) if to < from => {}
-                Some(_)
-                    if KNOWN_UPWARD
-                        .iter()
-                        .any(|&(f, m)| Path::new(f) == Path::new("src").join(rel) && m == e.to) =>
-                {
-                    known_seen.insert((format!("src/{}", rel.display()), e.to.clone()));
-                }
                 Some(_) => violations.push(format!(
                     "src/{}:{}: `{top}` refers to `{}`, which is not below it",
                     rel.display(),
@@ -298,13 +282,6 @@ fn every_top_level_module_only_refers_to_lower_layers() {
         total > 200,
         "only {total} references found: the scan is broken"
     );
-    for &(f, m) in KNOWN_UPWARD {
-        if !known_seen.contains(&(f.to_string(), m.to_string())) {
-            violations.push(format!(
-                "{f} no longer refers to `{m}`: remove it from KNOWN_UPWARD"
-            ));
-        }
-    }
     assert!(violations.is_empty(), "{}", violations.join("\n"));
     // Every layer is a real module (no stale entry).
     for l in LAYERS {

@@ -57,7 +57,11 @@ impl VanishingPointFinder {
                 a += w * g * g.transpose();
                 b -= w * g * (vt.line.z / d);
                 support += vt.len;
-                let dir = (vt.mid.y - v.y).atan2(vt.mid.x - v.x);
+                // The image line through the point the segment lies on: its direction modulo π, so
+                // that two pieces of one edge on either side of the point are one line, not two.
+                let dir = (vt.mid.y - v.y)
+                    .atan2(vt.mid.x - v.x)
+                    .rem_euclid(std::f64::consts::PI);
                 inl.push((dir, w, ang, g));
             }
             if inl.len() < 2 {
@@ -67,18 +71,27 @@ impl VanishingPointFinder {
             if !(next.x.is_finite() && next.y.is_finite()) {
                 return result;
             }
-            // Distinct lines: inliers grouped by their direction from the point; each group's best
-            // segment stands for it.
+            // Distinct lines: inliers grouped by the image line through the point they lie on
+            // (direction modulo π, sorted; a gap over twice the inlier angle starts a new line, and the
+            // last line joins the first across 0 = π); each line's best segment stands for it.
             inl.sort_by(|x, y| x.0.total_cmp(&y.0));
+            let wraps = inl.len() > 1
+                && inl[0].0 + std::f64::consts::PI - inl[inl.len() - 1].0 <= 2.0 * limit;
             let mut hg = Matrix2::zeros();
             let (mut groups, mut chi2) = (0u32, 0.0);
             let mut best: Option<(f64, f64, Vector2<f64>)> = None;
+            let mut first: Option<(f64, f64, Vector2<f64>)> = None;
             let mut start = f64::NEG_INFINITY;
             for &(dir, w, ang, g) in &inl {
                 if dir - start > 2.0 * limit {
-                    if let Some((bw, ba, bg)) = best.take() {
-                        hg += bw * bg * bg.transpose();
-                        chi2 += bw * ba * ba;
+                    if let Some(b) = best.take() {
+                        if groups == 1 && wraps {
+                            first = Some(b);
+                        } else {
+                            let (bw, ba, bg) = b;
+                            hg += bw * bg * bg.transpose();
+                            chi2 += bw * ba * ba;
+                        }
                     }
                     groups += 1;
                     start = dir;
@@ -87,7 +100,15 @@ impl VanishingPointFinder {
                     best = Some((w, ang, g));
                 }
             }
-            if let Some((bw, ba, bg)) = best {
+            // The last line, merged with the first when they meet across 0 = π.
+            let last = match (best, first) {
+                (Some(b), Some(f)) => {
+                    groups -= 1;
+                    Some(if f.0 > b.0 { f } else { b })
+                }
+                (b, f) => b.or(f),
+            };
+            if let Some((bw, ba, bg)) = last {
                 hg += bw * bg * bg.transpose();
                 chi2 += bw * ba * ba;
             }
