@@ -8,7 +8,9 @@ use agvd::control::{
     RobotDynamics, inverse_dynamics, sinc, sinc_derivative,
 };
 use agvd::sim::plant::{Plant, PlantState};
-use agvd::sim::random::SplitMix64;
+use rand::{RngExt, SeedableRng};
+use rand_distr::StandardNormal;
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 /// The worst |ω̃(t) − analytic| over 2 s with the controller at period `h` (exact ω, ω̇).
 fn inverse_dynamics_deviation(h: f64) -> f64 {
@@ -56,11 +58,11 @@ fn inverse_dynamics_gives_the_designed_error_dynamics() {
 #[test]
 fn posture_law_identities() {
     let g = PostureGains::default();
-    let mut rng = SplitMix64::new(3);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
     for _ in 0..1000 {
-        let x = (rng.next_f64() - 0.5) * 1.6;
-        let th = (rng.next_f64() - 0.5) * 1.2;
-        let v = rng.next_f64() * 0.5;
+        let x = (rng.random::<f64>() - 0.5) * 1.6;
+        let th = (rng.random::<f64>() - 0.5) * 1.2;
+        let v = rng.random::<f64>() * 0.5;
         let d = g.desired(x, th, v, 0.0);
         // V̇ = θ ω_d + K_x x̃ v sin θ = −K_θ θ² along the kinematics with ω = ω_d.
         let vdot = th * d.omega + g.k_x(x) * x * v * th.sin();
@@ -68,7 +70,7 @@ fn posture_law_identities() {
         // Saturating gains bound the command.
         assert!(d.omega.abs() < g.k_s1 + g.k_s2 * v + 1e-15);
         // ω̇_d is the derivative of ω_d along ẋ̃ = v sin θ, θ̇ = ω.
-        let w = (rng.next_f64() - 0.5) * 0.4;
+        let w = (rng.random::<f64>() - 0.5) * 0.4;
         let h = 1e-6;
         let dd = g.desired(x, th, v, w).omega_dot;
         let fwd = g.desired(x + h * v * th.sin(), th + h * w, v, w).omega;
@@ -166,12 +168,12 @@ fn rate_errors(params: &RateParams) -> (f64, f64, f64) {
     let model = RobotDynamics::default();
     let mut plant = Plant::new(model, 1e-3, PlantState::default()).unwrap();
     let mut e = RateEstimator::new(params).unwrap();
-    let mut rng = SplitMix64::new(11);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
     let (mut se_kf, mut se_fd, mut se_w, mut n) = (0.0f64, 0.0f64, 0.0f64, 0usize);
     let mut prev: Option<f64> = None;
     for k in 0..60u64 {
         let s = plant.state();
-        let z = s.omega + 0.003 * rng.next_gaussian();
+        let z = s.omega + 0.003 * rng.sample::<f64, _>(StandardNormal);
         e.push(ms(100 * k), z).unwrap();
         let r = e.estimate_at(ms(100 * k)).unwrap();
         if let Some(p) = prev

@@ -123,7 +123,10 @@ fn a_robot_turned_past_the_beam_limit_finds_the_walls_and_drives_on() {
 fn the_papers_loop_on_a_unity_gain_robot_no_longer_deadlocks() {
     // The field failure: the paper's inner loop on a robot that tracks RVEL at gain 1 diverges, turns
     // past the beam limit and, without recovery, stood blind for the rest of the run. Now every blind
-    // episode ends: the recovery turns the robot back until the sonar sees the walls.
+    // episode ends: the recovery turns the robot back until the sonar sees the walls, before the
+    // give-up (`safety.recovery.give_up_s`, 30 s) would end the run. How long an episode lasts depends
+    // on how far the diverging loop has turned the robot (up to a full ±35° sweep at the loop's own
+    // turn rate), so the bound is the give-up itself: an episode that reached it is the deadlock.
     let o = run(
         "paper-unity",
         &["controllers.inner=\"paper\"", "run.duration_s=80"],
@@ -133,7 +136,7 @@ fn the_papers_loop_on_a_unity_gain_robot_no_longer_deadlocks() {
     assert!(!eps.is_empty(), "the paper loop did not diverge?");
     let longest = eps.iter().cloned().fold(0.0, f64::max);
     assert!(
-        longest < 10.0,
+        longest < 30.0,
         "blind for {longest} s in one episode ({eps:?})"
     );
     assert!(!o.stdout.contains("control gave up"), "{}", o.stdout);

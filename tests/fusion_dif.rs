@@ -3,16 +3,17 @@
 
 use agvd::fusion::{Information, Observation, combine};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
 
-/// SplitMix64: a tiny deterministic generator for the test problems.
-struct Rng(u64);
+/// The test problems' generator: xoshiro256++ (`rand_xoshiro`).
+struct Rng(Xoshiro256PlusPlus);
 impl Rng {
+    fn new(seed: u64) -> Rng {
+        Rng(Xoshiro256PlusPlus::seed_from_u64(seed))
+    }
     fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        rand::Rng::next_u64(&mut self.0)
     }
     /// Uniform in [-1, 1).
     fn sym(&mut self) -> f64 {
@@ -63,7 +64,7 @@ fn to_d<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> DMatrix<f64> 
 /// every step against the centralized KF. Returns the worst relative error seen.
 fn check<const N: usize, const M: usize>(seed: u64, n: usize, steps: usize, predict: bool) -> f64 {
     assert!(n <= 5);
-    let mut rng = Rng(seed);
+    let mut rng = Rng::new(seed);
     let x0: SVector<f64, N> = rng.matrix(1.0);
     let p0: SMatrix<f64, N, N> = rng.spd(0.5, 2.0);
     let mut info = Information::from_estimate(&x0, &p0).unwrap();

@@ -86,11 +86,14 @@ fn stationary_noise_gives_the_expected_variance() {
     // For white noise of variance s², z(k) − m(k−1) has variance s² (1 + λ/(2−λ)) = 2 s²/(2−λ) and
     // z(k) − m(k) = (1−λ)(z(k) − m(k−1)), so E[σ²] = 2 (1−λ)² s² / (2−λ) = 0.852 6 s² at λ = 0.1.
     let s = 0.02;
-    let mut rng = agvd::sim::random::SplitMix64::new(7);
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(7);
     let mut v = RecursiveVariance::new(0.1).unwrap();
     let (mut sum, mut n) = (0.0, 0usize);
     for k in 0..200_000 {
-        let s2 = v.update(s * rng.next_gaussian()).unwrap();
+        let s2 = v
+            .update(s * rng.sample::<f64, _>(rand_distr::StandardNormal))
+            .unwrap();
         if k >= 1000 {
             sum += s2;
             n += 1;

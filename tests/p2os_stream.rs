@@ -8,15 +8,17 @@
 
 use agvd::clock::Time;
 use agvd::p2os::packet::{DecodeEvent, DecodeStats, EncodedPacket, StreamDecoder};
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 
-struct SplitMix64(u64);
-impl SplitMix64 {
+/// The test's generator: xoshiro256++ (`rand_xoshiro`), with the draws the streams are made of.
+struct Gen(Xoshiro256PlusPlus);
+impl Gen {
+    fn new(seed: u64) -> Gen {
+        Gen(Xoshiro256PlusPlus::seed_from_u64(seed))
+    }
     fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
     fn below(&mut self, n: u64) -> u64 {
         self.next() % n
@@ -104,7 +106,7 @@ struct Stream {
     min_drops: u64,
 }
 
-fn gen_packet(rng: &mut SplitMix64, clean: bool) -> Pkt {
+fn gen_packet(rng: &mut Gen, clean: bool) -> Pkt {
     let len = if rng.below(10) == 0 {
         rng.below(198) as usize
     } else {
@@ -117,7 +119,7 @@ fn gen_packet(rng: &mut SplitMix64, clean: bool) -> Pkt {
     (kind, data)
 }
 
-fn gen_stream(rng: &mut SplitMix64) -> Stream {
+fn gen_stream(rng: &mut Gen) -> Stream {
     let clean = rng.below(2) == 0;
     let mut s = Stream {
         bytes: Vec::new(),
@@ -187,7 +189,7 @@ fn gen_stream(rng: &mut SplitMix64) -> Stream {
     s
 }
 
-fn run_streaming(bytes: &[u8], rng: &mut SplitMix64) -> (Vec<Pkt>, DecodeStats) {
+fn run_streaming(bytes: &[u8], rng: &mut Gen) -> (Vec<Pkt>, DecodeStats) {
     let mut d = StreamDecoder::default();
     let mut out = Vec::new();
     let mut pos = 0;
@@ -213,8 +215,8 @@ fn run_streaming(bytes: &[u8], rng: &mut SplitMix64) -> (Vec<Pkt>, DecodeStats) 
 
 #[test]
 fn hundred_thousand_random_streams() {
-    let mut rng = SplitMix64(0xA6D_2024);
-    let mut chunk_rng = SplitMix64(0xC0FFEE);
+    let mut rng = Gen::new(0xA6D_2024);
+    let mut chunk_rng = Gen::new(0xC0FFEE);
     let mut coincidences = 0u32;
     let mut total_intact = 0u64;
     let mut total_bytes = 0u64;

@@ -3,13 +3,14 @@
 use std::sync::Arc;
 
 use agvd::clock::Time;
-use agvd::sim::random::SplitMix64;
+use agvd::sim::random::seeded;
 use agvd::sim::scene::{Surface, WallSection};
 use agvd::sim::{CorridorScene, Renderer};
 use agvd::vision::flow::Track;
 use agvd::vision::{
     CameraModel, CameraParams, FlowParams, FlowStatus, FlowTracker, Frame, RobotPose,
 };
+use rand::RngExt;
 
 /// Eq. (7) in pixels: ṙ_x = r_x v / Z − ω (f + r_x² / f).
 fn eq7(r_x: f64, z: f64, v: f64, omega: f64, f: f64) -> f64 {
@@ -195,12 +196,12 @@ fn plain_walls_give_invalid_flow() {
     let r = Renderer::new(&scene, &cam).unwrap();
     let mut tr =
         FlowTracker::new(&FlowParams::default(), &CameraModel::new(&cam).unwrap()).unwrap();
-    let mut rng = SplitMix64::new(3);
+    let mut rng = seeded(3);
     for k in 0..6u64 {
         let pose = RobotPose {
-            x: 0.8 + 0.4 * rng.next_f64(),
+            x: 0.8 + 0.4 * rng.random::<f64>(),
             y: 4.0 + 0.04 * k as f64,
-            theta: 0.1 * (rng.next_f64() - 0.5),
+            theta: 0.1 * (rng.random::<f64>() - 0.5),
         };
         let e = tr.process(&Frame {
             seq: k,

@@ -5,13 +5,14 @@ use std::path::Path;
 use std::sync::Arc;
 
 use agvd::clock::Time;
-use agvd::sim::random::SplitMix64;
+use agvd::sim::random::seeded;
 use agvd::sim::scene::{Door, Side, Surface, WallSection};
 use agvd::sim::{CorridorScene, Renderer};
 use agvd::vision::{
     CameraModel, CameraParams, Frame, GrayImage, LineDetector, LineParams, LineStatus, RobotPose,
     VanishingParams,
 };
+use rand::RngExt;
 
 /// The rendered corridors' width (`CorridorScene`'s default and the paper's), metres.
 const WIDTH_M: f64 = 2.0;
@@ -112,12 +113,12 @@ fn sweep_poses() -> Vec<RobotPose> {
             });
         }
     }
-    let mut rng = SplitMix64::new(7);
+    let mut rng = seeded(7);
     for k in 0..40 {
         poses.push(RobotPose {
-            x: 1.0 + 0.8 * (rng.next_f64() - 0.5),
+            x: 1.0 + 0.8 * (rng.random::<f64>() - 0.5),
             y: 3.0 + 0.9 * f64::from(k),
-            theta: (20.0 * (rng.next_f64() - 0.5)).to_radians(),
+            theta: (20.0 * (rng.random::<f64>() - 0.5)).to_radians(),
         });
     }
     poses

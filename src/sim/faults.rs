@@ -10,6 +10,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
+use rand::RngExt;
+use rand_distr::Exp1;
 use serde::{Deserialize, Serialize};
 
 use crate::check::Checker;
@@ -17,7 +19,7 @@ use crate::clock::{Clock, Time};
 use crate::p2os::transport::{Transport, TransportError};
 use crate::pipeline::{Camera, CameraFault};
 use crate::runtime::stats::Stats;
-use crate::sim::random::SplitMix64;
+use crate::sim::random::{SimRng, seeded};
 use crate::vision::{Frame, GrayImage};
 
 /// What goes wrong.
@@ -353,15 +355,15 @@ impl FaultPlan {
             };
             let horizon_s = horizon.unwrap_or(OPEN_HORIZON).as_secs_f64();
             let mean_gap_s = 3600.0 / r.per_hour;
-            let mut rng = SplitMix64::new(seed ^ 0x4641_554C_5453);
+            let mut rng = seeded(seed ^ 0x4641_554C_5453);
             for &kind in kinds {
                 let mut t = 0.0;
                 loop {
-                    t += -mean_gap_s * (1.0 - rng.next_f64()).ln();
+                    t += mean_gap_s * rng.sample::<f64, _>(Exp1);
                     if t >= horizon_s {
                         break;
                     }
-                    let d = (-r.mean_duration_s * (1.0 - rng.next_f64()).ln()).max(0.2);
+                    let d = (r.mean_duration_s * rng.sample::<f64, _>(Exp1)).max(0.2);
                     let start = Duration::from_secs_f64(t);
                     windows.push(Window {
                         kind,
@@ -419,15 +421,15 @@ impl FaultPlan {
         &self.config
     }
 
-    fn rng(&self, salt: u64) -> SplitMix64 {
-        SplitMix64::new(self.seed ^ salt)
+    fn rng(&self, salt: u64) -> SimRng {
+        seeded(self.seed ^ salt)
     }
 }
 
 /// The sonar faults, applied to each firing of the simulated ring.
 pub struct SonarFaults {
     plan: Arc<FaultPlan>,
-    rng: SplitMix64,
+    rng: SimRng,
     stuck: Option<f64>,
     was_stuck: bool,
     dropped: Arc<AtomicU64>,
@@ -463,7 +465,7 @@ impl SonarFaults {
             self.was_stuck = stuck;
         }
         if self.plan.active(FaultKind::SonarDropout, now)
-            && self.rng.next_f64() < p.dropout_probability
+            && self.rng.random::<f64>() < p.dropout_probability
         {
             self.dropped.fetch_add(1, Ordering::Relaxed);
             out = None;
@@ -480,7 +482,7 @@ pub struct FaultyCamera {
     plan: Arc<FaultPlan>,
     monitor: crate::vision::FaultMonitor,
     last: Option<Arc<GrayImage>>,
-    rng: SplitMix64,
+    rng: SimRng,
     seq: u64,
     injected: Arc<AtomicU64>,
     reopens: Arc<AtomicU64>,
@@ -514,7 +516,7 @@ impl FaultyCamera {
             Some(v) => vec![v; w * h],
             // A featureless grey field with faint sensor noise (never twice the same).
             None => (0..w * h)
-                .map(|_| 128u8.wrapping_add((self.rng.next_u64() % 3) as u8))
+                .map(|_| 128 + self.rng.random_range(0..3u8))
                 .collect(),
         };
         GrayImage::new(w, h, data).map_err(|e| CameraFault::Failed(format!("injected frame: {e}")))
@@ -577,7 +579,7 @@ pub struct FaultyTransport {
     inner: Box<dyn Transport>,
     plan: Arc<FaultPlan>,
     clock: Clock,
-    rng: SplitMix64,
+    rng: SimRng,
     epoch: Arc<AtomicU64>,
     cut: bool,
     scratch: Vec<u8>,
@@ -643,7 +645,7 @@ impl FaultyTransport {
             let mut n = 0;
             for b in self.scratch.iter_mut() {
                 for bit in 0..8 {
-                    if self.rng.next_f64() < ber {
+                    if self.rng.random::<f64>() < ber {
                         *b ^= 1 << bit;
                         n += 1;
                     }
@@ -653,18 +655,18 @@ impl FaultyTransport {
         }
         if self.plan.active(FaultKind::LinkTruncate, now)
             && !self.scratch.is_empty()
-            && self.rng.next_f64() < tp
+            && self.rng.random::<f64>() < tp
         {
-            let keep = (self.rng.next_u64() % self.scratch.len() as u64) as usize;
+            let keep = self.rng.random_range(0..self.scratch.len());
             self.truncated
                 .fetch_add((self.scratch.len() - keep) as u64, Ordering::Relaxed);
             self.scratch.truncate(keep);
         }
-        if self.plan.active(FaultKind::LinkGarbage, now) && self.rng.next_f64() < gp {
-            let n = 1 + (self.rng.next_u64() % u64::from(gmax.max(1))) as usize;
-            let at = (self.rng.next_u64() % (self.scratch.len() as u64 + 1)) as usize;
+        if self.plan.active(FaultKind::LinkGarbage, now) && self.rng.random::<f64>() < gp {
+            let n = self.rng.random_range(1..=gmax.max(1) as usize);
+            let at = self.rng.random_range(0..=self.scratch.len());
             for k in 0..n {
-                let b = self.rng.next_u64() as u8;
+                let b: u8 = self.rng.random();
                 self.scratch.insert(at + k, b);
             }
             self.garbage.fetch_add(n as u64, Ordering::Relaxed);

@@ -4,10 +4,11 @@
 //! floor tiles, reflections), the camera's exposure drift ([`Exposure`]) and the camera's vibration on
 //! the robot ([`Vibration`], configured in `[world.vibration]`). Every one of these is off by default.
 
+use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use crate::check::{Checker, Violation};
-use crate::sim::random::{SplitMix64, mix64};
+use crate::sim::random::{mix64, seeded};
 use crate::vision::VisionError;
 
 /// Why a corridor scene is unusable (the first problem found).
@@ -266,10 +267,11 @@ impl CorridorScene {
         };
         let mut out = Vec::new();
         for (n, side) in [Side::Left, Side::Right].into_iter().enumerate() {
-            let mut rng = SplitMix64::new(mix64(self.seed ^ 0x706F_7374_6572) ^ n as u64);
+            let mut rng = seeded(mix64(self.seed ^ 0x706F_7374_6572) ^ n as u64);
             let slots = (self.length_m / p.spacing_m).ceil() as u64 + 1;
             for k in 0..slots {
-                let (r_fill, r_pos, r_alb) = (rng.next_f64(), rng.next_f64(), rng.next_f64());
+                let (r_fill, r_pos, r_alb): (f64, f64, f64) =
+                    (rng.random(), rng.random(), rng.random());
                 let y = (k as f64 + 0.5 + 0.5 * n as f64) * p.spacing_m
                     + (r_pos - 0.5) * 0.4 * p.spacing_m;
                 let (y0, y1) = (y - p.width_m / 2.0, y + p.width_m / 2.0);

@@ -7,11 +7,13 @@
 //! the corridor are walls too. Ranges beyond the maximum are no reading. Noise is Gaussian, growing
 //! with range, and a reading can drop out at random; both are seeded.
 
+use rand::RngExt;
+use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use crate::check::Checker;
 use crate::p2os::robot::SonarPose;
-use crate::sim::random::SplitMix64;
+use crate::sim::random::SimRng;
 use crate::sim::scene::{CorridorScene, Side};
 use crate::vision::RobotPose;
 
@@ -141,10 +143,10 @@ impl SonarModel {
         scene: &CorridorScene,
         pose: &RobotPose,
         sonar: &SonarPose,
-        rng: &mut SplitMix64,
+        rng: &mut SimRng,
     ) -> Option<f64> {
-        let dropped = rng.next_f64() < self.dropout;
-        let noise = rng.next_gaussian();
+        let dropped = rng.random::<f64>() < self.dropout;
+        let noise: f64 = rng.sample(StandardNormal);
         let r = self.ideal_range_mm(scene, pose, sonar)?;
         if dropped {
             return None;
@@ -158,6 +160,7 @@ impl SonarModel {
 mod tests {
     use super::*;
     use crate::p2os::robot::P2DX_SONAR_RING;
+    use crate::sim::random::seeded;
     use crate::sim::scene::Door;
 
     fn scene() -> CorridorScene {
@@ -276,8 +279,8 @@ mod tests {
             y: 10.0,
             theta: 0.0,
         };
-        let mut a = SplitMix64::new(7);
-        let mut b = SplitMix64::new(7);
+        let mut a = seeded(7);
+        let mut b = seeded(7);
         let ra: Vec<_> = (0..200)
             .map(|_| {
                 m.fire(&scene(), &pose, &P2DX_SONAR_RING[0], &mut a)
@@ -313,7 +316,7 @@ mod tests {
             noise_scale: 3.0,
             ..base.clone()
         };
-        let (mut a, mut b) = (SplitMix64::new(11), SplitMix64::new(11));
+        let (mut a, mut b) = (seeded(11), seeded(11));
         for _ in 0..100 {
             let r1 = base
                 .fire(&scene(), &pose, &P2DX_SONAR_RING[0], &mut a)

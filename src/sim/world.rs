@@ -2,6 +2,8 @@
 //! collision check. The robot emulator drives it with the velocities agvd commanded over P2OS; the
 //! renderer draws the corridor from its pose; its ground truth goes to telemetry only.
 
+use rand::RngExt;
+use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use crate::check::{Checker, Violation};
@@ -9,7 +11,7 @@ use crate::p2os::emulator::EmulatorParams;
 use crate::p2os::model::{self, RobotModel};
 use crate::p2os::robot::SONAR_COUNT;
 use crate::sim::plant::{Plant, PlantConfig, PlantError, PlantState};
-use crate::sim::random::SplitMix64;
+use crate::sim::random::{SimRng, seeded};
 use crate::sim::scene::{CorridorScene, Vibration};
 use crate::sim::sonar::SonarModel;
 use crate::vision::{CameraParams, RobotPose};
@@ -189,7 +191,7 @@ pub struct World {
     config: WorldConfig,
     plant: Plant,
     speed: f64,
-    rng: SplitMix64,
+    rng: SimRng,
     collided: bool,
 }
 
@@ -213,7 +215,7 @@ impl World {
             config: config.clone(),
             plant,
             speed: 0.0,
-            rng: SplitMix64::new(seed ^ 0x574F_524C_4400),
+            rng: seeded(seed ^ 0x574F_524C_4400),
             collided: false,
         })
     }
@@ -318,8 +320,12 @@ impl World {
         let t = self.truth();
         let n = self.config.odometry_noise;
         let keep = 1.0 - self.config.plant.slip;
-        let v = t.speed_m_s / keep * (1.0 + n * self.rng.next_gaussian());
-        let w = t.omega_rad_s / keep * (1.0 + n * self.rng.next_gaussian());
+        let (gv, gw): (f64, f64) = (
+            self.rng.sample(StandardNormal),
+            self.rng.sample(StandardNormal),
+        );
+        let v = t.speed_m_s / keep * (1.0 + n * gv);
+        let w = t.omega_rad_s / keep * (1.0 + n * gw);
         (v, w)
     }
 

@@ -45,7 +45,10 @@ mod view;
 
 use std::f32::consts::TAU;
 
-use crate::sim::random::{SplitMix64, mix64};
+use rand::RngExt;
+use rand_distr::StandardNormal;
+
+use crate::sim::random::{mix64, seeded};
 use crate::sim::scene::{CorridorScene, Side, Vibration};
 use crate::vision::camera::{CameraModel, CameraParams, RobotPose};
 use crate::vision::{GrayImage, VisionError};
@@ -134,9 +137,9 @@ impl Renderer {
                 1.0 + scene.light_variation as f32 * (TAU * i as f32 / LIGHT_TABLE as f32).cos()
             })
             .collect();
-        let mut rng = SplitMix64::new(seed ^ 0x006E_6F69_7365);
+        let mut rng = seeded(seed ^ 0x006E_6F69_7365);
         let noise = (0..NOISE_TABLE)
-            .map(|_| (rng.next_gaussian() * scene.noise_sigma) as f32)
+            .map(|_| (rng.sample::<f64, _>(StandardNormal) * scene.noise_sigma) as f32)
             .collect();
         let cl = &scene.clutter;
         let wall_maps = [Side::Left, Side::Right].map(|side| WallMap::for_side(scene, side));

@@ -75,7 +75,8 @@ impl Renderer {
     /// Ground truth at pixel (u, v) (fractional pixels allowed) of a rendered frame without vibration
     /// (or with vibration at [`Jitter::default`]): the surface hit, the world point and its depth. With
     /// a distorting lens, (u, v) are coordinates in the rendered, distorted image (as
-    /// [`Renderer::render`] draws it); the pinhole point is [`CameraModel::undistort_r`] of them.
+    /// [`Renderer::render`] draws it); the pinhole point is
+    /// [`crate::vision::CameraModel::undistort_r`] of them.
     pub fn hit_at(&self, pose: &RobotPose, u: f64, v: f64) -> Result<Hit, VisionError> {
         self.hit_in_view(&self.view(pose, 0, Jitter::default())?, u, v)
     }

@@ -1,7 +1,10 @@
 //! What is the same for every pixel of one frame: the pose (checked inside the corridor), the exposure
 //! gain, the sensor-noise selection, the camera's jitter and the rays that follow from it.
 
-use crate::sim::random::{SplitMix64, mix64};
+use rand::RngExt;
+use rand_distr::StandardNormal;
+
+use crate::sim::random::{mix64, seeded};
 use crate::vision::VisionError;
 use crate::vision::camera::RobotPose;
 
@@ -84,20 +87,20 @@ impl Renderer {
             return Jitter::default();
         }
         let seed = mix64(self.scene.seed ^ 0x7669_6272_6174_696F);
-        let mut rng = SplitMix64::new(mix64(seed ^ mix64(noise_key.wrapping_add(7))));
-        let white_pitch = rng.next_gaussian() * vib.pitch_rms_deg;
-        let white_roll = rng.next_gaussian() * vib.roll_rms_deg;
+        let mut rng = seeded(mix64(seed ^ mix64(noise_key.wrapping_add(7))));
+        let white_pitch = rng.sample::<f64, _>(StandardNormal) * vib.pitch_rms_deg;
+        let white_roll = rng.sample::<f64, _>(StandardNormal) * vib.roll_rms_deg;
         // Four sinusoids of wavelengths λ·2^(k/2 − 1), k = 0..4, seeded phases; each has RMS
         // 1/√2, so the sum scaled by √(2/4) has RMS 1 over a long drive.
         let bumps = |which: u64, rms: f64| {
             if rms == 0.0 {
                 return 0.0;
             }
-            let mut ph = SplitMix64::new(mix64(seed ^ which));
+            let mut ph = seeded(mix64(seed ^ which));
             let sum: f64 = (0..4)
                 .map(|k| {
                     let lambda = vib.bump_wavelength_m * 2f64.powf(f64::from(k) / 2.0 - 1.0);
-                    (std::f64::consts::TAU * (pose.y / lambda + ph.next_f64())).sin()
+                    (std::f64::consts::TAU * (pose.y / lambda + ph.random::<f64>())).sin()
                 })
                 .sum();
             rms * (0.5f64).sqrt() * sum

@@ -18,8 +18,11 @@
 //!    sub-pixel precision across it; a least-squares line is fitted with iterative rejection of outliers
 //!    (door gaps, reflections, texture).
 //! 5. **Checks and derivation**: enough inliers, a small residual, plausible slopes, the lines'
-//!    intersection within `vp_agreement_deg` (or 2.5 σ) of the consensus point. The pitch γ̂ comes from
-//!    the intersection's row and replaces the configured γ in K₁, K₂, K₃; |θ₂| and |x̃₂| within limits.
+//!    intersection within `vp_agreement_deg` (or 2.5 σ) of the consensus point.
+//! 6. **Joint fit** (`joint.rs`): the pair that passed is refitted through one common point, with the
+//!    consensus point as a prior on it, and checked again; the measurement is the joint fit's. The
+//!    pitch γ̂ comes from that point's row and replaces the configured γ in K₁, K₂, K₃; |θ₂| and |x̃₂|
+//!    within limits.
 //!
 //! Heading and lateral offset have their own validity: a valid consensus point without floor–wall lines
 //! (an open-plan hall, a door on both sides) still gives θ₂ and γ̂ ([`LineMeasurement::lines`] is `None`);
@@ -28,6 +31,7 @@
 //! Lines are reported as r_y = m r_x + b with r in pixels from the principal point (r_x right, r_y down):
 //! the paper's image coordinates times α (divide b by α for metres on the sensor; m is dimensionless).
 
+mod joint;
 mod params;
 mod rays;
 mod refine;
@@ -234,6 +238,15 @@ pub struct LineDetector {
     /// Refined candidates, left and right.
     fits: [Vec<Fit>; 2],
     pts: Vec<(f64, f64)>,
+    /// The last successful `refine`'s inlier edge points, (u, v) pixels.
+    fit_pts: Vec<(f64, f64)>,
+    /// The inlier edge points of the pair being fitted, left and right, (u, v) pixels.
+    pair_pts: [Vec<(f64, f64)>; 2],
+    /// A third buffer for `fit_pair`'s swaps (no allocation per frame).
+    spare_pts: Vec<(f64, f64)>,
+    /// The a-priori direction error of a straight building edge, radians
+    /// (`vision.vanishing.line_angle_sigma_deg`).
+    line_angle_sigma: f64,
     prior: Option<Prior>,
 }
 
@@ -292,6 +305,10 @@ impl LineDetector {
                 Vec::with_capacity(CANDIDATES),
             ],
             pts: Vec::with_capacity(1024),
+            fit_pts: Vec::with_capacity(1024),
+            pair_pts: [Vec::with_capacity(1024), Vec::with_capacity(1024)],
+            spare_pts: Vec::with_capacity(1024),
+            line_angle_sigma: vanishing.line_angle_sigma_deg.to_radians(),
             prior: None,
         })
     }

@@ -185,7 +185,9 @@ impl LineDetector {
         }
         let vp_u = (right.line.c - left.line.c) / dm;
         let mut l = self.refine(img, left, vp_u, search, true)?;
+        std::mem::swap(&mut self.pair_pts[0], &mut self.fit_pts);
         let mut r = self.refine(img, right, vp_u, search, false)?;
+        std::mem::swap(&mut self.pair_pts[1], &mut self.fit_pts);
         // Once more from the refined lines, with their own vanishing point and the narrow search: samples
         // placed by a stale guess (a tracked line that moved, a coarse Hough line) no longer count. (If
         // that pass fails, as on very short lines, the first fits stand, subject to the same checks.)
@@ -195,12 +197,18 @@ impl LineDetector {
         }
         let vp_u = (r.line.c - l.line.c) / dm;
         let narrow = self.params.acquire_search_px * self.scale;
-        if let (Ok(l2), Ok(r2)) = (
-            self.refine(img, l, vp_u, narrow, true),
-            self.refine(img, r, vp_u, narrow, false),
-        ) {
-            (l, r) = (l2, r2);
+        if let Ok(l2) = self.refine(img, l, vp_u, narrow, true) {
+            // The left pass's points wait in `spare` until the right pass succeeds too.
+            std::mem::swap(&mut self.spare_pts, &mut self.fit_pts);
+            if let Ok(r2) = self.refine(img, r, vp_u, narrow, false) {
+                (l, r) = (l2, r2);
+                std::mem::swap(&mut self.pair_pts[0], &mut self.spare_pts);
+                std::mem::swap(&mut self.pair_pts[1], &mut self.fit_pts);
+            }
         }
+        // The independent fits must pass every check; the measurement is the joint fit's.
+        self.derive(&l, &r, tracked)?;
+        let (l, r) = self.joint_fit(&l, &r).unwrap_or((l, r));
         let m = self.derive(&l, &r, tracked)?;
         let vp_u = m.vanishing_point.x + self.camera.principal_point().x;
         let since_acquire = if tracked {

@@ -54,6 +54,12 @@ impl LineDetector {
         } else {
             PixLine { m: slope, c: icpt }
         };
+        self.fit_pts.clear();
+        for &(x, y) in &self.pts {
+            if (y - (slope * x + icpt)).abs() <= max_res {
+                self.fit_pts.push(if steep { (y, x) } else { (x, y) });
+            }
+        }
         Ok(Fit {
             line,
             start: guess.start,
