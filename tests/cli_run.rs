@@ -5,10 +5,11 @@ use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
+mod cli_common;
+use cli_common::{scratch, succeed};
+
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("agvd-cli-run-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    scratch("cli-run", "all").join(name)
 }
 
 fn run_sim(seed: u64, csv: &PathBuf) -> (i32, String) {
@@ -121,41 +122,31 @@ fn a_recorded_simulated_run_replays_to_identical_telemetry() {
     let file = tmp("recording.mcap");
     let _ = std::fs::remove_file(&file);
     let csv = tmp("recorded.csv");
-    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
-        .args([
-            "--config",
-            "config/sim.toml",
-            "--duration",
-            "6",
-            "--seed",
-            "9",
-        ])
-        .args(["--set", "telemetry.figures=\"\""])
-        .arg("--telemetry")
-        .arg(&csv)
-        .arg("--record")
-        .arg(&file)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = succeed(
+        Command::new(env!("CARGO_BIN_EXE_agvd"))
+            .args([
+                "--config",
+                "config/sim.toml",
+                "--duration",
+                "6",
+                "--seed",
+                "9",
+            ])
+            .args(["--set", "telemetry.figures=\"\""])
+            .arg("--telemetry")
+            .arg(&csv)
+            .arg("--record")
+            .arg(&file),
     );
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("  recording:         "), "{stdout}");
     let replayed = tmp("replayed.csv");
-    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
-        .arg("replay")
-        .arg(&file)
-        .arg("--telemetry")
-        .arg(&replayed)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    succeed(
+        Command::new(env!("CARGO_BIN_EXE_agvd"))
+            .arg("replay")
+            .arg(&file)
+            .arg("--telemetry")
+            .arg(&replayed),
     );
     let a = std::fs::read(&csv).unwrap();
     assert_eq!(

@@ -9,6 +9,9 @@ use std::net::TcpStream;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
+mod cli_common;
+use cli_common::{scratch, summary_counter};
+
 fn python_ready() -> Result<(), String> {
     match Command::new("python3")
         .args(["-c", "import websockets.sync.client, google.protobuf"])
@@ -47,8 +50,7 @@ fn a_spec_client_receives_camera_telemetry_and_pose_at_their_rates_and_churn_is_
     }
     let port = free_port();
     let addr = format!("127.0.0.1:{port}");
-    let dir = std::env::temp_dir().join(format!("agvd-live-view-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("live-view", "viewers");
     let csv = dir.join("live.csv");
     let agvd = Command::new(env!("CARGO_BIN_EXE_agvd"))
         .args([
@@ -135,15 +137,7 @@ fn a_spec_client_receives_camera_telemetry_and_pose_at_their_rates_and_churn_is_
     // The run was unharmed.
     assert!(out.status.success(), "{stdout}\n{stderr}");
     assert_eq!(std::fs::read_to_string(&csv).unwrap().lines().count(), 52);
-    let counter = |name: &str| -> u64 {
-        stdout
-            .lines()
-            .find_map(|l| {
-                let mut it = l.split_whitespace();
-                (it.next() == Some(name)).then(|| it.next().unwrap().parse().unwrap())
-            })
-            .unwrap_or_else(|| panic!("no counter {name}: {stdout}"))
-    };
+    let counter = |name: &str| summary_counter(&stdout, name);
     assert_eq!(counter("ticks.overrun"), 0, "{stdout}");
     // The 30 churned, the watcher, and the readiness probes' bare TCP connections.
     assert!(counter("live.clients") >= 31, "{stdout}");

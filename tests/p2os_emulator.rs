@@ -4,7 +4,7 @@
 
 use agvd::clock::Time;
 use agvd::p2os::ClientCommand;
-use agvd::p2os::emulator::{Emulator, EmulatorParams, World};
+use agvd::p2os::emulator::{Emulator, EmulatorParams, Environment};
 use agvd::p2os::packet::{Packet, StreamDecoder};
 use agvd::p2os::robot::RobotParams;
 use agvd::p2os::sip::{Odometry, Sip, wrap_pi};
@@ -38,7 +38,7 @@ impl FixedRanges {
     }
 }
 
-impl World for FixedRanges {
+impl Environment for FixedRanges {
     fn step(&mut self, _v_m_s: f64, _omega_paper_rad_s: f64, _dt_s: f64) {}
     fn sonar_range(&self, i: usize) -> Option<f64> {
         FixedRanges::range(i)
@@ -361,7 +361,7 @@ struct HalfSpeed {
     last: (f64, f64),
 }
 
-impl agvd::p2os::emulator::World for HalfSpeed {
+impl agvd::p2os::emulator::Environment for HalfSpeed {
     fn step(&mut self, v_m_s: f64, omega_paper_rad_s: f64, _dt_s: f64) {
         self.last = (v_m_s / 2.0, omega_paper_rad_s / 2.0);
     }

@@ -14,14 +14,12 @@ use std::time::Duration;
 
 use mcap::records::Record;
 
+mod cli_common;
+use cli_common::{scratch, succeed, summary_counter};
+
 /// `name` in a directory of the test's own (`test`), so that the tests can clean up in parallel.
 fn tmp(test: &str, name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!(
-        "agvd-recording-faults-{}-{test}",
-        std::process::id()
-    ));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    scratch("recording-faults", test).join(name)
 }
 
 /// Messages per topic in every complete chunk of `data`, walking the top-level records with the
@@ -117,16 +115,11 @@ fn a_recording_cut_by_sigkill_keeps_every_complete_chunk() {
     assert!(stderr.contains("agvd recording recover"), "{stderr}");
 
     let fixed = tmp("kill", "recovered.mcap");
-    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
-        .args(["recording", "recover"])
-        .arg(&file)
-        .arg(&fixed)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = succeed(
+        Command::new(env!("CARGO_BIN_EXE_agvd"))
+            .args(["recording", "recover"])
+            .arg(&file)
+            .arg(&fixed),
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("cut at byte"));
     // Exactly the complete chunks' messages, in a file any MCAP reader opens whole.
@@ -214,15 +207,7 @@ fn a_full_disk_is_counted_warned_and_summarised_and_the_run_stops_safely() {
         line.contains("INCOMPLETE") && line.contains("No space left"),
         "{line}"
     );
-    let counter = |name: &str| -> u64 {
-        stdout
-            .lines()
-            .find_map(|l| {
-                let mut it = l.split_whitespace();
-                (it.next() == Some(name)).then(|| it.next().unwrap().parse().unwrap())
-            })
-            .unwrap_or_else(|| panic!("no counter {name}: {stdout}"))
-    };
+    let counter = |name: &str| summary_counter(&stdout, name);
     assert_eq!(counter("faults.record.write_errors"), 1);
     assert!(counter("faults.record.lost") > 0);
     // The run itself went on: every tick's telemetry, the safe stop at the end.
@@ -233,16 +218,11 @@ fn a_full_disk_is_counted_warned_and_summarised_and_the_run_stops_safely() {
     );
     // What was written before the disk filled is recoverable.
     let fixed = tmp("full", "full-recovered.mcap");
-    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
-        .args(["recording", "recover"])
-        .arg(&file)
-        .arg(&fixed)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    succeed(
+        Command::new(env!("CARGO_BIN_EXE_agvd"))
+            .args(["recording", "recover"])
+            .arg(&file)
+            .arg(&fixed),
     );
     let kept = messages(&fixed);
     assert!(

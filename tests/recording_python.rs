@@ -6,6 +6,9 @@
 
 use std::process::Command;
 
+mod cli_common;
+use cli_common::{scratch, succeed};
+
 fn python_has_mcap() -> Result<(), String> {
     match Command::new("python3")
         .args(["-c", "import mcap, google.protobuf"])
@@ -29,22 +32,16 @@ fn the_python_mcap_reader_reads_every_channel_back_as_the_csv_says() {
         );
         return;
     }
-    let dir = std::env::temp_dir().join(format!("agvd-recording-python-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("recording-python", "read-back");
     let file = dir.join("run.mcap");
     let csv = dir.join("run.csv");
-    let out = Command::new(env!("CARGO_BIN_EXE_agvd"))
-        .args(["--config", "config/sim-small.toml", "--duration", "6"])
-        .arg("--telemetry")
-        .arg(&csv)
-        .arg("--record")
-        .arg(&file)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    succeed(
+        Command::new(env!("CARGO_BIN_EXE_agvd"))
+            .args(["--config", "config/sim-small.toml", "--duration", "6"])
+            .arg("--telemetry")
+            .arg(&csv)
+            .arg("--record")
+            .arg(&file),
     );
     let out = Command::new("python3")
         .arg("tests/recording_read.py")

@@ -1065,19 +1065,25 @@ fn the_paper_experiment_turns_every_realism_on() {
 
 #[test]
 fn the_pipeline_undistorts_before_the_line_stage() {
+    // The daemon's camera path (`daemon::adapters::UndistortCamera`): frames through the lens's
+    // `Undistorter`, then the line stage on the pinhole frames; against the same line stage on the
+    // raw, bent frames.
     use agvd::clock::Time;
-    use agvd::vision::{Frame, VisionParams, VisionPipeline};
+    use agvd::vision::{CameraModel, Frame, LineDetector, Undistorter, VisionParams};
     use std::sync::Arc;
     let mut params = VisionParams::default();
     params.camera.k1 = -0.25;
     params.camera.k2 = 0.08;
     let scene = CorridorScene::paper_experiment(30.0);
     let r = renderer(&scene, &params.camera);
-    let pinhole_view = VisionParams::default();
-    let (mut knows, mut ignores) = (
-        VisionPipeline::new(&params, scene.width_m).unwrap(),
-        VisionPipeline::new(&pinhole_view, scene.width_m).unwrap(),
-    );
+    let lens = CameraModel::new(&params.camera).unwrap();
+    let map = Undistorter::new(&lens).expect("a distorting lens has a map");
+    let pinhole = CameraModel::new(&VisionParams::default().camera).unwrap();
+    let line_stage = |model: &CameraModel| {
+        LineDetector::new(&params.lines, &params.vanishing, model, scene.width_m).unwrap()
+    };
+    // As the daemon builds it (the lens's model), and one that takes the camera for a pinhole.
+    let (mut knows, mut ignores) = (line_stage(&lens), line_stage(&pinhole));
     let (mut err_knows, mut err_ignores) = (0.0f64, 0.0f64);
     // Heading 0.12 rad puts the vanishing point 120 px left of the principal point: the floor–wall
     // lines do not pass through the lens's centre, so the lens bends them (lines through the centre
@@ -1095,8 +1101,7 @@ fn the_pipeline_undistorts_before_the_line_stage() {
         };
         let truth = pose.x - scene.width_m / 2.0;
         if let Some(x) = knows
-            .process(&frame)
-            .lines
+            .process(&map.undistort_frame(&frame).unwrap())
             .measurement
             .and_then(|m| m.lateral_offset_m())
         {
@@ -1106,15 +1111,14 @@ fn the_pipeline_undistorts_before_the_line_stage() {
         }
         if let Some(x) = ignores
             .process(&frame)
-            .lines
             .measurement
             .and_then(|m| m.lateral_offset_m())
         {
             err_ignores = err_ignores.max((x - truth).abs());
         }
     }
-    // Undistorted, the lines give the offset as on a pinhole camera (to 2 cm, as pipeline.rs's own
-    // test); read as if pinhole, the bent lines do not.
+    // Undistorted, the lines give the offset as on a pinhole camera (to 2 cm, the accuracy the line
+    // sweeps hold on pinhole frames); read as if pinhole, the bent lines do not.
     println!("undistorted: {err_knows:.4} m, as if pinhole: {err_ignores:.4} m");
     assert!(err_knows < 0.02, "{err_knows}");
     assert!(

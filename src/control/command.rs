@@ -23,14 +23,14 @@
 //! with the paper's gains and 2 m corridor the flow law corrects about 24× more weakly, so the same rad/s
 //! of command noise counts 24² times more against it.
 //!
-//! What stage 2 can and cannot buy (`tests/control_closed_loop.rs`, 20 seeds each): when the
-//! controllers' errors come from their own measurements (exact odometry), the flow controller gets
-//! about 11.5 % of the weight and the fused steady-state lateral error is 0.966× the posture
-//! controller's alone, below it on every seed. Odometric ω noise enters both commands through the
-//! shared compensation `(b ω̇ + a ω)/(k a)`, which neither variance sees, and the weaker law lets it
-//! drift further; above about 0.5 mrad/s per SIP the best blend is no flow at all (a fixed 50/50
-//! blend is 1.28× worse at 3 mrad/s), the weights here give flow 0.5 % to 0.1 %, and the fused error
-//! stays within 0.1 % of the posture controller's.
+//! What stage 2 can and cannot buy (measured in `tests/control_closed_loop.rs`; the figures are the
+//! README's stage-2 table): when the controllers' errors come from their own measurements (exact
+//! odometry), the flow controller gets a share of the weight and the fused steady-state lateral error
+//! is below the posture controller's alone. Odometric ω noise enters both commands through the shared
+//! compensation `(b ω̇ + a ω)/(k a)`, which neither variance sees, and the weaker law lets it drift
+//! further; above a crossover of a fraction of a mrad/s per SIP the best blend is no flow at all, the
+//! weights here give flow a fraction of a percent, and the fused error stays at the posture
+//! controller's.
 //!
 //! `controllers.command.weighting = "variance"` selects the paper's own weighting instead,
 //! `R_i = σ²_i + omega_floor`: the two commands' running variances, whatever their authority. It is

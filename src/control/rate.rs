@@ -28,8 +28,8 @@ pub struct RateParams {
     pub measurement_std: f64,
     /// Spectral density `q` of the white `ω̈` that drives the model, rad²/s⁵; > 0. Default 0.2, chosen
     /// on the plant at 100 ms SIPs with 3 mrad/s of noise: among 0.01 … 20 it gives the lowest ω̇ error
-    /// through a 0.2 rad/s command step, and it lowers the closed-loop steady-state lateral error of
-    /// posture control from 7.1 mm (q = 20) to 4.6 mm RMS (`tests/control_closed_loop.rs`, 20 seeds).
+    /// through a 0.2 rad/s command step and a lower closed-loop lateral error than a loose filter
+    /// (`tests/control_closed_loop.rs` measures both).
     pub jerk_density: f64,
     /// Longest extrapolation from the last sample to the query time, s; ≥ 0. Default 0.1 (one SIP).
     pub max_extrapolation: f64,
@@ -201,14 +201,5 @@ impl RateEstimator {
             omega: self.x[0] + self.x[1] * h,
             omega_dot: self.x[1],
         })
-    }
-
-    /// Standard deviations of the current (`ω`, `ω̇`) estimate at the last sample, rad/s and rad/s².
-    pub fn std_dev(&self) -> Option<(f64, f64)> {
-        self.last?;
-        Some((
-            self.p[(0, 0)].max(0.0).sqrt(),
-            self.p[(1, 1)].max(0.0).sqrt(),
-        ))
     }
 }

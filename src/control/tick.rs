@@ -526,11 +526,6 @@ impl ControlLoop {
             .command(self.params.posture.loop_gains(), &d, rates);
         c.clamp(-self.params.max_omega, self.params.max_omega)
     }
-
-    /// The fused state (x̂, θ̂) and its covariance as of the last tick.
-    pub fn state_estimate(&self) -> Option<(Vector2<f64>, Matrix2<f64>)> {
-        self.state.estimate().ok().map(|e| (e.state, e.covariance))
-    }
 }
 
 /// `m` when it is finite; a non-finite one is counted in `count` and becomes `None`.

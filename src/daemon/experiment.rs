@@ -235,7 +235,7 @@ pub fn run_one(
     Ok(RunResult {
         mode,
         seed,
-        collided: summary.report.reason == Some(StopReason::Collision),
+        collided: crate::sim::world::is_collision(summary.report.reason.as_ref()),
         covered_m: covered,
         rms_m: rms(&all).unwrap_or(f64::NAN),
         max_m: max_abs(&all).unwrap_or(f64::NAN),

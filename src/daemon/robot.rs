@@ -533,7 +533,8 @@ impl SimRobot {
                 .collided();
             if hit && !collided {
                 collided = true;
-                ctx.stop.request(StopReason::Collision);
+                ctx.stop
+                    .request(StopReason::Halted(crate::sim::world::COLLISION.to_string()));
             }
             emu_counters.publish(&emu.stats());
             next += self.step;

@@ -352,7 +352,7 @@ pub fn soak(base: &Config, robot_hours: f64, seed: u64) -> Result<SoakReport, So
             .count() as u64;
         match &r.reason {
             Some(StopReason::Duration) => {}
-            Some(StopReason::Collision) => {
+            Some(StopReason::Halted(why)) if why == crate::sim::world::COLLISION => {
                 report.collisions += 1;
                 report.abnormal.push((lap, "collision".to_string()));
             }

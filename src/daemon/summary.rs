@@ -165,7 +165,7 @@ impl Summary {
             || matches!(
                 self.report.reason,
                 Some(
-                    StopReason::StageFailed { .. } | StopReason::Collision | StopReason::GaveUp(_)
+                    StopReason::StageFailed { .. } | StopReason::Halted(_) | StopReason::GaveUp(_)
                 )
             )
             || link.connected_at.is_none()
@@ -281,7 +281,7 @@ impl fmt::Display for Summary {
         writeln!(
             f,
             "  collision:         {}",
-            if self.report.reason == Some(StopReason::Collision) {
+            if crate::sim::world::is_collision(self.report.reason.as_ref()) {
                 "YES"
             } else {
                 "none"

@@ -5,7 +5,7 @@
 //! `sonar_period_ms` and reports only the readings new since the last SIP, obeys VEL, RVEL, ENABLE,
 //! SONAR, STOP, E_STOP, SETA/SETRA, SETO and CLOSE with acceleration limits, stops the drives when its
 //! watchdog expires and resumes on the next packet, and drops bad packets silently (counted). Motion and
-//! sonar ranges come from a pluggable [`World`] (the simulator's corridor is one: `sim::emulated`; this
+//! sonar ranges come from a pluggable [`Environment`] (the simulator's corridor is one: `sim::emulated`; this
 //! module knows no corridor).
 //!
 //! Sans-IO and driven by `Time`: [`Emulator::handle`] advances to `now` and takes client bytes,
@@ -31,13 +31,13 @@ use super::robot::{
 use super::sip::{HEADING_UNITS, POS_MASK, SIP_MOVING, SIP_STOPPED, Sip, SonarReading};
 
 /// What the robot moves in: its motion and what its sonars see.
-pub trait World: Send {
+pub trait Environment: Send {
     /// Advances the world by `dt_s` seconds while the robot moves at `v_m_s` forward and turns at
     /// `omega_paper_rad_s` (the paper's convention: positive clockwise seen from above).
     fn step(&mut self, v_m_s: f64, omega_paper_rad_s: f64, dt_s: f64);
     /// The range in millimetres from transducer `i` (0–15) to the nearest echo; `None`: no echo.
     fn sonar_range(&self, i: usize) -> Option<f64>;
-    /// The velocities the robot really moved at over the last [`World::step`] (forward m/s, paper ω
+    /// The velocities the robot really moved at over the last [`Environment::step`] (forward m/s, paper ω
     /// rad/s), when the world models the drives' own dynamics; the emulator's odometry then follows
     /// them, as a real robot's encoders follow its wheels. `None`: the commanded velocities are exact.
     fn actual_motion(&self) -> Option<(f64, f64)> {
@@ -199,8 +199,8 @@ pub struct EmulatorStatus {
     pub th_rad: f64,
 }
 
-/// A Pioneer 2-DX's P2OS side, over a [`World`].
-pub struct Emulator<W: World> {
+/// A Pioneer 2-DX's P2OS side, over an [`Environment`].
+pub struct Emulator<W: Environment> {
     world: W,
     p: EmulatorParams,
     decoder: StreamDecoder,
@@ -235,7 +235,7 @@ pub struct Emulator<W: World> {
     due_out: Vec<u8>,
 }
 
-impl<W: World> std::fmt::Debug for Emulator<W> {
+impl<W: Environment> std::fmt::Debug for Emulator<W> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Emulator")
             .field("status", &self.status())
@@ -251,7 +251,7 @@ fn ramp(current: f64, target: f64, accel: f64, decel: f64, dt: f64) -> f64 {
     current + (target - current).clamp(-max, max)
 }
 
-impl<W: World> Emulator<W> {
+impl<W: Environment> Emulator<W> {
     /// A robot at rest, powered on at `now` and waiting for SYNC0.
     pub fn new(world: W, params: EmulatorParams, now: Time) -> Emulator<W> {
         let (params_command_latency, params_sip_latency) =
@@ -805,7 +805,11 @@ impl RobotServer {
     }
 
     /// Serves `emu` until [`ServerControl::stop`], on `clock` (use [`Clock::real`]).
-    pub fn run<W: World>(&self, emu: &mut Emulator<W>, clock: &Clock) -> Result<(), ServerError> {
+    pub fn run<W: Environment>(
+        &self,
+        emu: &mut Emulator<W>,
+        clock: &Clock,
+    ) -> Result<(), ServerError> {
         let tick = Duration::from_millis(10);
         let mut out = Vec::with_capacity(1024);
         while !self.control.stopping() {
@@ -834,7 +838,7 @@ impl RobotServer {
         Ok(())
     }
 
-    fn serve_client<W: World>(
+    fn serve_client<W: Environment>(
         &self,
         mut stream: TcpStream,
         emu: &mut Emulator<W>,
@@ -882,7 +886,7 @@ impl RobotServer {
 
 /// Serves an emulated P2DX in `world` over TCP at `listen` (the lead's `agvd robot-sim --listen`) on the
 /// real clock until `stop` is set. Returns the emulator's counters.
-pub fn serve_tcp<W: World>(
+pub fn serve_tcp<W: Environment>(
     listen: SocketAddr,
     params: EmulatorParams,
     world: W,
@@ -915,7 +919,7 @@ pub fn serve_tcp<W: World>(
 /// Serves `emu` on an open serial port (the robot's end of a cable or of a pseudo-terminal) on `clock`
 /// until `stop` is set. Like a real robot, it does not notice a client going away: only the watchdog
 /// and the next client's CLOSE-and-resync do.
-pub fn serve_port<W: World>(
+pub fn serve_port<W: Environment>(
     port: &mut dyn serialport::SerialPort,
     emu: &mut Emulator<W>,
     clock: &Clock,
@@ -944,7 +948,7 @@ pub fn serve_port<W: World>(
 
 /// Serves an emulated P2DX on a new pseudo-terminal on the real clock until `stop` is set: a serial
 /// client (agvd with `serial:<path>`, ARIA, the ROS driver) opens the path given to `on_ready`.
-pub fn serve_pty<W: World>(
+pub fn serve_pty<W: Environment>(
     params: EmulatorParams,
     world: W,
     stop: Arc<AtomicBool>,

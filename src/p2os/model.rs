@@ -39,7 +39,7 @@
 //! 16-transducer numbering and no rear side pair for the estimate, and the other Pioneer files
 //! (`p2df`, `p2it`, PeopleBot, PowerBot, ...) not read for this table.
 
-use super::robot::{P2DX_SONAR_RING, RobotParams, SONAR_COUNT, SonarPose};
+use super::robot::{P2DX_SONAR_RING, RobotParams, SONAR_COUNT, SonarPose, sp};
 
 /// One robot sub-model: what ARIA's `params/<name>.p` says about it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -102,14 +102,6 @@ const fn conv(body: RobotParams, dist: f64, range: f64, diff: f64) -> RobotParam
         range_conv_factor: range,
         diff_conv_factor: diff,
         ..body
-    }
-}
-
-const fn sp(x_mm: f64, y_mm: f64, heading_deg: f64) -> SonarPose {
-    SonarPose {
-        x_mm,
-        y_mm,
-        heading_deg,
     }
 }
 

@@ -259,7 +259,8 @@ pub struct SonarPose {
     pub heading_deg: f64,
 }
 
-const fn sp(x_mm: f64, y_mm: f64, heading_deg: f64) -> SonarPose {
+/// A transducer's pose, for the rings' tables (here and in `model.rs`).
+pub(super) const fn sp(x_mm: f64, y_mm: f64, heading_deg: f64) -> SonarPose {
     SonarPose {
         x_mm,
         y_mm,

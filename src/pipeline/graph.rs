@@ -12,6 +12,8 @@
 //! message is counted. Commands are never dropped, only superseded by a newer one. Telemetry applies
 //! backpressure (every row is written). The control stage runs on the tick, takes the newest estimate of
 //! each source, treats one older than the configured age as absent and never waits for a late stage.
+//! In simulation the world's ground truth (`truth`, latest-wins) goes to the telemetry stage, which
+//! adds the truth of each row's tick to it: control never sees it.
 //!
 //! Non-finite values: a message that leaves its stage with a NaN or an infinity in an estimate has that
 //! estimate made invalid, counted as `faults.nonfinite.<stage>` (`super::finite`); a non-finite command
@@ -263,7 +265,7 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Gra
         capacity::ESTIMATES,
         Policy::LatestWins,
     );
-    let (tele_tx, tele_rx) = channel::<TelemetryRow>(
+    let (tele_tx, tele_rx) = channel::<TickRow>(
         &clock,
         &stats,
         "telemetry",
@@ -343,14 +345,12 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Gra
     {
         let s = settings.clone();
         let mut controller = parts.controller;
-        let truth = parts.truth;
         let report = control_report.clone();
         sup.spawn("control", priority::CONTROL, move |ctx| {
             let inputs = ControlInputs {
                 flow: flow_rx,
                 lines: lines_rx,
                 robot: robot_rx,
-                truth,
             };
             control_stage(
                 &ctx,
@@ -369,8 +369,10 @@ pub fn run(ctx: Ctx, settings: &Settings, parts: Parts) -> Result<RunReport, Gra
     {
         let mut sink = parts.telemetry;
         let rows = rows.clone();
-        sup.spawn("telemetry", priority::TELEMETRY, move |_| {
-            telemetry_stage(sink.as_mut(), tele_rx, &rows)
+        let truth = parts.truth;
+        let max_age = settings.max_age;
+        sup.spawn("telemetry", priority::TELEMETRY, move |ctx| {
+            telemetry_stage(&ctx, sink.as_mut(), tele_rx, truth, max_age, &rows)
         })
         .map_err(spawn_err("telemetry"))?;
     }
@@ -674,7 +676,13 @@ struct ControlInputs {
     flow: Receiver<FlowSample>,
     lines: Receiver<PostureSample>,
     robot: Receiver<RobotSample>,
-    truth: Option<Receiver<TruthSample>>,
+}
+
+/// One control tick's telemetry row, with the tick's time (the telemetry stage adds the ground truth
+/// of that time to it).
+struct TickRow {
+    at: Time,
+    row: TelemetryRow,
 }
 
 fn control_stage(
@@ -683,7 +691,7 @@ fn control_stage(
     controller: &mut dyn Controller,
     inputs: ControlInputs,
     commands: Sender<VelocityCommand>,
-    telemetry: Sender<TelemetryRow>,
+    telemetry: Sender<TickRow>,
     report: &ControlReport,
 ) -> Result<(), StageError> {
     let clock = &ctx.clock;
@@ -692,7 +700,6 @@ fn control_stage(
     let mut flow: Latest<FlowSample> = Latest::new(ctx, "flow", s.max_age);
     let mut lines: Latest<PostureSample> = Latest::new(ctx, "lines", s.max_age);
     let mut robot: Latest<RobotSample> = Latest::new(ctx, "robot", s.max_age);
-    let mut truth: Latest<TruthSample> = Latest::new(ctx, "truth", s.max_age);
     let end = s.duration.map(|d| start + d);
     let nonfinite_command = ctx.stats.counter(finite::counter::COMMAND);
     let mut last_tick = start;
@@ -711,9 +718,6 @@ fn control_stage(
         while let Ok(Some(sample)) = inputs.robot.try_recv() {
             controller.on_robot(&sample);
             robot.set(sample);
-        }
-        if let Some(t) = &inputs.truth {
-            truth.update(t);
         }
         let tick = ticker.count() - 1;
         let ins = TickInputs {
@@ -735,11 +739,6 @@ fn control_stage(
             row.omega_meas_rad_s = Some(r.omega_rad_s);
             row.speed_meas_m_s = Some(r.speed_m_s);
         }
-        if let Some(t) = truth.fresh(now) {
-            row.true_lateral_m = Some(t.lateral_m);
-            row.true_heading_rad = Some(t.heading_rad);
-            row.true_along_m = Some(t.along_m);
-        }
         let cmd = match finite::finite_command(controller.tick(&ins, &mut row)) {
             Ok(cmd) => cmd,
             Err(stop) => {
@@ -755,7 +754,7 @@ fn control_stage(
         if commands.send(cmd).is_err() {
             return Err(StageError::Gone("robot link"));
         }
-        if telemetry.send(row).is_err() {
+        if telemetry.send(TickRow { at: now, row }).is_err() {
             return Err(StageError::Gone("telemetry"));
         }
         if let Some(why) = controller.gave_up() {
@@ -776,15 +775,29 @@ fn control_stage(
     Ok(())
 }
 
+/// Writes every row to the sink, with the ground truth (simulation only) as it was at the row's tick:
+/// the simulator's truth reaches telemetry here, never through control.
 fn telemetry_stage(
+    ctx: &Ctx,
     sink: &mut dyn TelemetrySink,
-    rows: Receiver<TelemetryRow>,
+    rows: Receiver<TickRow>,
+    truth_rx: Option<Receiver<TruthSample>>,
+    max_age: Duration,
     written: &std::sync::atomic::AtomicU64,
 ) -> Result<(), StageError> {
+    let mut truth: Latest<TruthSample> = Latest::new(ctx, "truth", max_age);
     let mut result = Ok(());
     loop {
         match rows.recv() {
-            Ok(row) => {
+            Ok(TickRow { at, mut row }) => {
+                if let Some(rx) = &truth_rx {
+                    truth.update(rx);
+                    if let Some(t) = truth.fresh(at) {
+                        row.true_lateral_m = Some(t.lateral_m);
+                        row.true_heading_rad = Some(t.heading_rad);
+                        row.true_along_m = Some(t.along_m);
+                    }
+                }
                 if result.is_ok() {
                     result = sink.write(&row);
                     if result.is_ok() {

@@ -10,7 +10,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crate::clock::{Clock, Time, Wake};
-use crate::runtime::chan::{Receiver, RecvError};
+use crate::runtime::chan::Receiver;
 use crate::runtime::stats::Stats;
 
 /// Why the run stopped.
@@ -29,8 +29,9 @@ pub enum StopReason {
     },
     /// The input ran out (replay, recorded fixtures).
     EndOfInput,
-    /// The simulated robot hit a wall.
-    Collision,
+    /// A source at the hardware boundary ended the run (the simulator's world when its robot hits a
+    /// wall: `sim::world::COLLISION`); what it reported.
+    Halted(String),
     /// Control gave up (blind for too long); the reason.
     GaveUp(String),
     /// The controller finished its task (`agvd identify`).
@@ -46,7 +47,7 @@ impl std::fmt::Display for StopReason {
                 write!(f, "stage `{stage}` failed: {error}")
             }
             StopReason::EndOfInput => write!(f, "end of input"),
-            StopReason::Collision => write!(f, "collision with a wall"),
+            StopReason::Halted(why) => write!(f, "{why}"),
             StopReason::GaveUp(why) => write!(f, "control gave up: {why}"),
             StopReason::Finished => write!(f, "the controller finished"),
         }
@@ -315,7 +316,6 @@ pub struct Latest<T> {
     max_age: Duration,
     stale: Arc<AtomicU64>,
     was_fresh: bool,
-    closed: bool,
 }
 
 impl<T: Stamped + Send + 'static> Latest<T> {
@@ -326,17 +326,14 @@ impl<T: Stamped + Send + 'static> Latest<T> {
             max_age,
             stale: ctx.stats.counter(&format!("stale.{name}")),
             was_fresh: false,
-            closed: false,
         }
     }
 
-    /// Takes everything queued on `rx`, keeping the newest. Never waits.
+    /// Takes everything queued on `rx`, keeping the newest. Never waits; a producer that is gone
+    /// leaves the last value to age out.
     pub fn update(&mut self, rx: &Receiver<T>) {
-        match rx.latest() {
-            Ok(Some((v, _))) => self.value = Some(v),
-            Ok(None) => {}
-            Err(RecvError::Disconnected) => self.closed = true,
-            Err(_) => {}
+        if let Ok(Some((v, _))) = rx.latest() {
+            self.value = Some(v);
         }
     }
 
@@ -360,10 +357,5 @@ impl<T: Stamped + Send + 'static> Latest<T> {
         }
         self.was_fresh = fresh;
         if fresh { self.value.as_ref() } else { None }
-    }
-
-    /// Whether the producing stage is gone.
-    pub fn is_closed(&self) -> bool {
-        self.closed
     }
 }

@@ -2,12 +2,12 @@
 //! the velocities its drives run at, and reads back the ranges of the world's sonar ring and the motion
 //! its encoders would count. This is how the daemon's simulated robot, `agvd robot-sim` and the link
 //! tests drive the one corridor model ([`crate::sim::scene::CorridorScene`] inside the [`World`]);
-//! `p2os` itself knows only its [`EmulatedWorld`] trait.
+//! `p2os` itself knows only its [`Environment`] trait.
 
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use crate::clock::Time;
-use crate::p2os::emulator::World as EmulatedWorld;
+use crate::p2os::emulator::Environment;
 use crate::p2os::robot::SONAR_COUNT;
 use crate::sim::faults::SonarFaults;
 use crate::sim::world::{Truth, World, WorldConfig, WorldError};
@@ -72,7 +72,7 @@ impl EmulatedCorridor {
     }
 }
 
-impl EmulatedWorld for EmulatedCorridor {
+impl Environment for EmulatedCorridor {
     fn step(&mut self, v_m_s: f64, omega_paper_rad_s: f64, dt_s: f64) {
         let mut w = self.world.lock().unwrap_or_else(|e| e.into_inner());
         if let Err(e) = w.step(v_m_s, omega_paper_rad_s, dt_s) {

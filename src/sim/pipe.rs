@@ -77,11 +77,6 @@ impl PipeEnd {
         }
     }
 
-    /// True when the other end has been dropped or closed and every byte it sent has been read.
-    pub fn peer_gone(&mut self) -> bool {
-        self.drain().is_err()
-    }
-
     fn take(&mut self, buf: &mut [u8]) -> usize {
         let n = buf.len().min(self.pending.len());
         for (dst, src) in buf.iter_mut().zip(self.pending.drain(..n)) {

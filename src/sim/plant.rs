@@ -225,15 +225,6 @@ impl Plant {
         self.state
     }
 
-    /// Overwrites the state (e.g. to start a scenario).
-    pub fn set_state(&mut self, state: PlantState) -> Result<(), PlantError> {
-        if !state.to_vec().iter().all(|v| v.is_finite()) {
-            return Err(PlantError::BadArgument("state"));
-        }
-        self.state = state;
-        Ok(())
-    }
-
     /// Seconds integrated so far.
     pub fn time(&self) -> f64 {
         self.time

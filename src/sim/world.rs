@@ -10,6 +10,7 @@ use crate::check::{Checker, Violation};
 use crate::p2os::emulator::EmulatorParams;
 use crate::p2os::model::{self, RobotModel};
 use crate::p2os::robot::SONAR_COUNT;
+use crate::runtime::stage::StopReason;
 use crate::sim::plant::{Plant, PlantConfig, PlantError, PlantState};
 use crate::sim::random::{SimRng, seeded};
 use crate::sim::scene::{CorridorScene, Vibration};
@@ -186,6 +187,14 @@ pub enum WorldError {
     Plant(#[from] PlantError),
 }
 
+/// What the simulated world halts a run with ([`StopReason::Halted`]) when its robot touches a wall.
+pub const COLLISION: &str = "collision with a wall";
+
+/// Whether a run stopped because the simulated robot hit a wall.
+pub fn is_collision(reason: Option<&StopReason>) -> bool {
+    matches!(reason, Some(StopReason::Halted(why)) if why == COLLISION)
+}
+
 /// The simulated robot in its corridor.
 pub struct World {
     config: WorldConfig,
@@ -280,7 +289,7 @@ impl World {
         Ok(())
     }
 
-    /// True once the robot's footprint has touched a wall.
+    /// True once the robot's footprint has touched a wall (the run then halts with [`COLLISION`]).
     pub fn collided(&self) -> bool {
         self.collided
     }

@@ -11,7 +11,7 @@
 //! - [`flow`]: lateral optical flow in two symmetric windows and the flow-based rotation estimate ω_f.
 //! - [`vanishing`]: the corridor's vanishing point by consensus of every segment in the frame.
 //! - [`lines`]: the floor–wall perspective lines, vanishing point and the posture estimate (θ₂, x̃₂).
-//! - [`pipeline`]: [`VisionPipeline`], both stages per frame; [`params`]: [`VisionParams`], every parameter.
+//! - [`params`]: [`VisionParams`], every parameter.
 //! - [`mod@inspect`]: one-shot analysis of image files for `agvd inspect`; [`eval`]: the vanishing point
 //!   against photographs with ground truth (`agvd eval-vp`).
 
@@ -24,7 +24,6 @@ mod imagefile;
 pub mod inspect;
 pub mod lines;
 pub mod params;
-pub mod pipeline;
 pub mod resample;
 pub mod segments;
 pub mod source;
@@ -38,7 +37,6 @@ pub use image::{DEFAULT_MAX_IMAGE_PIXELS, Frame, GrayImage};
 pub use inspect::{InspectReport, inspect};
 pub use lines::{FloorLines, LineDetector, LineEstimate, LineMeasurement, LineParams, LineStatus};
 pub use params::VisionParams;
-pub use pipeline::{VisionEstimate, VisionPipeline};
 pub use source::{FaultMonitor, FaultParams, FrameSource, ImageDir, V4l2Camera, VideoFile};
 pub use undistort::Undistorter;
 pub use vanishing::{VanishingParams, VanishingPointFinder, VanishingResult, VanishingStatus};

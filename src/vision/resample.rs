@@ -6,8 +6,8 @@
 //! rectangle with a pixel is the product of the overlaps of their sides), so the reduction is a
 //! vertical pass (contiguous rows, vectorised by the compiler) then a horizontal one, each with a
 //! table of a few taps per output. Why not OpenCV's: at a non-integer factor (640 → 480, the
-//! vanishing point's working width) its generic area path costs 1 ms per frame on this machine,
-//! four times this one, for the same pixels.
+//! vanishing point's working width) its generic area path is several times slower for the same
+//! pixels (`cargo bench --bench vision` times both).
 
 /// One output coordinate's inputs: the first, and where its weights start in the weight table.
 #[derive(Debug, Clone, Copy, Default)]

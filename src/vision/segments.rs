@@ -11,10 +11,10 @@
 //! long enough and fills enough of its bounding rectangle (a curved edge or a texture blob does
 //! not); its line is the principal axis of its pixels weighted by gradient magnitude.
 //!
-//! Why not OpenCV's LSD: it costs 8 ms per 320×240 photograph on this machine (its NFA validation
-//! and rectangle refinement), more than the whole per-frame vision budget (3 ms at 640×480). Nor
-//! OpenCV's Canny: its hysteresis alone costs 1.5 ms at 480×360 on a photograph, which the region
-//! growing does anyway. The vanishing point is a consensus of many segments, so one spurious
+//! Why not OpenCV's LSD: its NFA validation and rectangle refinement alone cost more per photograph
+//! than the whole per-frame vision budget (3 ms at 640×480, the target `cargo bench --bench vision`
+//! is read against). Nor OpenCV's Canny: its hysteresis is a large share of that budget, and the
+//! region growing does the same work anyway. The vanishing point is a consensus of many segments, so one spurious
 //! segment costs little; a missing budget costs the control loop. The density test does the job of
 //! LSD's validation for the segments that matter here (long, straight edges).
 

@@ -242,11 +242,6 @@ impl V4l2Camera {
         Ok(cam)
     }
 
-    /// Frames stamped from their V4L2 buffer timestamp, and from the grab time (no usable timestamp).
-    pub fn stamp_sources(&self) -> (u64, u64) {
-        (self.stamps_from_buffer, self.stamps_from_grab)
-    }
-
     fn missing(&self) -> VisionError {
         VisionError::CameraMissing {
             device: self.device.display().to_string(),

@@ -221,118 +221,107 @@ pub struct Log {
 
 use Label::{Optional as O, Repeated as R};
 
-fn simple(name: &str, fields: &[(&str, i32, Type)]) -> FileDescriptorProto {
+/// `foxglove/<name>.proto`: one message `foxglove.<name>` with `fields`, importing `imports`.
+pub(super) fn foxglove_file(
+    name: &str,
+    fields: Vec<prost_types::FieldDescriptorProto>,
+    imports: &[&str],
+) -> FileDescriptorProto {
     file(
         &format!("foxglove/{name}.proto"),
         "foxglove",
         "proto3",
-        vec![message(
-            name,
-            fields
-                .iter()
-                .map(|(n, i, t)| field(n, *i, *t, O, None))
-                .collect(),
-        )],
-        vec![],
+        vec![message(name, fields)],
+        imports.iter().map(|s| s.to_string()).collect(),
     )
+}
+
+/// A message of doubles only, numbered in order (`Point2`, `Vector3`, `Quaternion`, `Color`).
+fn doubles(name: &str, names: &[&str]) -> FileDescriptorProto {
+    let fields = names
+        .iter()
+        .zip(1..)
+        .map(|(n, i)| field(n, i, Type::Double, O, None))
+        .collect();
+    foxglove_file(name, fields, &[])
 }
 
 fn point2() -> FileDescriptorProto {
-    simple("Point2", &[("x", 1, Type::Double), ("y", 2, Type::Double)])
+    doubles("Point2", &["x", "y"])
 }
 
-fn color() -> FileDescriptorProto {
-    simple(
-        "Color",
-        &[
-            ("r", 1, Type::Double),
-            ("g", 2, Type::Double),
-            ("b", 3, Type::Double),
-            ("a", 4, Type::Double),
-        ],
-    )
+/// `foxglove.Color`.
+pub(super) fn color() -> FileDescriptorProto {
+    doubles("Color", &["r", "g", "b", "a"])
 }
 
-const TS: &str = ".google.protobuf.Timestamp";
-const TS_FILE: &str = "google/protobuf/timestamp.proto";
-
-fn deps(names: &[&str]) -> Vec<String> {
-    names.iter().map(|s| s.to_string()).collect()
+/// `foxglove.Vector3`.
+pub(super) fn vector3() -> FileDescriptorProto {
+    doubles("Vector3", &["x", "y", "z"])
 }
+
+/// `foxglove.Quaternion`.
+pub(super) fn quaternion() -> FileDescriptorProto {
+    doubles("Quaternion", &["x", "y", "z", "w"])
+}
+
+/// The timestamp's type and file, as a message field and an import name them.
+pub(super) const TS: &str = ".google.protobuf.Timestamp";
+pub(super) const TS_FILE: &str = "google/protobuf/timestamp.proto";
 
 /// The schema of `foxglove.ImageAnnotations` (with Circle-, Points- and TextAnnotation).
 pub fn image_annotations() -> Schema {
     let m = |n: &str, i, ty: &str, l| field(n, i, Type::Message, l, Some(ty));
     let d = |n: &str, i| field(n, i, Type::Double, O, None);
-    let circle = file(
-        "foxglove/CircleAnnotation.proto",
-        "foxglove",
-        "proto3",
-        vec![message(
-            "CircleAnnotation",
-            vec![
-                m("timestamp", 1, TS, O),
-                m("position", 2, ".foxglove.Point2", O),
-                d("diameter", 3),
-                d("thickness", 4),
-                m("fill_color", 5, ".foxglove.Color", O),
-                m("outline_color", 6, ".foxglove.Color", O),
-            ],
-        )],
-        deps(&[TS_FILE, "foxglove/Point2.proto", "foxglove/Color.proto"]),
+    let circle = foxglove_file(
+        "CircleAnnotation",
+        vec![
+            m("timestamp", 1, TS, O),
+            m("position", 2, ".foxglove.Point2", O),
+            d("diameter", 3),
+            d("thickness", 4),
+            m("fill_color", 5, ".foxglove.Color", O),
+            m("outline_color", 6, ".foxglove.Color", O),
+        ],
+        &[TS_FILE, "foxglove/Point2.proto", "foxglove/Color.proto"],
     );
-    let points = file(
-        "foxglove/PointsAnnotation.proto",
-        "foxglove",
-        "proto3",
-        vec![message(
-            "PointsAnnotation",
-            vec![
-                m("timestamp", 1, TS, O),
-                field("type", 2, Type::Int32, O, None),
-                m("points", 3, ".foxglove.Point2", R),
-                m("outline_color", 4, ".foxglove.Color", O),
-                m("outline_colors", 5, ".foxglove.Color", R),
-                m("fill_color", 6, ".foxglove.Color", O),
-                d("thickness", 7),
-            ],
-        )],
-        deps(&[TS_FILE, "foxglove/Point2.proto", "foxglove/Color.proto"]),
+    let points = foxglove_file(
+        "PointsAnnotation",
+        vec![
+            m("timestamp", 1, TS, O),
+            field("type", 2, Type::Int32, O, None),
+            m("points", 3, ".foxglove.Point2", R),
+            m("outline_color", 4, ".foxglove.Color", O),
+            m("outline_colors", 5, ".foxglove.Color", R),
+            m("fill_color", 6, ".foxglove.Color", O),
+            d("thickness", 7),
+        ],
+        &[TS_FILE, "foxglove/Point2.proto", "foxglove/Color.proto"],
     );
-    let text = file(
-        "foxglove/TextAnnotation.proto",
-        "foxglove",
-        "proto3",
-        vec![message(
-            "TextAnnotation",
-            vec![
-                m("timestamp", 1, TS, O),
-                m("position", 2, ".foxglove.Point2", O),
-                field("text", 3, Type::String, O, None),
-                d("font_size", 4),
-                m("text_color", 5, ".foxglove.Color", O),
-                m("background_color", 6, ".foxglove.Color", O),
-            ],
-        )],
-        deps(&[TS_FILE, "foxglove/Point2.proto", "foxglove/Color.proto"]),
+    let text = foxglove_file(
+        "TextAnnotation",
+        vec![
+            m("timestamp", 1, TS, O),
+            m("position", 2, ".foxglove.Point2", O),
+            field("text", 3, Type::String, O, None),
+            d("font_size", 4),
+            m("text_color", 5, ".foxglove.Color", O),
+            m("background_color", 6, ".foxglove.Color", O),
+        ],
+        &[TS_FILE, "foxglove/Point2.proto", "foxglove/Color.proto"],
     );
-    let top = file(
-        "foxglove/ImageAnnotations.proto",
-        "foxglove",
-        "proto3",
-        vec![message(
-            "ImageAnnotations",
-            vec![
-                m("circles", 1, ".foxglove.CircleAnnotation", R),
-                m("points", 2, ".foxglove.PointsAnnotation", R),
-                m("texts", 3, ".foxglove.TextAnnotation", R),
-            ],
-        )],
-        deps(&[
+    let top = foxglove_file(
+        "ImageAnnotations",
+        vec![
+            m("circles", 1, ".foxglove.CircleAnnotation", R),
+            m("points", 2, ".foxglove.PointsAnnotation", R),
+            m("texts", 3, ".foxglove.TextAnnotation", R),
+        ],
+        &[
             "foxglove/CircleAnnotation.proto",
             "foxglove/PointsAnnotation.proto",
             "foxglove/TextAnnotation.proto",
-        ]),
+        ],
     );
     Schema {
         name: "foxglove.ImageAnnotations",
@@ -350,68 +339,41 @@ pub fn image_annotations() -> Schema {
 
 /// The schema of `foxglove.FrameTransform`.
 pub fn frame_transform() -> Schema {
-    let vector3 = simple(
-        "Vector3",
-        &[
-            ("x", 1, Type::Double),
-            ("y", 2, Type::Double),
-            ("z", 3, Type::Double),
-        ],
-    );
-    let quaternion = simple(
-        "Quaternion",
-        &[
-            ("x", 1, Type::Double),
-            ("y", 2, Type::Double),
-            ("z", 3, Type::Double),
-            ("w", 4, Type::Double),
-        ],
-    );
     let m = |n: &str, i, ty: &str| field(n, i, Type::Message, O, Some(ty));
-    let top = file(
-        "foxglove/FrameTransform.proto",
-        "foxglove",
-        "proto3",
-        vec![message(
-            "FrameTransform",
-            vec![
-                m("timestamp", 1, TS),
-                field("parent_frame_id", 2, Type::String, O, None),
-                field("child_frame_id", 3, Type::String, O, None),
-                m("translation", 4, ".foxglove.Vector3"),
-                m("rotation", 5, ".foxglove.Quaternion"),
-            ],
-        )],
-        deps(&[
+    let top = foxglove_file(
+        "FrameTransform",
+        vec![
+            m("timestamp", 1, TS),
+            field("parent_frame_id", 2, Type::String, O, None),
+            field("child_frame_id", 3, Type::String, O, None),
+            m("translation", 4, ".foxglove.Vector3"),
+            m("rotation", 5, ".foxglove.Quaternion"),
+        ],
+        &[
             TS_FILE,
             "foxglove/Vector3.proto",
             "foxglove/Quaternion.proto",
-        ]),
+        ],
     );
     Schema {
         name: "foxglove.FrameTransform",
-        data: set(vec![timestamp_file(), vector3, quaternion, top]),
+        data: set(vec![timestamp_file(), vector3(), quaternion(), top]),
     }
 }
 
 /// The schema of `foxglove.Log` (the level as its enum's int32 values).
 pub fn log() -> Schema {
-    let top = file(
-        "foxglove/Log.proto",
-        "foxglove",
-        "proto3",
-        vec![message(
-            "Log",
-            vec![
-                field("timestamp", 1, Type::Message, O, Some(TS)),
-                field("level", 2, Type::Int32, O, None),
-                field("message", 3, Type::String, O, None),
-                field("name", 4, Type::String, O, None),
-                field("file", 5, Type::String, O, None),
-                field("line", 6, Type::Fixed32, O, None),
-            ],
-        )],
-        deps(&[TS_FILE]),
+    let top = foxglove_file(
+        "Log",
+        vec![
+            field("timestamp", 1, Type::Message, O, Some(TS)),
+            field("level", 2, Type::Int32, O, None),
+            field("message", 3, Type::String, O, None),
+            field("name", 4, Type::String, O, None),
+            field("file", 5, Type::String, O, None),
+            field("line", 6, Type::Fixed32, O, None),
+        ],
+        &[TS_FILE],
     );
     Schema {
         name: "foxglove.Log",

@@ -6,8 +6,10 @@
 use prost::Message;
 use prost_types::field_descriptor_proto::{Label, Type};
 
-use super::foxglove::{Color, Quaternion, Vector3};
-use super::schema::{Schema, Timestamp, field, file, message, set, timestamp_file};
+use super::foxglove::{
+    Color, Quaternion, TS, TS_FILE, Vector3, color, foxglove_file, quaternion, vector3,
+};
+use super::schema::{Schema, Timestamp, field, set, timestamp_file};
 use super::ticks::{CORRIDOR_FRAME, ESTIMATE_FRAME, ROBOT_FRAME};
 use crate::clock::Time;
 
@@ -131,90 +133,50 @@ pub fn corridor(at: Time, length_m: f64, width_m: f64) -> SceneUpdate {
 pub fn scene_update() -> Schema {
     use Label::{Optional as O, Repeated as R};
     let m = |n: &str, i, ty: &str, l| field(n, i, Type::Message, l, Some(ty));
-    let simple = |name: &str, names: &[&str]| {
-        file(
-            &format!("foxglove/{name}.proto"),
-            "foxglove",
-            "proto3",
-            vec![message(
-                name,
-                names
-                    .iter()
-                    .enumerate()
-                    .map(|(i, n)| field(n, i as i32 + 1, Type::Double, O, None))
-                    .collect(),
-            )],
-            vec![],
-        )
-    };
-    let deps = |d: &[&str]| d.iter().map(|s| s.to_string()).collect::<Vec<_>>();
-    let pose = file(
-        "foxglove/Pose.proto",
-        "foxglove",
-        "proto3",
-        vec![message(
-            "Pose",
-            vec![
-                m("position", 1, ".foxglove.Vector3", O),
-                m("orientation", 2, ".foxglove.Quaternion", O),
-            ],
-        )],
-        deps(&["foxglove/Vector3.proto", "foxglove/Quaternion.proto"]),
+    let pose = foxglove_file(
+        "Pose",
+        vec![
+            m("position", 1, ".foxglove.Vector3", O),
+            m("orientation", 2, ".foxglove.Quaternion", O),
+        ],
+        &["foxglove/Vector3.proto", "foxglove/Quaternion.proto"],
     );
-    let cube = file(
-        "foxglove/CubePrimitive.proto",
-        "foxglove",
-        "proto3",
-        vec![message(
-            "CubePrimitive",
-            vec![
-                m("pose", 1, ".foxglove.Pose", O),
-                m("size", 2, ".foxglove.Vector3", O),
-                m("color", 3, ".foxglove.Color", O),
-            ],
-        )],
-        deps(&[
+    let cube = foxglove_file(
+        "CubePrimitive",
+        vec![
+            m("pose", 1, ".foxglove.Pose", O),
+            m("size", 2, ".foxglove.Vector3", O),
+            m("color", 3, ".foxglove.Color", O),
+        ],
+        &[
             "foxglove/Pose.proto",
             "foxglove/Vector3.proto",
             "foxglove/Color.proto",
-        ]),
+        ],
     );
-    let entity = file(
-        "foxglove/SceneEntity.proto",
-        "foxglove",
-        "proto3",
-        vec![message(
-            "SceneEntity",
-            vec![
-                m("timestamp", 1, ".google.protobuf.Timestamp", O),
-                field("frame_id", 2, Type::String, O, None),
-                field("id", 3, Type::String, O, None),
-                field("frame_locked", 5, Type::Bool, O, None),
-                m("cubes", 8, ".foxglove.CubePrimitive", R),
-            ],
-        )],
-        deps(&[
-            "google/protobuf/timestamp.proto",
-            "foxglove/CubePrimitive.proto",
-        ]),
+    let entity = foxglove_file(
+        "SceneEntity",
+        vec![
+            m("timestamp", 1, TS, O),
+            field("frame_id", 2, Type::String, O, None),
+            field("id", 3, Type::String, O, None),
+            field("frame_locked", 5, Type::Bool, O, None),
+            m("cubes", 8, ".foxglove.CubePrimitive", R),
+        ],
+        &[TS_FILE, "foxglove/CubePrimitive.proto"],
     );
-    let update = file(
-        "foxglove/SceneUpdate.proto",
-        "foxglove",
-        "proto3",
-        vec![message(
-            "SceneUpdate",
-            vec![m("entities", 2, ".foxglove.SceneEntity", R)],
-        )],
-        deps(&["foxglove/SceneEntity.proto"]),
+    let update = foxglove_file(
+        "SceneUpdate",
+        vec![m("entities", 2, ".foxglove.SceneEntity", R)],
+        &["foxglove/SceneEntity.proto"],
     );
     Schema {
         name: "foxglove.SceneUpdate",
         data: set(vec![
             timestamp_file(),
-            simple("Vector3", &["x", "y", "z"]),
-            simple("Quaternion", &["x", "y", "z", "w"]),
-            simple("Color", &["r", "g", "b", "a"]),
+            vector3(),
+            quaternion(),
+            color(),
             pose,
             cube,
             entity,
