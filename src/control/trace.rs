@@ -79,7 +79,7 @@ impl OdometryTrace {
     }
 
     /// Whether `[from, to]` can be integrated: it starts no earlier than the oldest sample and ends
-    /// no later than [`MAX_EXTRAPOLATION`] after the newest.
+    /// no later than `MAX_EXTRAPOLATION` after the newest.
     pub fn covers(&self, from: Time, to: Time) -> bool {
         self.span()
             .is_some_and(|(a, b)| from >= a && to <= b + MAX_EXTRAPOLATION && from <= to)

@@ -1,5 +1,5 @@
 //! Telemetry: where the per-tick record ([`crate::pipeline::TelemetryRow`]) goes. Its CSV file
-//! ([`CsvWriter`]), the paper-style figures drawn from that file ([`plot`]), the MCAP recording and its
+//! ([`CsvWriter`]), the paper-style figures drawn from that file ([`plot()`]), the MCAP recording and its
 //! replay ([`recording`]), and the live Foxglove view ([`live`]). These are the telemetry sink and the
 //! replay sources of the stage graph: they implement its ports, so they sit above `pipeline`.
 

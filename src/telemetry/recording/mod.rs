@@ -4,7 +4,7 @@
 //!
 //! This module owns the format: the channels ([`Topic`]), their protobuf schemas ([`schema`]), the
 //! attachments and metadata ([`attachment`], [`METADATA_NAME`]), the writer ([`writer::Recorder`]),
-//! the reader replay uses ([`reader::Recording`]) and the recovery of a cut file ([`recover`]).
+//! the reader replay uses ([`reader::Recording`]) and the recovery of a cut file ([`recover()`]).
 //!
 //! | channel | schema | one message per | log time |
 //! |---|---|---|---|

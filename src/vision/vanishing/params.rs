@@ -52,7 +52,7 @@ pub struct VanishingParams {
     /// always meet, anywhere: only a third tests the point, and their residuals (widened for their
     /// few degrees of freedom) then count in its σ. On the York development photos every valid
     /// point more than 30 px off, at any working width from 400 to 640 px, rested on two lines.
-    /// A point on two lines that passes every other test is [`VanishingStatus::Unconfirmed`]: the
+    /// A point on two lines that passes every other test is [`VanishingStatus::Unconfirmed`](super::VanishingStatus::Unconfirmed): the
     /// line stage may still take it as a seed, since it verifies the floor–wall lines through it
     /// itself (the corridor's width, the wall's step).
     pub min_forward_lines: u32,
