@@ -6,7 +6,7 @@ use mcap::records::{ChunkHeader, Record};
 use super::MAGIC;
 
 /// The largest uncompressed chunk a reader accepts, bytes: a chunk is closed at
-/// [`super::writer::CHUNK_SIZE`] plus at most one message, and the largest message is a camera frame
+/// [`super::super::writer::CHUNK_SIZE`] plus at most one message, and the largest message is a camera frame
 /// within the pixel limit (40 MP of 8-bit grey, well under this as PNG).
 pub const MAX_CHUNK_BYTES: u64 = 256 * 1024 * 1024;
 

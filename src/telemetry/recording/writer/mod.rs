@@ -20,32 +20,39 @@
 //! crash ends in at most one torn chunk), and closed every [`CHUNK_PERIOD`] of log time or
 //! [`CHUNK_SIZE`] bytes, whichever comes first: a crash loses at most about a second of inputs.
 
+mod encode;
+mod thread;
+
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use crossbeam_channel::{Receiver, Sender, TrySendError};
-use mcap::records::{MessageHeader, Metadata};
+use crossbeam_channel::{Sender, TrySendError};
+use mcap::records::Metadata;
 use mcap::write::NoSeek;
 use mcap::{Attachment, Compression, WriteOptions};
-use prost::Message as _;
 
 use super::report::{RecordError, RecordingReport, counter};
-use super::schema::{self, CompressedImage, RobotBytes, Timestamp, TruthMsg};
+use super::schema;
 use super::{FORMAT_VERSION, METADATA_NAME, Topic, attachment};
 use crate::clock::{Clock, Time};
 use crate::pipeline::TelemetryRow;
 use crate::pipeline::TruthSample;
 use crate::runtime::stats::Stats;
 use crate::telemetry::live::LivePublisher;
-use crate::vision::{GrayImage, VisionError};
+use crate::vision::GrayImage;
 
 /// A chunk is closed once it spans this much log time.
+pub use encode::EncodeError;
+pub(crate) use encode::encode;
+
+use thread::WriterState;
+
 pub const CHUNK_PERIOD: Duration = Duration::from_secs(1);
 
 /// A chunk is closed once it holds this many (uncompressed) bytes.
@@ -365,243 +372,5 @@ impl Recorder {
     /// The run's clock.
     pub fn clock(&self) -> &Clock {
         &self.clock
-    }
-}
-
-struct WriterState {
-    path: PathBuf,
-    mcap: Option<mcap::Writer<Sink>>,
-    channels: [u16; Topic::ALL.len()],
-    sequences: [u32; Topic::ALL.len()],
-    chunk_start: Option<Time>,
-    messages: u64,
-    lost: u64,
-    failure: Option<String>,
-    buf: Vec<u8>,
-    write_errors: Arc<AtomicU64>,
-    lost_counter: Arc<AtomicU64>,
-}
-
-impl WriterState {
-    fn run(mut self, rx: Receiver<Item>) -> RecordingReport {
-        let mut finished = false;
-        for item in rx.iter() {
-            match item {
-                Item::Message {
-                    topic,
-                    log_time,
-                    publish_time,
-                    sequence,
-                    payload,
-                } => self.message(topic, log_time, publish_time, sequence, payload),
-                Item::Finish { end, telemetry_csv } => {
-                    self.finish(end, telemetry_csv);
-                    finished = true;
-                    break;
-                }
-            }
-        }
-        if !finished && self.failure.is_none() {
-            // Every recorder was dropped without a finish: close the file all the same.
-            self.finish(Time::ZERO, None);
-        }
-        let bytes = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(0);
-        RecordingReport {
-            path: self.path,
-            messages: self.messages,
-            bytes,
-            dropped: 0,
-            lost: self.lost,
-            failure: self.failure,
-        }
-    }
-
-    fn fail(&mut self, e: &dyn std::error::Error) {
-        let message = with_sources(e);
-        tracing::error!(
-            path = %self.path.display(),
-            error = %message,
-            recorded = self.messages,
-            "recording failed: nothing more is recorded; the run continues"
-        );
-        self.write_errors.fetch_add(1, Ordering::Relaxed);
-        self.failure = Some(message);
-        // The writer is abandoned: what is on disk ends at the last complete chunk.
-        if let Some(w) = self.mcap.take() {
-            drop(w.into_inner());
-        }
-    }
-
-    fn message(
-        &mut self,
-        topic: Topic,
-        log_time: Time,
-        publish_time: Time,
-        sequence: Option<u32>,
-        payload: Payload,
-    ) {
-        if self.failure.is_some() {
-            self.lost += 1;
-            self.lost_counter.fetch_add(1, Ordering::Relaxed);
-            return;
-        }
-        let Some(w) = self.mcap.as_mut() else {
-            return;
-        };
-        if let Some(start) = self.chunk_start
-            && log_time.saturating_since(start) >= CHUNK_PERIOD
-        {
-            self.chunk_start = None;
-            if let Err(e) = w.flush() {
-                self.lost += 1;
-                self.lost_counter.fetch_add(1, Ordering::Relaxed);
-                return self.fail(&e);
-            }
-        }
-        self.buf.clear();
-        if let Err(e) = encode(&payload, publish_time, &mut self.buf) {
-            self.lost += 1;
-            self.lost_counter.fetch_add(1, Ordering::Relaxed);
-            tracing::error!(topic = topic.name(), error = %e, "a message could not be encoded; not recorded");
-            return;
-        }
-        let i = topic as usize;
-        let sequence = sequence.unwrap_or_else(|| {
-            self.sequences[i] = self.sequences[i].wrapping_add(1);
-            self.sequences[i]
-        });
-        let header = MessageHeader {
-            channel_id: self.channels[i],
-            sequence,
-            log_time: log_time.as_nanos(),
-            publish_time: publish_time.as_nanos(),
-        };
-        match w.write_to_known_channel(&header, &self.buf) {
-            Ok(()) => {
-                self.messages += 1;
-                self.chunk_start.get_or_insert(log_time);
-            }
-            Err(e) => {
-                self.lost += 1;
-                self.lost_counter.fetch_add(1, Ordering::Relaxed);
-                self.fail(&e);
-            }
-        }
-    }
-
-    fn finish(&mut self, end: Time, telemetry_csv: Option<Vec<u8>>) {
-        let Some(mut w) = self.mcap.take() else {
-            return;
-        };
-        let result = (|| {
-            if let Some(csv) = telemetry_csv {
-                w.attach(&Attachment {
-                    log_time: end.as_nanos(),
-                    create_time: end.as_nanos(),
-                    name: attachment::TELEMETRY_CSV.to_string(),
-                    media_type: "text/csv".to_string(),
-                    data: csv.into(),
-                })?;
-            }
-            w.finish()?;
-            Ok::<(), mcap::McapError>(())
-        })();
-        match result {
-            Ok(()) => {
-                let mut sink = w.into_inner();
-                if let Err(e) = sink.flush() {
-                    self.fail(&e);
-                }
-            }
-            Err(e) => {
-                self.mcap = Some(w);
-                self.fail(&e);
-            }
-        }
-    }
-}
-
-/// `e` and every error under it, `: `-separated (the MCAP writer's I/O error says only that it is one;
-/// its source says which: "No space left on device").
-fn with_sources(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut next = e.source();
-    while let Some(cause) = next {
-        let c = cause.to_string();
-        if !s.contains(&c) {
-            s.push_str(": ");
-            s.push_str(&c);
-        }
-        next = cause.source();
-    }
-    s
-}
-
-/// Why a message could not be encoded (it is then not recorded, and counted).
-#[derive(Debug, thiserror::Error)]
-pub enum EncodeError {
-    /// The protobuf encoder refused it.
-    #[error("{0}")]
-    Protobuf(#[from] prost::EncodeError),
-    /// The frame could not be handed to OpenCV.
-    #[error("{0}")]
-    Frame(#[source] VisionError),
-    /// OpenCV declined to encode the frame as PNG.
-    #[error("OpenCV could not encode the frame as PNG")]
-    PngRefused,
-    /// OpenCV failed encoding the frame as PNG.
-    #[error("encoding the frame as PNG: {0}")]
-    Png(#[source] opencv::Error),
-}
-
-/// Encodes `payload` as its channel's protobuf message (a frame as PNG).
-pub(crate) fn encode(
-    payload: &Payload,
-    publish_time: Time,
-    out: &mut Vec<u8>,
-) -> Result<(), EncodeError> {
-    let full = EncodeError::Protobuf;
-    match payload {
-        Payload::Robot(bytes) => RobotBytes {
-            data: bytes.clone(),
-        }
-        .encode(out)
-        .map_err(full),
-        Payload::Frame(image) => CompressedImage {
-            timestamp: Some(Timestamp::from_nanos(publish_time.as_nanos())),
-            frame_id: "camera".to_string(),
-            data: png(image)?,
-            format: "png".to_string(),
-        }
-        .encode(out)
-        .map_err(full),
-        Payload::Truth(t) => TruthMsg {
-            lateral_m: t.lateral_m,
-            heading_rad: t.heading_rad,
-            along_m: t.along_m,
-        }
-        .encode(out)
-        .map_err(full),
-        Payload::Telemetry(row) => {
-            row.encode_protobuf(out);
-            Ok(())
-        }
-        Payload::Encoded(bytes) => {
-            out.extend_from_slice(bytes);
-            Ok(())
-        }
-    }
-}
-
-/// The frame as a PNG file's bytes.
-fn png(image: &GrayImage) -> Result<Vec<u8>, EncodeError> {
-    use opencv::core::Vector;
-    let mat = image.as_mat().map_err(EncodeError::Frame)?;
-    let mut buf = Vector::<u8>::new();
-    let params = Vector::<i32>::from_slice(&[opencv::imgcodecs::IMWRITE_PNG_COMPRESSION, 6]);
-    match opencv::imgcodecs::imencode(".png", &mat, &mut buf, &params) {
-        Ok(true) => Ok(buf.as_slice().to_vec()),
-        Ok(false) => Err(EncodeError::PngRefused),
-        Err(e) => Err(EncodeError::Png(e)),
     }
 }
