@@ -35,7 +35,7 @@ impl SerialTransport {
         Ok(t)
     }
 
-    /// A transport for `path` that is not open yet: a [`super::link::Link`] over it opens it with
+    /// A transport for `path` that is not open yet: a [`super::super::link::Link`] over it opens it with
     /// backoff (e.g. a USB adapter not plugged in yet).
     pub fn unopened(path: &str, baud: u32, write_timeout: Duration) -> SerialTransport {
         SerialTransport {

@@ -53,7 +53,7 @@ impl TcpTransport {
     /// writes fail with [`TransportError::Closed`] until [`Transport::reopen`], so a [`Link`] over it
     /// keeps trying with backoff until the robot (or simulator) is up.
     ///
-    /// [`Link`]: super::link::Link
+    /// [`Link`]: super::super::link::Link
     pub fn unconnected(
         address: &str,
         connect_timeout: Duration,

@@ -31,7 +31,7 @@ impl Default for DoorFrames {
 }
 
 /// Posters: plain rectangles of contrasting grey on both walls (`[world.corridor.clutter.posters]`);
-/// their layout is [`CorridorScene::posters`].
+/// their layout is [`CorridorScene::posters`](super::CorridorScene::posters).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Posters {
@@ -70,7 +70,7 @@ impl Default for Posters {
     }
 }
 
-/// One poster of [`CorridorScene::posters`]: a rectangle on a wall.
+/// One poster of [`CorridorScene::posters`](super::CorridorScene::posters): a rectangle on a wall.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PosterRect {
     /// The wall.
@@ -111,7 +111,7 @@ impl Default for Skirting {
 }
 
 /// Ceiling lights: bright rectangles on the ceiling's centreline, one every `light_spacing_m` (see
-/// [`CorridorScene::light_positions`]) (`[world.corridor.clutter.ceiling_lights]`).
+/// [`CorridorScene::light_positions`](super::CorridorScene::light_positions)) (`[world.corridor.clutter.ceiling_lights]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CeilingLights {

@@ -1,7 +1,7 @@
 //! Brown–Conrady lens distortion on normalised image coordinates: applying it, inverting it, and
 //! whether it stays invertible over the image.
 
-/// Brown–Conrady lens distortion on normalised image coordinates (see [`CameraParams::k1`]).
+/// Brown–Conrady lens distortion on normalised image coordinates (see [`CameraParams::k1`](super::CameraParams::k1)).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Distortion {
     /// Radial k₁.
