@@ -428,8 +428,9 @@ fn parse_error(text: &str) -> String {
 #[test]
 fn malformed_csv_is_an_error_naming_line_and_column() {
     let header = TelemetryRow::header();
-    let mut good = String::new();
-    rows(1, 0..0)[0].write_cells(&mut good);
+    let mut record = csv::StringRecord::new();
+    rows(1, 0..0)[0].to_record(&mut record);
+    let good = record.iter().collect::<Vec<_>>().join(",");
     let cols: Vec<&str> = header.split(',').collect();
     let flow = cols.iter().position(|c| *c == "omega_flow_rad_s").unwrap();
     let with = |col: usize, value: &str| {

@@ -195,7 +195,6 @@ pub struct StateFusion {
     ticks_since_fresh: u32,
     ever_fresh: bool,
     rejected: u64,
-    errors: u64,
 }
 
 const SONAR: usize = 0;
@@ -214,7 +213,6 @@ impl StateFusion {
             ticks_since_fresh: 0,
             ever_fresh: false,
             rejected: 0,
-            errors: 0,
         })
     }
 
@@ -251,11 +249,6 @@ impl StateFusion {
         self.rejected
     }
 
-    /// Numerical failures so far.
-    pub fn error_count(&self) -> u64 {
-        self.errors
-    }
-
     /// The parameters in use.
     pub fn params(&self) -> &FusionParams {
         &self.params
@@ -278,7 +271,6 @@ impl StateFusion {
             Ok(p) => p,
             Err(e) => {
                 error = Some(e);
-                self.errors += 1;
                 match self.info.estimate() {
                     Ok(_) => self.info,
                     Err(_) => Self::initial(&self.params).unwrap_or(self.info),
@@ -322,7 +314,6 @@ impl StateFusion {
                         }
                         Err(e) => {
                             error = Some(e);
-                            self.errors += 1;
                         }
                     }
                 } else if m.x.is_none()
@@ -344,7 +335,6 @@ impl StateFusion {
                         }
                         Err(e) => {
                             error = Some(e);
-                            self.errors += 1;
                         }
                     }
                 } else {
@@ -361,14 +351,12 @@ impl StateFusion {
                 Ok(_) => c.information,
                 Err(e) => {
                     error = Some(e);
-                    self.errors += 1;
                     reports.iter_mut().for_each(|r| r.used = false);
                     prior
                 }
             },
             Err(e) => {
                 error = Some(e);
-                self.errors += 1;
                 reports.iter_mut().for_each(|r| r.used = false);
                 prior
             }
@@ -379,7 +367,6 @@ impl StateFusion {
             Err(e) => {
                 // The prior itself was unusable: restart from the initial covariance.
                 error = Some(e);
-                self.errors += 1;
                 if let Ok(i) = Self::initial(&self.params) {
                     self.info = i;
                 }

@@ -45,17 +45,6 @@ macro_rules! telemetry_row {
                     record.push_field(&cell);
                 )*
             }
-
-            /// Appends the row's cells, comma-separated, without the line end.
-            pub fn write_cells(&self, out: &mut String) {
-                let mut first = true;
-                $(
-                    if !first { out.push(','); }
-                    first = false;
-                    Cell::write(&self.$field, out);
-                )*
-                let _ = first;
-            }
         }
     };
 }
@@ -251,9 +240,9 @@ mod tests {
             saturated: true,
             ..TelemetryRow::default()
         };
-        let mut s = String::new();
-        row.write_cells(&mut s);
-        let cells: Vec<&str> = s.split(',').collect();
+        let mut record = ::csv::StringRecord::new();
+        row.to_record(&mut record);
+        let cells: Vec<&str> = record.iter().collect();
         assert_eq!(cells.len(), COLUMNS.len());
         assert_eq!(&cells[..6], ["0.2", "1", "-0.25", "", "", "NaN"]);
         let sat = COLUMNS.iter().position(|c| *c == "saturated").unwrap();
@@ -289,9 +278,9 @@ mod tests {
             vision_lateral_m: Some(-0.0125),
             ..TelemetryRow::default()
         };
-        let mut s = String::new();
-        row.write_cells(&mut s);
-        let cells: Vec<&str> = s.split(',').collect();
+        let mut record = ::csv::StringRecord::new();
+        row.to_record(&mut record);
+        let cells: Vec<&str> = record.iter().collect();
         let cell = |name: &str| cells[COLUMNS.iter().position(|c| *c == name).unwrap()];
         assert_eq!(cell("time_s"), "1.4");
         assert_eq!(cell("tick"), "7");

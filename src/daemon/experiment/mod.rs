@@ -251,20 +251,3 @@ pub fn run_one(
         gave_up: matches!(summary.report.reason, Some(StopReason::GaveUp(_))),
     })
 }
-
-/// Runs every mode over `seeds`, as members of `group`.
-pub fn run_all(
-    base: &Config,
-    seeds: &[u64],
-    work: &Path,
-    group: &RunGroup,
-) -> Result<Vec<RunResult>, ExperimentError> {
-    let points = [Point {
-        label: String::new(),
-        config: base.clone(),
-    }];
-    Ok(run_points(&points, &MODES, seeds, work, 1, group)?
-        .into_iter()
-        .map(|(_, r)| r)
-        .collect())
-}

@@ -158,13 +158,6 @@ impl EncodedPacket {
     pub fn as_bytes(&self) -> &[u8] {
         self.buf.get(..usize::from(self.len)).unwrap_or(&[])
     }
-
-    /// Encodes into a caller's buffer, returning the number of bytes written.
-    pub fn write_into(&self, out: &mut [u8]) -> Option<usize> {
-        let bytes = self.as_bytes();
-        out.get_mut(..bytes.len())?.copy_from_slice(bytes);
-        Some(bytes.len())
-    }
 }
 
 impl PartialEq for EncodedPacket {

@@ -87,11 +87,6 @@ impl Vibration {
             || self.bump_roll_rms_deg != 0.0
     }
 
-    /// True when the camera may roll (a roll amplitude is nonzero).
-    pub fn rolls(&self) -> bool {
-        self.roll_rms_deg != 0.0 || self.bump_roll_rms_deg != 0.0
-    }
-
     /// Pushes a violation for every field out of its range (keys `{prefix}.field`).
     pub fn check(&self, prefix: &str, c: &mut Checker) {
         let k = |f: &str| format!("{prefix}.{f}");

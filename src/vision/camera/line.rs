@@ -32,11 +32,6 @@ impl ImageLine {
         self.m * rx + self.b
     }
 
-    /// r_x where the line reaches `ry` (`None` for a horizontal line).
-    pub fn x_at(&self, ry: f64) -> Option<f64> {
-        (self.m.abs() > 1e-12).then(|| (ry - self.b) / self.m)
-    }
-
     /// The intersection with another line (`None` for parallel lines).
     pub fn intersect(&self, o: &ImageLine) -> Option<Vector2<f64>> {
         let dm = self.m - o.m;
