@@ -9,6 +9,8 @@
 //! The crate is a library with everything in it; the `agvd` binary is only its command line.
 //! See `ARCHITECTURE.md` for the code map and the invariants.
 
+#![warn(missing_docs)]
+
 pub mod check;
 pub mod clock;
 pub mod config;

@@ -47,12 +47,12 @@ use crate::runtime::stats::Stats;
 use crate::telemetry::live::LivePublisher;
 use crate::vision::GrayImage;
 
-/// A chunk is closed once it spans this much log time.
 pub use encode::EncodeError;
 pub(crate) use encode::encode;
 
 use thread::WriterState;
 
+/// A chunk is closed once it spans this much log time.
 pub const CHUNK_PERIOD: Duration = Duration::from_secs(1);
 
 /// A chunk is closed once it holds this many (uncompressed) bytes.
