@@ -1,7 +1,8 @@
 //! Per-frame vision cost on the recorded fixtures (fixtures/frames, textured stretch), at 320×240 and
 //! 640×480, OpenCV on one thread. In each resolution's group:
-//! - `lines`: the perspective-line stage as run (tracking, Hough acquisition below the horizon when needed);
-//! - `lines_acquire`: the Hough acquisition (below the horizon, at most 320 px wide) on every frame;
+//! - `lines`: the perspective-line stage as run (the consensus vanishing point, the lines tracked from
+//!   the previous frame, acquired anew from the consensus when tracking fails or is due);
+//! - `lines_acquire`: the same with tracking off, so every frame acquires its lines;
 //! - `flow`: the lateral-flow stage as run (features tracked, re-detected only when lost);
 //! - `vision`: the whole per-frame vision (lines + flow);
 //! - `baseline_lines`: edges and Hough over the whole frame, at full resolution, on every frame;

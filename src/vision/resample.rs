@@ -7,7 +7,7 @@
 //! vertical pass (contiguous rows, vectorised by the compiler) then a horizontal one, each with a
 //! table of a few taps per output. Why not OpenCV's: at a non-integer factor (640 → 480, the
 //! vanishing point's working width) its generic area path is several times slower for the same
-//! pixels (`cargo bench --bench vision` times both).
+//! pixels on this project's machines.
 
 /// One output coordinate's inputs: the first, and where its weights start in the weight table.
 #[derive(Debug, Clone, Copy, Default)]
