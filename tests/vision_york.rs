@@ -35,10 +35,10 @@ fn york_urban_development_photos() {
     // Accuracy of the valid estimates whose forward point is in the frame.
     let median = t.median_px.expect("some valid estimates");
     assert!(median <= 3.0, "median error {median:.2} px");
-    // Recall: issue 13 asks for 22 of the 25 within 10 px; this build reaches 20 (the photos it
+    // Recall: issue 13 asks for 22 of the 25 within 10 px; this build reaches 21 (the photos it
     // refuses are listed in the issue's note). The floor guards against a regression meanwhile.
     assert!(
-        t.right_in_frame >= 20,
+        t.right_in_frame >= 21,
         "{} of {} within {RIGHT_PX} px",
         t.right_in_frame,
         t.in_frame

@@ -77,6 +77,8 @@ pub struct SegmentDetector {
     /// The region: pixel index and coordinates (kept to avoid a division per pixel).
     region: Vec<(u32, u16, u16)>,
     first: Vec<(u32, u16, u16)>,
+    /// The region's pixels as fitted: gradient magnitude and sub-pixel position.
+    fit: Vec<(f32, f32, f32)>,
 }
 
 /// The image's Sobel derivatives (3×3, so 8 times the derivative).
@@ -95,6 +97,57 @@ impl Gradient<'_> {
         let (fx, fy) = (f32::from(self.gx[i]) * 0.125, f32::from(self.gy[i]) * 0.125);
         let m = (fx * fx + fy * fy).sqrt();
         ([-fy / m, fx / m], m)
+    }
+
+    /// The gradient magnitude at pixel `i` (grey levels per pixel); 0 outside the derivatives.
+    #[inline]
+    fn magnitude(&self, i: usize) -> f32 {
+        let (a, b) = (self.gx.get(i), self.gy.get(i));
+        let (fx, fy) = (
+            f32::from(a.copied().unwrap_or(0)) * 0.125,
+            f32::from(b.copied().unwrap_or(0)) * 0.125,
+        );
+        (fx * fx + fy * fy).sqrt()
+    }
+
+    /// The magnitude at the edge pixel `i` of a `w`-wide image, and where across the edge the
+    /// gradient peaks relative to the pixel's centre, pixels: the vertex of the parabola through
+    /// the magnitudes at the pixel and its two neighbours across the edge, in the same four
+    /// sectors as the non-maximum suppression (Devernay, INRIA RR-2724, 1995). The suppression keeps
+    /// one pixel of a chain; the true edge lies anywhere within half a step of it, and ties (an edge
+    /// exactly between two pixels) are always kept on the same side: rounded positions would bias
+    /// every line up or left by up to half a pixel, and the lines of a vanishing point with them.
+    #[inline]
+    fn peak(&self, i: usize, w: usize) -> (f32, [f32; 2]) {
+        let (a, b) = (
+            i32::from(self.gx.get(i).copied().unwrap_or(0)),
+            i32::from(self.gy.get(i).copied().unwrap_or(0)),
+        );
+        let (aa, ab) = (a.abs(), b.abs());
+        // The suppression's sectors: tan 22.5° and tan 67.5° in 15-bit fixed point; the step from
+        // the pixel to its neighbour `q` across the edge.
+        let (t22, by) = (aa * 13573, ab << 15);
+        let (sx, sy): (isize, isize) = if by < t22 {
+            (1, 0)
+        } else if by > t22 + (aa << 16) {
+            (0, 1)
+        } else if (a ^ b) >= 0 {
+            (1, 1)
+        } else {
+            (-1, 1)
+        };
+        let step = sy * w as isize + sx;
+        let m = self.magnitude(i);
+        let mq = self.magnitude(i.wrapping_add_signed(step));
+        let mp = self.magnitude(i.wrapping_add_signed(-step));
+        let den = mp - 2.0 * m + mq;
+        // A maximum (m > mp, m ≥ mq) has den < 0 and its vertex within half a step.
+        let t = if den < 0.0 {
+            (0.5 * (mp - mq) / den).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        };
+        (m, [t * sx as f32, t * sy as f32])
     }
 }
 
@@ -283,7 +336,7 @@ impl SegmentDetector {
     fn grow(&mut self, seed: usize, w: usize, g: &Gradient) -> Option<[f32; 4]> {
         let tol = self.params.angle_tolerance;
         self.grow_region(seed, w, tol, g);
-        if let Some(s) = self.segment_of_region(g) {
+        if let Some(s) = self.segment_of_region(w, g) {
             return Some(s);
         }
         if (self.region.len() as f32) < self.min_pixels() {
@@ -294,7 +347,7 @@ impl SegmentDetector {
         }
         std::mem::swap(&mut self.region, &mut self.first);
         self.grow_region(seed, w, 0.5 * tol, g);
-        if let Some(s) = self.segment_of_region(g) {
+        if let Some(s) = self.segment_of_region(w, g) {
             return Some(s);
         }
         let (sx, sy) = ((seed % w) as f32, (seed / w) as f32);
@@ -308,7 +361,7 @@ impl SegmentDetector {
             if (self.region.len() as f32) < self.min_pixels() {
                 return None;
             }
-            if let Some(s) = self.segment_of_region(g) {
+            if let Some(s) = self.segment_of_region(w, g) {
                 return Some(s);
             }
         }
@@ -367,28 +420,34 @@ impl SegmentDetector {
         }
     }
 
-    /// The region's rectangle, if long and dense enough.
-    fn segment_of_region(&self, g: &Gradient) -> Option<[f32; 4]> {
-        let p = &self.params;
+    /// The region's rectangle, if long and dense enough. The line is fitted to the pixels'
+    /// sub-pixel edge positions ([`Gradient::peak`]); whether the region is a segment (its length,
+    /// width and density) is a property of its pixel chain, measured on the pixels themselves.
+    fn segment_of_region(&mut self, w: usize, g: &Gradient) -> Option<[f32; 4]> {
+        let p = self.params;
         if (self.region.len() as f32) < self.min_pixels() {
             return None;
         }
-        // Centroid and inertia weighted by magnitude.
+        // Centroid and inertia of the edge positions, weighted by magnitude.
+        self.fit.clear();
         let (mut sw, mut cx, mut cy) = (0.0f64, 0.0f64, 0.0f64);
         for &(i, x, y) in &self.region {
-            let m = f64::from(g.unit(i as usize).1);
+            let (m, [ox, oy]) = g.peak(i as usize, w);
+            let (px, py) = (f32::from(x) + ox, f32::from(y) + oy);
+            self.fit.push((m, px, py));
+            let m = f64::from(m);
             sw += m;
-            cx += m * f64::from(x);
-            cy += m * f64::from(y);
+            cx += m * f64::from(px);
+            cy += m * f64::from(py);
         }
         if sw <= 0.0 {
             return None;
         }
         let (cx, cy) = (cx / sw, cy / sw);
         let (mut ixx, mut iyy, mut ixy) = (0.0f64, 0.0f64, 0.0f64);
-        for &(i, x, y) in &self.region {
-            let m = f64::from(g.unit(i as usize).1);
-            let (dx, dy) = (f64::from(x) - cx, f64::from(y) - cy);
+        for &(m, px, py) in &self.fit {
+            let m = f64::from(m);
+            let (dx, dy) = (f64::from(px) - cx, f64::from(py) - cy);
             ixx += m * dx * dx;
             iyy += m * dy * dy;
             ixy += m * dx * dy;
@@ -396,17 +455,25 @@ impl SegmentDetector {
         // The principal axis: the eigenvector of the larger eigenvalue of the inertia matrix.
         let half_angle = 0.5 * (2.0 * ixy).atan2(ixx - iyy);
         let (ux, uy) = (half_angle.cos(), half_angle.sin());
-        let (mut lo, mut hi, mut s1, mut s2) = (f64::MAX, f64::MIN, 0.0f64, 0.0f64);
+        // The endpoints: the edge positions' extent along the axis.
+        let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+        for &(_, px, py) in &self.fit {
+            let along = (f64::from(px) - cx) * ux + (f64::from(py) - cy) * uy;
+            lo = lo.min(along);
+            hi = hi.max(along);
+        }
+        // The chain: the pixels' extent along the axis and spread across it.
+        let (mut plo, mut phi, mut s1, mut s2) = (f64::MAX, f64::MIN, 0.0f64, 0.0f64);
         for &(_, x, y) in &self.region {
             let (dx, dy) = (f64::from(x) - cx, f64::from(y) - cy);
             let along = dx * ux + dy * uy;
             let across = -dx * uy + dy * ux;
-            lo = lo.min(along);
-            hi = hi.max(along);
+            plo = plo.min(along);
+            phi = phi.max(along);
             s1 += across;
             s2 += across * across;
         }
-        let length = hi - lo + 1.0;
+        let length = phi - plo + 1.0;
         // The width of the uniform band with the pixels' spread across the line (√12 σ): a few
         // stray pixels widen a region's extremes but hardly its spread.
         let nr = self.region.len() as f64;
@@ -484,6 +551,44 @@ mod tests {
                 dist.abs() < 0.75,
                 "{deg}°: midpoint {dist:.2} px off the edge"
             );
+        }
+    }
+
+    #[test]
+    fn an_axis_aligned_edge_is_located_to_a_fraction_of_a_pixel() {
+        // A one-pixel ramp centred at e = k + δ has samples 0, ½ − δ, 1, 1 (δ ≤ ½) around it; their
+        // central differences (the Sobel derivative across an axis-aligned edge) are (½ − δ)/2, ½
+        // and (½ + δ)/2, and the parabola through those three peaks at k + δ exactly. What is
+        // left is the 8-bit rounding of the ramp: half a grey level of the 160-level step moves a
+        // sample by 1/320 of the step, and so the vertex by less than 0.01 px.
+        let (w, h) = (160, 120);
+        let mut det = SegmentDetector::new(SegmentParams::default());
+        let mut out = Vec::new();
+        for frac in [0.0f64, 0.2, 0.5, 0.7] {
+            for vertical in [false, true] {
+                let (x0, y0) = (80.0 + frac, 60.0 + frac);
+                let angle = if vertical {
+                    std::f64::consts::FRAC_PI_2
+                } else {
+                    0.0
+                };
+                let img = edge(w, h, x0, y0, angle);
+                det.detect(&mat(&img, w, h), &mut out).unwrap();
+                let s = out
+                    .iter()
+                    .find(|s| (s[2] - s[0]).hypot(s[3] - s[1]) > 40.0)
+                    .unwrap_or_else(|| panic!("no segment: {out:?}"));
+                let (got, want) = if vertical {
+                    (0.5 * f64::from(s[0] + s[2]), x0)
+                } else {
+                    (0.5 * f64::from(s[1] + s[3]), y0)
+                };
+                assert!(
+                    (got - want).abs() < 0.01,
+                    "edge at {want} ({}): segment at {got:.4}",
+                    if vertical { "vertical" } else { "horizontal" }
+                );
+            }
         }
     }
 

@@ -8,9 +8,9 @@ use crate::check::Checker;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VanishingParams {
-    /// Width the image is resampled to for segment detection, pixels, in [64, 2048]. Default 480: on
-    /// the York development photos 640 gives the same result (20 of the 25 in-frame points within
-    /// 10 px, none wrong) for 1.8× the segment cost, 320 loses six of the 20.
+    /// Width the image is resampled to for segment detection, pixels, in [64, 2048]. Default 480:
+    /// the trade between the segments' cost (which grows with the working area) and their
+    /// precision; README, "The vanishing point on real photographs", compares widths.
     pub working_width_px: u32,
     /// Shortest segment, as a fraction of the working width, in (0, 1).
     pub min_segment_frac: f64,
