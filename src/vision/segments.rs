@@ -63,8 +63,6 @@ pub struct SegmentDetector {
     dy: Mat,
     /// Squared gradient magnitudes of three consecutive rows (Sobel units).
     m2: Vec<i32>,
-    /// A row's pixels strong enough to be edges.
-    cand: Vec<u32>,
     /// An edge pixel not yet in a region.
     free: Vec<bool>,
     /// Seed pixels, in raster order.
@@ -110,15 +108,15 @@ impl Gradient<'_> {
         (fx * fx + fy * fy).sqrt()
     }
 
-    /// The magnitude at the edge pixel `i` of a `w`-wide image, and where across the edge the
-    /// gradient peaks relative to the pixel's centre, pixels: the vertex of the parabola through
+    /// Where across the edge the gradient peaks relative to the centre of the edge pixel `i` (of
+    /// magnitude `m`) of a `w`-wide image, pixels: the vertex of the parabola through
     /// the magnitudes at the pixel and its two neighbours across the edge, in the same four
     /// sectors as the non-maximum suppression (Devernay, INRIA RR-2724, 1995). The suppression keeps
     /// one pixel of a chain; the true edge lies anywhere within half a step of it, and ties (an edge
     /// exactly between two pixels) are always kept on the same side: rounded positions would bias
     /// every line up or left by up to half a pixel, and the lines of a vanishing point with them.
     #[inline]
-    fn peak(&self, i: usize, w: usize) -> (f32, [f32; 2]) {
+    fn peak(&self, i: usize, w: usize, m: f32) -> [f32; 2] {
         let (a, b) = (
             i32::from(self.gx.get(i).copied().unwrap_or(0)),
             i32::from(self.gy.get(i).copied().unwrap_or(0)),
@@ -137,7 +135,6 @@ impl Gradient<'_> {
             (-1, 1)
         };
         let step = sy * w as isize + sx;
-        let m = self.magnitude(i);
         let mq = self.magnitude(i.wrapping_add_signed(step));
         let mp = self.magnitude(i.wrapping_add_signed(-step));
         let den = mp - 2.0 * m + mq;
@@ -147,7 +144,7 @@ impl Gradient<'_> {
         } else {
             0.0
         };
-        (m, [t * sx as f32, t * sy as f32])
+        [t * sx as f32, t * sy as f32]
     }
 }
 
@@ -231,54 +228,64 @@ impl SegmentDetector {
         let mut at = [2 * w, 0, w];
         square(&mut self.m2[at[1]..at[1] + w], 0);
         square(&mut self.m2[at[2]..at[2] + w], 1);
-        self.cand.clear();
-        self.cand.resize(w, 0);
         let mut seeds = 0;
         // Edge pixels off the border: magnitude at least `min_gradient`, and a maximum across the
         // edge (Canny's non-maximum suppression: the gradient direction in four sectors, ties
-        // kept on one side only). Every step is branch-free: on a photograph a third of the
-        // pixels are candidates and which of them survive is unpredictable.
+        // kept on one side only). Every pixel of a row takes the same steps, with every neighbour
+        // loaded and the sector's pair chosen by selects, so the compiler vectorises the row: on a
+        // photograph a third of the pixels pass the threshold and which of them survive is
+        // unpredictable, so a branch per pixel mispredicts.
+        let nx = w - 2;
         for y in 1..h - 1 {
             at = [at[1], at[2], at[0]];
             square(&mut self.m2[at[2]..at[2] + w], y + 1);
             let m2 = &self.m2;
-            let mid = &m2[at[1]..at[1] + w];
-            let mut k = 0;
-            let cand = &mut self.cand[..];
-            for (x, &m) in mid.iter().enumerate().take(w - 1).skip(1) {
-                cand[k] = x as u32;
-                k += usize::from(m >= lo2);
-            }
-            // Where the two neighbours across the edge are, per sector (horizontal, vertical,
-            // the two diagonals), as offsets into `m2`.
-            let (u, c, d) = (at[0] as isize, at[1] as isize, at[2] as isize);
-            let p_off = [c - 1, u, u + 1, u - 1];
-            let q_off = [c + 1, d, d - 1, d + 1];
+            let (up, mid, dn) = (
+                &m2[at[0]..at[0] + w],
+                &m2[at[1]..at[1] + w],
+                &m2[at[2]..at[2] + w],
+            );
             let row = y * w;
-            // Room for every candidate of the row as a seed (the vector only grows).
-            if self.seeds.len() < seeds + k {
-                self.seeds.resize(seeds + k, 0);
-            }
-            for &x in &self.cand[..k] {
-                let x = x as usize;
-                let i = row + x;
-                let m = mid[x];
-                let (a, b) = (i32::from(gx[i]), i32::from(gy[i]));
+            // Column x of the interior is index x − 1 of each of these, all `nx` long.
+            let (ul, u, ur) = (&up[..nx], &up[1..=nx], &up[2..nx + 2]);
+            let (l, c, r) = (&mid[..nx], &mid[1..=nx], &mid[2..nx + 2]);
+            let (dl, d, dr) = (&dn[..nx], &dn[1..=nx], &dn[2..nx + 2]);
+            let (rx, ry) = (&gx[row + 1..row + 1 + nx], &gy[row + 1..row + 1 + nx]);
+            let free = &mut self.free[row + 1..row + 1 + nx];
+            for k in 0..nx {
+                let (a, b) = (i32::from(rx[k]), i32::from(ry[k]));
                 let (aa, ab) = (a.abs(), b.abs());
                 // tan 22.5° = 0.41421, tan 67.5° = 2.41421, in 15-bit fixed point.
                 let (t22, by) = (aa * 13573, ab << 15);
-                let not_horizontal = usize::from(by >= t22);
-                let vertical = usize::from(by > t22 + (aa << 16));
-                let diagonal = usize::from((a ^ b) >= 0);
-                let sector = not_horizontal * (1 + (1 - vertical) * (1 + diagonal));
-                let p = m2[(p_off[sector] + x as isize) as usize];
-                let q = m2[(q_off[sector] + x as isize) as usize];
-                let edge = (m > p) & (m >= q);
-                self.free[i] = edge;
-                // Only strong pixels seed regions (Canny's hysteresis, with the region growing's
-                // orientation test as the connectivity).
-                self.seeds[seeds] = i as u32;
-                seeds += usize::from(edge & (m >= hi2));
+                let horizontal = by < t22;
+                let vertical = by > t22 + (aa << 16);
+                let same_sign = (a ^ b) >= 0;
+                // The two neighbours across the edge: left and right, above and below, or a
+                // diagonal pair.
+                let (n_ul, n_u, n_ur) = (ul[k], u[k], ur[k]);
+                let (n_l, m, n_r) = (l[k], c[k], r[k]);
+                let (n_dl, n_d, n_dr) = (dl[k], d[k], dr[k]);
+                let (pd, qd) = if same_sign {
+                    (n_ul, n_dr)
+                } else {
+                    (n_ur, n_dl)
+                };
+                let (pv, qv) = if vertical { (n_u, n_d) } else { (pd, qd) };
+                let (p, q) = if horizontal { (n_l, n_r) } else { (pv, qv) };
+                free[k] = (m >= lo2) & (m > p) & (m >= q);
+            }
+            // Only strong pixels seed regions (Canny's hysteresis, with the region growing's
+            // orientation test as the connectivity). Room for every pixel of the row as a seed
+            // (the vector only grows).
+            if self.seeds.len() < seeds + nx {
+                self.seeds.resize(seeds + nx, 0);
+            }
+            let seed_slots = &mut self.seeds[..];
+            for (k, (&e, &m)) in free.iter().zip(c).enumerate() {
+                if let Some(slot) = seed_slots.get_mut(seeds) {
+                    *slot = (row + 1 + k) as u32;
+                }
+                seeds += usize::from(e & (m >= hi2));
             }
         }
         self.seeds.truncate(seeds);
@@ -420,60 +427,34 @@ impl SegmentDetector {
         }
     }
 
-    /// The region's rectangle, if long and dense enough. The line is fitted to the pixels'
-    /// sub-pixel edge positions ([`Gradient::peak`]); whether the region is a segment (its length,
-    /// width and density) is a property of its pixel chain, measured on the pixels themselves.
+    /// The region's rectangle, if long and dense enough. Whether the region is a segment (its
+    /// length, width and density) is a property of its pixel chain, measured on the pixels
+    /// themselves; the line of one that is, is then fitted to its sub-pixel edge positions
+    /// ([`Gradient::peak`]), which only segments pay for.
     fn segment_of_region(&mut self, w: usize, g: &Gradient) -> Option<[f32; 4]> {
         let p = self.params;
         if (self.region.len() as f32) < self.min_pixels() {
             return None;
         }
-        // Centroid and inertia of the edge positions, weighted by magnitude.
         self.fit.clear();
-        let (mut sw, mut cx, mut cy) = (0.0f64, 0.0f64, 0.0f64);
-        for &(i, x, y) in &self.region {
-            let (m, [ox, oy]) = g.peak(i as usize, w);
-            let (px, py) = (f32::from(x) + ox, f32::from(y) + oy);
-            self.fit.push((m, px, py));
-            let m = f64::from(m);
-            sw += m;
-            cx += m * f64::from(px);
-            cy += m * f64::from(py);
-        }
-        if sw <= 0.0 {
-            return None;
-        }
-        let (cx, cy) = (cx / sw, cy / sw);
-        let (mut ixx, mut iyy, mut ixy) = (0.0f64, 0.0f64, 0.0f64);
-        for &(m, px, py) in &self.fit {
-            let m = f64::from(m);
-            let (dx, dy) = (f64::from(px) - cx, f64::from(py) - cy);
-            ixx += m * dx * dx;
-            iyy += m * dy * dy;
-            ixy += m * dx * dy;
-        }
-        // The principal axis: the eigenvector of the larger eigenvalue of the inertia matrix.
-        let half_angle = 0.5 * (2.0 * ixy).atan2(ixx - iyy);
-        let (ux, uy) = (half_angle.cos(), half_angle.sin());
-        // The endpoints: the edge positions' extent along the axis.
-        let (mut lo, mut hi) = (f64::MAX, f64::MIN);
-        for &(_, px, py) in &self.fit {
-            let along = (f64::from(px) - cx) * ux + (f64::from(py) - cy) * uy;
-            lo = lo.min(along);
-            hi = hi.max(along);
-        }
+        self.fit.extend(
+            self.region
+                .iter()
+                .map(|&(i, x, y)| (g.magnitude(i as usize), f32::from(x), f32::from(y))),
+        );
+        let (cx, cy, ux, uy) = principal_axis(&self.fit)?;
         // The chain: the pixels' extent along the axis and spread across it.
-        let (mut plo, mut phi, mut s1, mut s2) = (f64::MAX, f64::MIN, 0.0f64, 0.0f64);
-        for &(_, x, y) in &self.region {
+        let (mut lo, mut hi, mut s1, mut s2) = (f64::MAX, f64::MIN, 0.0f64, 0.0f64);
+        for &(_, x, y) in &self.fit {
             let (dx, dy) = (f64::from(x) - cx, f64::from(y) - cy);
             let along = dx * ux + dy * uy;
             let across = -dx * uy + dy * ux;
-            plo = plo.min(along);
-            phi = phi.max(along);
+            lo = lo.min(along);
+            hi = hi.max(along);
             s1 += across;
             s2 += across * across;
         }
-        let length = phi - plo + 1.0;
+        let length = hi - lo + 1.0;
         // The width of the uniform band with the pixels' spread across the line (√12 σ): a few
         // stray pixels widen a region's extremes but hardly its spread.
         let nr = self.region.len() as f64;
@@ -487,6 +468,19 @@ impl SegmentDetector {
         if (density as f32) < p.min_density {
             return None;
         }
+        // A segment: its line through the edge positions, its ends their extent along it.
+        for (f, &(i, _, _)) in self.fit.iter_mut().zip(&self.region) {
+            let [ox, oy] = g.peak(i as usize, w, f.0);
+            f.1 += ox;
+            f.2 += oy;
+        }
+        let (cx, cy, ux, uy) = principal_axis(&self.fit)?;
+        let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+        for &(_, x, y) in &self.fit {
+            let along = (f64::from(x) - cx) * ux + (f64::from(y) - cy) * uy;
+            lo = lo.min(along);
+            hi = hi.max(along);
+        }
         Some([
             (cx + lo * ux) as f32,
             (cy + lo * uy) as f32,
@@ -494,6 +488,32 @@ impl SegmentDetector {
             (cy + hi * uy) as f32,
         ])
     }
+}
+
+/// The centroid and unit principal axis of weighted points (weight, x, y): the eigenvector of the
+/// larger eigenvalue of their inertia matrix. `None` without weight.
+fn principal_axis(pts: &[(f32, f32, f32)]) -> Option<(f64, f64, f64, f64)> {
+    let (mut sw, mut cx, mut cy) = (0.0f64, 0.0f64, 0.0f64);
+    for &(m, x, y) in pts {
+        let m = f64::from(m);
+        sw += m;
+        cx += m * f64::from(x);
+        cy += m * f64::from(y);
+    }
+    if sw <= 0.0 {
+        return None;
+    }
+    let (cx, cy) = (cx / sw, cy / sw);
+    let (mut ixx, mut iyy, mut ixy) = (0.0f64, 0.0f64, 0.0f64);
+    for &(m, x, y) in pts {
+        let m = f64::from(m);
+        let (dx, dy) = (f64::from(x) - cx, f64::from(y) - cy);
+        ixx += m * dx * dx;
+        iyy += m * dy * dy;
+        ixy += m * dx * dy;
+    }
+    let half_angle = 0.5 * (2.0 * ixy).atan2(ixx - iyy);
+    Some((cx, cy, half_angle.cos(), half_angle.sin()))
 }
 
 #[cfg(test)]
