@@ -9,7 +9,8 @@
 //! orientation. That growth is Canny's hysteresis with orientation as the connectivity: a weak
 //! pixel counts only on a straight chain from a strong one. A region becomes a segment when it is
 //! long enough and fills enough of its bounding rectangle (a curved edge or a texture blob does
-//! not); its line is the principal axis of its pixels weighted by gradient magnitude.
+//! not); its line is the principal axis of its pixels' sub-pixel edge positions (where the gradient
+//! magnitude across the edge peaks), weighted by gradient magnitude.
 //!
 //! Why not OpenCV's LSD: its NFA validation and rectangle refinement alone cost more per photograph
 //! than the whole per-frame vision budget (3 ms at 640×480, the target `cargo bench --bench vision`
