@@ -122,15 +122,13 @@ impl Gradient<'_> {
             i32::from(self.gx.get(i).copied().unwrap_or(0)),
             i32::from(self.gy.get(i).copied().unwrap_or(0)),
         );
-        let (aa, ab) = (a.abs(), b.abs());
-        // The suppression's sectors: tan 22.5° and tan 67.5° in 15-bit fixed point; the step from
-        // the pixel to its neighbour `q` across the edge.
-        let (t22, by) = (aa * 13573, ab << 15);
-        let (sx, sy): (isize, isize) = if by < t22 {
+        // The step from the pixel to its neighbour `q` across the edge.
+        let (horizontal, vertical, same_sign) = sector(a, b);
+        let (sx, sy): (isize, isize) = if horizontal {
             (1, 0)
-        } else if by > t22 + (aa << 16) {
+        } else if vertical {
             (0, 1)
-        } else if (a ^ b) >= 0 {
+        } else if same_sign {
             (1, 1)
         } else {
             (-1, 1)
@@ -147,6 +145,19 @@ impl Gradient<'_> {
         };
         [t * sx as f32, t * sy as f32]
     }
+}
+
+/// The sector of the gradient (`a`, `b`) (Sobel units) across which an edge pixel is compared with
+/// its two neighbours, shared by the suppression and [`Gradient::peak`]: (horizontal: within 22.5°
+/// of the x axis; vertical: within 22.5° of the y axis; otherwise a diagonal, through the
+/// upper-left and lower-right neighbours when `a` and `b` have the same sign). Integer and
+/// branch-free, so that the suppression's row loop vectorises.
+#[inline(always)]
+fn sector(a: i32, b: i32) -> (bool, bool, bool) {
+    let (aa, ab) = (a.abs(), b.abs());
+    // tan 22.5° = 0.41421, tan 67.5° = 2.41421, in 15-bit fixed point.
+    let (t22, by) = (aa * 13573, ab << 15);
+    (by < t22, by > t22 + (aa << 16), (a ^ b) >= 0)
 }
 
 /// Bins of the magnitude ordering (pseudo-sort, as LSD).
@@ -255,12 +266,7 @@ impl SegmentDetector {
             let free = &mut self.free[row + 1..row + 1 + nx];
             for k in 0..nx {
                 let (a, b) = (i32::from(rx[k]), i32::from(ry[k]));
-                let (aa, ab) = (a.abs(), b.abs());
-                // tan 22.5° = 0.41421, tan 67.5° = 2.41421, in 15-bit fixed point.
-                let (t22, by) = (aa * 13573, ab << 15);
-                let horizontal = by < t22;
-                let vertical = by > t22 + (aa << 16);
-                let same_sign = (a ^ b) >= 0;
+                let (horizontal, vertical, same_sign) = sector(a, b);
                 // The two neighbours across the edge: left and right, above and below, or a
                 // diagonal pair.
                 let (n_ul, n_u, n_ur) = (ul[k], u[k], ur[k]);
