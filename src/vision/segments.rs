@@ -98,6 +98,16 @@ impl Gradient<'_> {
         ([-fy / m, fx / m], m)
     }
 
+    /// Whether the level-line direction at pixel `i` is within the angle of cosine `√cos2` (≥ 0)
+    /// of the direction of (`sx`, `sy`): d·s ≥ cos·|d| |s|, squared, with d the gradient turned
+    /// by 90° (unnormalised), so nothing here waits for a square root or a division.
+    #[inline]
+    fn aligned(&self, i: usize, sx: f32, sy: f32, cos2: f32) -> bool {
+        let (fx, fy) = (f32::from(self.gx[i]), f32::from(self.gy[i]));
+        let dot = fx * sy - fy * sx;
+        dot >= 0.0 && dot * dot >= cos2 * (fx * fx + fy * fy) * (sx * sx + sy * sy)
+    }
+
     /// The gradient magnitude at pixel `i` (grey levels per pixel); 0 outside the derivatives.
     #[inline]
     fn magnitude(&self, i: usize) -> f32 {
@@ -386,18 +396,19 @@ impl SegmentDetector {
         None
     }
 
-    /// The 8-connected region of pixels aligned with `seed`'s orientation within `tol`, marked used.
-    /// Alignment is a dot product of unit directions against the region's mean direction (no
-    /// trigonometry per pixel).
+    /// The 8-connected region of pixels aligned with `seed`'s orientation within `tol` (at most
+    /// 90°), marked used. The region's mean direction is the sum `s` of its pixels' unit
+    /// directions, tested against without normalising it ([`Gradient::aligned`]): a square root
+    /// and a division per pixel taken would lie on the growth's critical path.
     fn grow_region(&mut self, seed: usize, w: usize, tol: f32, g: &Gradient) {
-        let cos_tol = tol.cos();
+        let cos_tol = tol.cos().max(0.0);
+        let cos2 = cos_tol * cos_tol;
         self.region.clear();
         // `detect` refuses images over 65535 pixels a side: coordinates fit u16.
         self.region
             .push((seed as u32, (seed % w) as u16, (seed / w) as u16));
         self.free[seed] = false;
         let [mut sx, mut sy] = g.unit(seed).0;
-        let mut u = (sx, sy);
         // Only interior pixels are ever free (`detect` leaves the border out), so every neighbour
         // of a region pixel is inside the image: no bounds to test per neighbour.
         let wi = w as isize;
@@ -415,20 +426,25 @@ impl SegmentDetector {
         while k < self.region.len() {
             let (i, x, y) = self.region[k];
             k += 1;
-            for &(off, dx, dy) in &offsets {
+            // The free neighbours as a bit mask in `offsets` order, gathered without a branch per
+            // neighbour (which neighbours of a chain are free is unpredictable).
+            let mut free = 0u32;
+            for (bit, &(off, _, _)) in offsets.iter().enumerate() {
                 let j = (i as isize + off) as usize;
-                if !self.free.get(j).copied().unwrap_or(false) {
-                    continue;
-                }
-                let [ddx, ddy] = g.unit(j).0;
-                if ddx * u.0 + ddy * u.1 >= cos_tol {
+                free |= u32::from(self.free.get(j).copied().unwrap_or(false)) << bit;
+            }
+            // Visited in `offsets` order as before; taking one neighbour frees no other.
+            while free != 0 {
+                let (off, dx, dy) = offsets[free.trailing_zeros() as usize & 7];
+                free &= free - 1;
+                let j = (i as isize + off) as usize;
+                if g.aligned(j, sx, sy, cos2) {
                     self.free[j] = false;
                     self.region
                         .push((j as u32, (x as i16 + dx) as u16, (y as i16 + dy) as u16));
+                    let [ddx, ddy] = g.unit(j).0;
                     sx += ddx;
                     sy += ddy;
-                    let n = (sx * sx + sy * sy).sqrt().max(1e-12);
-                    u = (sx / n, sy / n);
                 }
             }
         }
@@ -547,6 +563,29 @@ mod tests {
             }
         }
         img
+    }
+
+    #[test]
+    fn alignment_is_the_angle_between_level_line_and_mean_direction() {
+        // A gradient (gx, gy) = (0, 8·10) has the level line (−1, 0); against a sum of unit
+        // directions 3·(cos φ, sin φ) pointing back along it, the angle is |φ − 180°|.
+        let (gx, gy) = ([0i16], [80i16]);
+        let g = Gradient { gx: &gx, gy: &gy };
+        let cos2 = 22.5f32.to_radians().cos().powi(2);
+        for (deg, inside) in [
+            (180.0f32, true),
+            (202.4, true),
+            (157.6, true),
+            (202.6, false),
+        ]
+        .into_iter()
+        .chain([(157.4, false), (0.0, false), (90.0, false), (270.0, false)])
+        {
+            let (s, c) = deg.to_radians().sin_cos();
+            assert_eq!(g.aligned(0, 3.0 * c, 3.0 * s, cos2), inside, "{deg}°");
+        }
+        // At 90° of tolerance, everything on the level line's side.
+        assert!(g.aligned(0, -1.0, 5.0, 0.0) && !g.aligned(0, 1.0, 5.0, 0.0));
     }
 
     #[test]
