@@ -5,7 +5,8 @@
 //! the rectangle's edges counting by the fraction inside. That mean is separable (the overlap of a
 //! rectangle with a pixel is the product of the overlaps of their sides), so the reduction is a
 //! vertical pass (contiguous rows, vectorised by the compiler) then a horizontal one, each with a
-//! table of a few taps per output. Why not OpenCV's: at a non-integer factor (640 → 480, the
+//! table of a few taps per output; a reduction by exactly 4 : 3 both ways (640×480 → 480×360) is
+//! the same sums in integers, bit for bit. Why not OpenCV's: at a non-integer factor (640 → 480, the
 //! vanishing point's working width) its generic area path is several times slower for the same
 //! pixels on this project's machines.
 
@@ -43,6 +44,35 @@ fn taps(n: usize, m: usize, taps: &mut Vec<Tap>, weights: &mut Vec<f32>) {
     }
 }
 
+/// The reduction by exactly 4 : 3 both ways (640×480 → 480×360: the vanishing point's working
+/// size for the usual camera), in integers. Output k of every three reads inputs k and k + 1 of
+/// every four, with weights (3, 1), (2, 2) or (1, 3) quarters, so every sum is a whole number of
+/// sixteenths: exact both in u16 and in the general path's f32 (under 2¹² · 16 < 2²⁴), and
+/// ⌊S/16 + ½⌋ = (S + 8) >> 4 gives its bits. Each pass is a fixed pattern with no tap table,
+/// which the compiler vectorises.
+fn reduce_4_3(src: &[u8], w: usize, row: &mut [u16], out: &mut [u8], ow: usize) {
+    const QUARTERS: [(u16, u16); 3] = [(3, 1), (2, 2), (1, 3)];
+    for (oy, o) in out.chunks_exact_mut(ow).enumerate() {
+        let (q, k) = (oy / 3, oy % 3);
+        let y0 = 4 * q + k;
+        let (Some(r0), Some(r1)) = (
+            src.get(y0 * w..(y0 + 1) * w),
+            src.get((y0 + 1) * w..(y0 + 2) * w),
+        ) else {
+            return;
+        };
+        let (a, b) = QUARTERS[k];
+        for ((v, &p), &n) in row.iter_mut().zip(r0).zip(r1) {
+            *v = a * u16::from(p) + b * u16::from(n);
+        }
+        for (o3, v) in o.chunks_exact_mut(3).zip(row.chunks_exact(4)) {
+            o3[0] = ((3 * v[0] + v[1] + 8) >> 4) as u8;
+            o3[1] = ((2 * v[1] + 2 * v[2] + 8) >> 4) as u8;
+            o3[2] = ((v[2] + 3 * v[3] + 8) >> 4) as u8;
+        }
+    }
+}
+
 /// A reducer that keeps its tables and buffers for the last size it was asked for.
 #[derive(Debug, Default)]
 pub struct AreaResampler {
@@ -57,6 +87,8 @@ pub struct AreaResampler {
     /// 2: 640 → 480 is one).
     x2: Vec<(u32, [f32; 2])>,
     row: Vec<f32>,
+    /// One row's vertical sums in quarters (the 4 : 3 reduction).
+    row16: Vec<u16>,
     out: Vec<u8>,
 }
 
@@ -90,6 +122,14 @@ impl AreaResampler {
                     self.x4.push((t.first as u32, ws));
                 }
             }
+        }
+        if w % 4 == 0 && h % 4 == 0 && (ow, oh) == (w / 4 * 3, h / 4 * 3) {
+            self.out.clear();
+            self.out.resize(ow * oh, 0);
+            self.row16.clear();
+            self.row16.resize(w, 0);
+            reduce_4_3(src, w, &mut self.row16, &mut self.out, ow);
+            return &self.out;
         }
         self.row.clear();
         self.row.resize(w + 4, 0.0);
@@ -244,9 +284,13 @@ mod tests {
     #[test]
     fn every_path_gives_the_bits_of_the_plain_sum() {
         let mut r = AreaResampler::default();
-        // Two taps a side (640 → 480, 100 → 51), four (640 → 320 → three taps), and more (1000 → 7).
+        // Exactly 4 : 3 both ways (640 → 480, 16 → 12: the integer path), 4 : 3 across only
+        // (12 → 9 by 10 → 7), two taps a side (100 → 51), four (640 → 200: three taps), and more
+        // (1000 → 7).
         for (w, h, ow, oh, seed) in [
             (640, 480, 480, 360, 7),
+            (16, 12, 12, 9, 11),
+            (12, 10, 9, 7, 12),
             (100, 90, 51, 46, 8),
             (640, 480, 200, 150, 9),
             (1000, 10, 7, 3, 10),
