@@ -68,6 +68,8 @@ pub struct SegmentDetector {
     free: Vec<bool>,
     /// Seed pixels, in raster order.
     seeds: Vec<u32>,
+    /// Whether each pixel of the current row is a seed (0 or 1).
+    seed_row: Vec<u8>,
     /// The seeds' gradient magnitudes, grey levels per pixel.
     seed_mag: Vec<f32>,
     /// The seeds, strongest first.
@@ -250,7 +252,8 @@ impl SegmentDetector {
         let mut at = [2 * w, 0, w];
         square(&mut self.m2[at[1]..at[1] + w], 0);
         square(&mut self.m2[at[2]..at[2] + w], 1);
-        let mut seeds = 0;
+        self.seed_row.clear();
+        self.seed_row.resize(w, 0);
         // Edge pixels off the border: magnitude at least `min_gradient`, and a maximum across the
         // edge (Canny's non-maximum suppression: the gradient direction in four sectors, ties
         // kept on one side only). Every pixel of a row takes the same steps, with every neighbour
@@ -292,20 +295,30 @@ impl SegmentDetector {
                 free[k] = (m >= lo2) & (m > p) & (m >= q);
             }
             // Only strong pixels seed regions (Canny's hysteresis, with the region growing's
-            // orientation test as the connectivity). Room for every pixel of the row as a seed
-            // (the vector only grows).
-            if self.seeds.len() < seeds + nx {
-                self.seeds.resize(seeds + nx, 0);
+            // orientation test as the connectivity). Which pixels of the row seed, as bytes (a
+            // loop that vectorises), then as one bit mask per 64 pixels whose set bits are the
+            // seeds in raster order: the work is per 64 pixels and per seed, not per pixel.
+            let flags = &mut self.seed_row[..nx];
+            for ((f, &e), &m) in flags.iter_mut().zip(free.iter()).zip(c) {
+                *f = u8::from(e & (m >= hi2));
             }
-            let seed_slots = &mut self.seeds[..];
-            for (k, (&e, &m)) in free.iter().zip(c).enumerate() {
-                if let Some(slot) = seed_slots.get_mut(seeds) {
-                    *slot = (row + 1 + k) as u32;
+            for (k64, chunk) in flags.chunks(64).enumerate() {
+                let mut mask = 0u64;
+                for (b, bytes) in chunk.chunks(8).enumerate() {
+                    let mut word = [0u8; 8];
+                    word[..bytes.len()].copy_from_slice(bytes);
+                    // Bytes of 0 or 1: the product puts byte i at bit 56 + i, with no carries.
+                    let bits = u64::from_le_bytes(word).wrapping_mul(0x0102_0408_1020_4080) >> 56;
+                    mask |= bits << (8 * b);
                 }
-                seeds += usize::from(e & (m >= hi2));
+                let base = row + 1 + 64 * k64;
+                while mask != 0 {
+                    self.seeds
+                        .push((base + mask.trailing_zeros() as usize) as u32);
+                    mask &= mask - 1;
+                }
             }
         }
-        self.seeds.truncate(seeds);
         if self.seeds.is_empty() {
             return Ok(());
         }
