@@ -461,21 +461,27 @@ pub(super) fn circular_bins(a: f64, b: f64) -> f64 {
 }
 
 /// `out` = `vote` convolved with a circular Gaussian of `sigma` bins.
-pub(super) fn smooth_circular(vote: &[f64], out: &mut [f64], sigma: f64) {
+pub(super) fn smooth_circular(vote: &[f64; BINS], out: &mut [f64; BINS], sigma: f64) {
     let sigma = sigma.max(0.5);
     let reach = (3.0 * sigma).ceil() as isize;
-    let n = vote.len() as isize;
     // The kernel's taps once, not per bin.
     let mut taps = [0.0f64; 64];
     let reach = reach.min(31);
     for k in -reach..=reach {
         taps[(k + reach) as usize] = (-0.5 * (k as f64 / sigma).powi(2)).exp();
     }
-    for (i, o) in out.iter_mut().enumerate() {
+    // The vote with `reach` bins of the other end on each side, so that the sums need no wrapping
+    // index (a division per tap): the same products in the same order.
+    let r = reach as usize;
+    let mut padded = [0.0f64; BINS + 64];
+    padded[..r].copy_from_slice(&vote[BINS - r..]);
+    padded[r..r + BINS].copy_from_slice(vote);
+    padded[r + BINS..2 * r + BINS].copy_from_slice(&vote[..r]);
+    let taps = &taps[..2 * r + 1];
+    for (o, window) in out.iter_mut().zip(padded.windows(2 * r + 1)) {
         let mut s = 0.0;
-        for k in -reach..=reach {
-            let j = (i as isize + k).rem_euclid(n) as usize;
-            s += vote[j] * taps[(k + reach) as usize];
+        for (v, t) in window.iter().zip(taps) {
+            s += v * t;
         }
         *o = s;
     }

@@ -204,8 +204,8 @@ pub struct VanishingPointFinder {
     segments: Vec<Segment>,
     voters: Vec<Voter>,
     forward_inliers: Vec<Segment>,
-    vote: Vec<f64>,
-    smooth: Vec<f64>,
+    vote: [f64; BINS],
+    smooth: [f64; BINS],
     prior: Option<Vector3<f64>>,
 }
 
@@ -240,8 +240,8 @@ impl VanishingPointFinder {
             segments: Vec::with_capacity(2000),
             voters: Vec::with_capacity(params.max_segments as usize),
             forward_inliers: Vec::new(),
-            vote: vec![0.0; BINS],
-            smooth: vec![0.0; BINS],
+            vote: [0.0; BINS],
+            smooth: [0.0; BINS],
             prior: None,
         })
     }
@@ -572,9 +572,9 @@ mod tests {
 
     #[test]
     fn circular_smoothing_wraps() {
-        let mut vote = vec![0.0; BINS];
+        let mut vote = [0.0; BINS];
         vote[0] = 1.0;
-        let mut out = vec![0.0; BINS];
+        let mut out = [0.0; BINS];
         smooth_circular(&vote, &mut out, 2.0);
         assert!((out[1] - out[BINS - 1]).abs() < 1e-15);
         assert!(out[0] > out[1] && out[1] > out[2]);
