@@ -253,7 +253,7 @@ impl SegmentDetector {
         square(&mut self.m2[at[1]..at[1] + w], 0);
         square(&mut self.m2[at[2]..at[2] + w], 1);
         self.seed_row.clear();
-        self.seed_row.resize(w, 0);
+        self.seed_row.resize((w - 2).div_ceil(64) * 64, 0);
         // Edge pixels off the border: magnitude at least `min_gradient`, and a maximum across the
         // edge (Canny's non-maximum suppression: the gradient direction in four sectors, ties
         // kept on one side only). Every pixel of a row takes the same steps, with every neighbour
@@ -298,15 +298,17 @@ impl SegmentDetector {
             // orientation test as the connectivity). Which pixels of the row seed, as bytes (a
             // loop that vectorises), then as one bit mask per 64 pixels whose set bits are the
             // seeds in raster order: the work is per 64 pixels and per seed, not per pixel.
+            // `seed_row` is `nx` rounded up to 64 long, its tail always zero: whole words only.
             let flags = &mut self.seed_row[..nx];
             for ((f, &e), &m) in flags.iter_mut().zip(free.iter()).zip(c) {
                 *f = u8::from(e & (m >= hi2));
             }
-            for (k64, chunk) in flags.chunks(64).enumerate() {
+            for (k64, chunk) in self.seed_row.chunks_exact(64).enumerate() {
                 let mut mask = 0u64;
-                for (b, bytes) in chunk.chunks(8).enumerate() {
-                    let mut word = [0u8; 8];
-                    word[..bytes.len()].copy_from_slice(bytes);
+                for (b, bytes) in chunk.chunks_exact(8).enumerate() {
+                    let Ok(word) = <[u8; 8]>::try_from(bytes) else {
+                        continue;
+                    };
                     // Bytes of 0 or 1: the product puts byte i at bit 56 + i, with no carries.
                     let bits = u64::from_le_bytes(word).wrapping_mul(0x0102_0408_1020_4080) >> 56;
                     mask |= bits << (8 * b);
@@ -451,11 +453,13 @@ impl SegmentDetector {
                 let (off, dx, dy) = offsets[free.trailing_zeros() as usize & 7];
                 free &= free - 1;
                 let j = (i as isize + off) as usize;
+                // The direction before the test: it depends on the pixel alone, so it is ready
+                // when the test (which waits for the region's sum) passes.
+                let [ddx, ddy] = g.unit(j).0;
                 if g.aligned(j, sx, sy, cos2) {
                     self.free[j] = false;
                     self.region
                         .push((j as u32, (x as i16 + dx) as u16, (y as i16 + dy) as u16));
-                    let [ddx, ddy] = g.unit(j).0;
                     sx += ddx;
                     sy += ddy;
                 }
