@@ -5,12 +5,16 @@
 //! - `lines_acquire`: the same with tracking off, so every frame acquires its lines;
 //! - `flow`: the lateral-flow stage as run (features tracked, re-detected only when lost);
 //! - `vision`: the whole per-frame vision (lines + flow);
-//! - `baseline_lines`: edges and Hough over the whole frame, at full resolution, on every frame;
-//! - `baseline_flow`: features detected anew in every frame in each window;
-//! - `baseline_vision`: the two baselines together;
+//! - `baseline_vision`: the plain OpenCV pipeline: GFTT + Lucas–Kanade in the two windows with
+//!   features detected anew in every frame, Canny + HoughLinesP on the image below the configured
+//!   horizon;
 //! - `render`: the corridor renderer (the simulator's camera) drawing one frame.
 //!
 //! The frames are played forwards then backwards (a continuous drive), stamped 200 ms apart.
+//!
+//! `photos_640x480` runs the 51 York Urban development photographs (fixtures/york-urban) in turn:
+//! `vanishing` (the consensus vanishing point alone), `flow`, `vision` and `baseline_vision` as
+//! above, and `segments_640x480` (the segment detector alone at 640 px).
 //!
 //! Every group runs twice: `vision_<W>x<H>` measures wall-clock time (criterion's default) and
 //! `vision_cpu_<W>x<H>` the benchmark thread's own CPU time (`CLOCK_THREAD_CPUTIME_ID`; OpenCV runs on
@@ -281,6 +285,18 @@ fn bench_photos<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
             image: Arc::new(im.clone()),
         })
         .collect();
+    {
+        // The flow stage alone: consecutive photos are unrelated, so every track fails the
+        // forward–backward check and every frame re-detects (the stage's worst case).
+        let mut tr = FlowTracker::new(&FlowParams::default(), &model).expect("flow");
+        let mut k = 0usize;
+        g.bench_function("flow", |b| {
+            b.iter(|| {
+                k += 1;
+                tr.process(&frames[k % frames.len()])
+            })
+        });
+    }
     {
         let mut det = LineDetector::new(
             &LineParams::default(),
