@@ -123,7 +123,7 @@ impl AreaResampler {
                 }
             }
         }
-        if w % 4 == 0 && h % 4 == 0 && (ow, oh) == (w / 4 * 3, h / 4 * 3) {
+        if w.is_multiple_of(4) && h.is_multiple_of(4) && (ow, oh) == (w / 4 * 3, h / 4 * 3) {
             self.out.clear();
             self.out.resize(ow * oh, 0);
             self.row16.clear();
