@@ -4,7 +4,7 @@
 //! fixtures/york-urban` runs it.
 //!
 //! The truth is the database's hand-labelled vanishing directions (Denis, Elder and Estrada, ECCV
-//! 2008), independent of this code. The thresholds are issue 13's targets, except recall (see below).
+//! 2008), independent of this code. The thresholds are issue 13's targets.
 
 use std::path::Path;
 
@@ -35,10 +35,9 @@ fn york_urban_development_photos() {
     // Accuracy of the valid estimates whose forward point is in the frame.
     let median = t.median_px.expect("some valid estimates");
     assert!(median <= 3.0, "median error {median:.2} px");
-    // Recall: issue 13 asks for 22 of the 25 within 10 px; this build reaches 21 (the photos it
-    // refuses are listed in the issue's note). The floor guards against a regression meanwhile.
+    // Recall: at least 22 of the 25 within 10 px.
     assert!(
-        t.right_in_frame >= 21,
+        t.right_in_frame >= 22,
         "{} of {} within {RIGHT_PX} px",
         t.right_in_frame,
         t.in_frame

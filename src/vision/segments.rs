@@ -10,7 +10,8 @@
 //! pixel counts only on a straight chain from a strong one. A region becomes a segment when it is
 //! long enough and fills enough of its bounding rectangle (a curved edge or a texture blob does
 //! not); its line is the principal axis of its pixels' sub-pixel edge positions (where the gradient
-//! magnitude across the edge peaks), weighted by gradient magnitude.
+//! magnitude across the edge peaks), weighted by gradient magnitude, and its direction's standard
+//! error comes from those positions' scatter about it ([`SegmentDetector::angle_sigmas`]).
 //!
 //! Why not OpenCV's LSD: its NFA validation and rectangle refinement alone cost more per photograph
 //! than the whole per-frame vision budget (3 ms at 640×480, the target `cargo bench --bench vision`
@@ -80,6 +81,10 @@ pub struct SegmentDetector {
     first: Vec<(u32, u16, u16)>,
     /// The region's pixels as fitted: gradient magnitude and sub-pixel position.
     fit: Vec<(f32, f32, f32)>,
+    /// Each segment's direction error, radians, in `detect`'s output order.
+    angle_sigmas: Vec<f32>,
+    /// The last segment's direction error.
+    last_sigma: f32,
 }
 
 /// The image's Sobel derivatives (3×3, so 8 times the derivative).
@@ -184,6 +189,12 @@ impl SegmentDetector {
         }
     }
 
+    /// The direction error of each segment of the last `detect` (radians, in its output order):
+    /// the least-squares line's, from the spread of its sub-pixel edge positions about it.
+    pub fn angle_sigmas(&self) -> &[f32] {
+        &self.angle_sigmas
+    }
+
     /// Sets the shortest segment, pixels (at least 2).
     pub fn set_min_length(&mut self, px: f32) {
         self.params.min_length = px.max(2.0);
@@ -198,6 +209,7 @@ impl SegmentDetector {
         out: &mut Vec<[f32; 4]>,
     ) -> Result<(), VisionError> {
         out.clear();
+        self.angle_sigmas.clear();
         let (w, h) = (img.cols().max(0) as usize, img.rows().max(0) as usize);
         if w < 3 || h < 3 || w > usize::from(u16::MAX) || h > usize::from(u16::MAX) {
             return Ok(());
@@ -357,6 +369,7 @@ impl SegmentDetector {
             }
             if let Some(s) = self.grow(seed, w, &g) {
                 out.push(s);
+                self.angle_sigmas.push(self.last_sigma);
             }
         }
         Ok(())
@@ -521,6 +534,7 @@ impl SegmentDetector {
             lo = lo.min(along);
             hi = hi.max(along);
         }
+        self.last_sigma = direction_sigma(&self.fit, (cx, cy, ux, uy)) as f32;
         Some([
             (cx + lo * ux) as f32,
             (cy + lo * uy) as f32,
@@ -528,6 +542,28 @@ impl SegmentDetector {
             (cy + hi * uy) as f32,
         ])
     }
+}
+
+/// The standard error of the direction (radians) of the line `axis` (a point and a unit direction)
+/// fitted to `pts` (weight, x, y), from the points' own scatter about it: σ_e / √Σ(t − t̄)², with
+/// t the positions along the line and σ_e² the residuals' variance across it on n − 2 degrees of
+/// freedom (the slope's standard error of least squares). A segment's edge positions scatter by
+/// its contrast, noise and straightness, so each segment says how well it knows its direction.
+fn direction_sigma(pts: &[(f32, f32, f32)], axis: (f64, f64, f64, f64)) -> f64 {
+    let (cx, cy, ux, uy) = axis;
+    let (mut st, mut stt, mut se, mut see) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for &(_, x, y) in pts {
+        let (dx, dy) = (f64::from(x) - cx, f64::from(y) - cy);
+        let (along, across) = (dx * ux + dy * uy, -dx * uy + dy * ux);
+        st += along;
+        stt += along * along;
+        se += across;
+        see += across * across;
+    }
+    let n = pts.len() as f64;
+    let spread = (stt - st * st / n).max(1e-12);
+    let var_e = (see - se * se / n).max(0.0) / (n - 2.0).max(1.0);
+    (var_e / spread).sqrt()
 }
 
 /// The centroid and unit principal axis of weighted points (weight, x, y): the eigenvector of the
@@ -580,6 +616,29 @@ mod tests {
             }
         }
         img
+    }
+
+    #[test]
+    fn direction_error_is_the_least_squares_slope_error() {
+        // Five points at t = −2..2 along x with residuals +d, −d, 0, +d, −d across: Σ(t − t̄)² = 10,
+        // σ_e² = 4d² / 3, so σ = √(4d² / 30) = d √(2/15). Turned by 30°, the same.
+        let d = 0.3f64;
+        let want = d * (2.0f64 / 15.0).sqrt();
+        let res = [d, -d, 0.0, d, -d];
+        for deg in [0.0f64, 30.0] {
+            let (s, c) = deg.to_radians().sin_cos();
+            let pts: Vec<(f32, f32, f32)> = (0..5)
+                .map(|i| {
+                    let (t, e) = (f64::from(i) - 2.0, res[i as usize]);
+                    (1.0, (t * c - e * s) as f32, (t * s + e * c) as f32)
+                })
+                .collect();
+            let got = direction_sigma(&pts, (0.0, 0.0, c, s));
+            assert!((got - want).abs() < 1e-6, "{deg}°: {got} vs {want}");
+        }
+        // Points exactly on the line: no scatter, no error.
+        let on: Vec<(f32, f32, f32)> = (0..5).map(|i| (1.0, i as f32, 0.0)).collect();
+        assert!(direction_sigma(&on, (2.0, 0.0, 1.0, 0.0)) < 1e-12);
     }
 
     #[test]

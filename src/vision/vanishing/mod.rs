@@ -23,7 +23,7 @@
 //!    image angles; segments that fit the lateral point or the vertical as well do not count), since
 //!    real buildings and calibrations are not exactly orthogonal. Its covariance counts each distinct
 //!    line once and is never below the a-priori line model (`line_angle_sigma_deg` plus the
-//!    segment's own localisation error).
+//!    segment's own direction error, from its line fit).
 //! 5. **Precision before recall.** The answer is refused, with a reason, when the forward point is
 //!    not in view, the consensus is weak (too few distinct lines in the frame or through the point,
 //!    lines on fewer than two of the three directions, too little of the segment length explained),
@@ -188,6 +188,8 @@ struct Voter {
     normal: Vector3<f64>,
     mid: Vector2<f64>,
     len: f64,
+    /// The segment's direction error, radians (its own line fit's).
+    angle_sigma: f64,
     near_vertical: bool,
 }
 
@@ -202,6 +204,8 @@ pub struct VanishingPointFinder {
     raw: Vec<[f32; 4]>,
     detector: SegmentDetector,
     segments: Vec<Segment>,
+    /// The segments with their lengths and direction errors, longest first.
+    sized: Vec<(f64, Segment, f64)>,
     voters: Vec<Voter>,
     forward_inliers: Vec<Segment>,
     vote: [f64; BINS],
@@ -238,6 +242,7 @@ impl VanishingPointFinder {
             raw: Vec::with_capacity(2000),
             detector: SegmentDetector::new(SegmentParams::default()),
             segments: Vec::with_capacity(2000),
+            sized: Vec::with_capacity(2000),
             voters: Vec::with_capacity(params.max_segments as usize),
             forward_inliers: Vec::new(),
             vote: [0.0; BINS],
@@ -536,6 +541,7 @@ mod tests {
             normal: Vector3::new(0.0, 0.0, 1.0),
             mid: seg.midpoint(),
             len: seg.length(),
+            angle_sigma: 0.0,
             near_vertical: false,
         }
     }

@@ -12,9 +12,12 @@ impl VanishingPointFinder {
     /// Weighted least squares on the angular residuals of the inliers of the point (the voters not in
     /// `skip` within the inlier angle), from `v0`.
     ///
-    /// Each segment's angle has the variance σ_m² + (σ_px / L)²: a line-direction error of the
-    /// structure itself (`line_angle_sigma_deg`), and the localisation error of a segment of length L
-    /// (σ_px, one working pixel). Segments of one line through the point share its error, so the
+    /// Each segment's angle has the variance σ_m² + σ_s²: a line-direction error of the structure
+    /// itself (`line_angle_sigma_deg`), and the segment's own direction error σ_s, the standard error
+    /// of its line fit from its edge positions' scatter
+    /// ([`SegmentDetector::angle_sigmas`](crate::vision::segments::SegmentDetector::angle_sigmas): a long,
+    /// sharp edge knows its direction better than a short or ragged one of the same length). Segments
+    /// of one line through the point share its error, so the
     /// covariance counts each distinct line once (its best segment), and is scaled by the residuals'
     /// variance factor when they are larger than that model, never below it.
     pub(super) fn refine(
@@ -25,11 +28,8 @@ impl VanishingPointFinder {
         skip: &[bool],
         total: f64,
     ) -> Option<VanishingPoint> {
-        let (w_img, _) = self.camera.image_size();
-        let sigma_px =
-            0.5 * w_img as f64 / f64::from(self.params.working_width_px).min(w_img as f64);
         let sigma_m = self.params.line_angle_sigma_deg.to_radians();
-        let weight = |len: f64| 1.0 / (sigma_m * sigma_m + (sigma_px / len).powi(2));
+        let weight = |vt: &Voter| 1.0 / (sigma_m * sigma_m + vt.angle_sigma.powi(2));
         let mut v = v0;
         let mut result = None;
         // (direction from the point, weight, residual angle, gradient of the angle) per inlier.
@@ -52,7 +52,7 @@ impl VanishingPointFinder {
                     continue;
                 }
                 let d = (vt.mid - v).norm();
-                let w = weight(vt.len);
+                let w = weight(vt);
                 let g = Vector2::new(vt.line.x, vt.line.y) / d;
                 a += w * g * g.transpose();
                 b -= w * g * (vt.line.z / d);
@@ -161,21 +161,25 @@ impl VanishingPointFinder {
         // Pixel centres: a working pixel i covers full pixels [i f, (i + 1) f).
         let to_full = |x: f32| (f64::from(x) + 0.5) * f - 0.5;
         self.segments.clear();
-        for s in &self.raw {
+        self.sized.clear();
+        let sigmas = self.detector.angle_sigmas();
+        for (k, s) in self.raw.iter().enumerate() {
             let seg = Segment {
                 a: Vector2::new(to_full(s[0]), to_full(s[1])),
                 b: Vector2::new(to_full(s[2]), to_full(s[3])),
             };
-            if seg.length() >= min_len && self.segments.len() < self.segments.capacity() {
-                self.segments.push(seg);
+            if seg.length() >= min_len && self.sized.len() < self.segments.capacity() {
+                let sigma = sigmas.get(k).map_or(0.0, |&x| f64::from(x));
+                self.sized.push((seg.length(), seg, sigma));
             }
         }
-        self.segments
-            .sort_by(|a, b| b.length().total_cmp(&a.length()));
+        self.sized.sort_by(|a, b| b.0.total_cmp(&a.0));
+        self.segments.extend(self.sized.iter().map(|x| x.1));
         let sin_vertical = p.vertical_segment_deg.to_radians().sin();
         let max = p.max_segments as usize;
         self.voters.clear();
-        for s in self.segments.iter().take(max) {
+        for &(_, s, angle_sigma) in self.sized.iter().take(max) {
+            let s = &s;
             let Some(line) = s.line() else { continue };
             let normal = self.ray(&s.a).cross(&self.ray(&s.b));
             let nn = normal.norm();
@@ -189,6 +193,7 @@ impl VanishingPointFinder {
                 normal: normal / nn,
                 mid: s.midpoint(),
                 len: s.length(),
+                angle_sigma,
                 near_vertical: d.x.abs() <= sin_vertical * d.norm(),
             });
         }
