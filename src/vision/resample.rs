@@ -102,6 +102,15 @@ impl AreaResampler {
             return &self.out;
         }
         let (ow, oh) = (ow.clamp(1, w), oh.clamp(1, h));
+        // Exactly 4 : 3 needs no tap tables.
+        if w.is_multiple_of(4) && h.is_multiple_of(4) && (ow, oh) == (w / 4 * 3, h / 4 * 3) {
+            self.out.clear();
+            self.out.resize(ow * oh, 0);
+            self.row16.clear();
+            self.row16.resize(w, 0);
+            reduce_4_3(src, w, &mut self.row16, &mut self.out, ow);
+            return &self.out;
+        }
         if self.size != (w, h, ow, oh) {
             taps(w, ow, &mut self.xs, &mut self.xw);
             taps(h, oh, &mut self.ys, &mut self.yw);
@@ -122,14 +131,6 @@ impl AreaResampler {
                     self.x4.push((t.first as u32, ws));
                 }
             }
-        }
-        if w.is_multiple_of(4) && h.is_multiple_of(4) && (ow, oh) == (w / 4 * 3, h / 4 * 3) {
-            self.out.clear();
-            self.out.resize(ow * oh, 0);
-            self.row16.clear();
-            self.row16.resize(w, 0);
-            reduce_4_3(src, w, &mut self.row16, &mut self.out, ow);
-            return &self.out;
         }
         self.row.clear();
         self.row.resize(w + 4, 0.0);

@@ -83,8 +83,6 @@ pub struct SegmentDetector {
     fit: Vec<(f32, f32, f32)>,
     /// Each segment's direction error, radians, in `detect`'s output order.
     angle_sigmas: Vec<f32>,
-    /// The last segment's direction error.
-    last_sigma: f32,
 }
 
 /// The image's Sobel derivatives (3×3, so 8 times the derivative).
@@ -367,9 +365,9 @@ impl SegmentDetector {
             if !self.free[seed] {
                 continue;
             }
-            if let Some(s) = self.grow(seed, w, &g) {
+            if let Some((s, sigma)) = self.grow(seed, w, &g) {
                 out.push(s);
-                self.angle_sigmas.push(self.last_sigma);
+                self.angle_sigmas.push(sigma);
             }
         }
         Ok(())
@@ -385,7 +383,8 @@ impl SegmentDetector {
     /// the density test (an edge merged with texture, or a curve) is grown again at half the angle
     /// tolerance, then cut to a shrinking radius around the seed, as LSD refines its rectangles;
     /// the pixels the first growth took but the refined region does not are freed for other seeds.
-    fn grow(&mut self, seed: usize, w: usize, g: &Gradient) -> Option<[f32; 4]> {
+    /// The segment comes with its direction error, as [`Self::segment_of_region`] gives them.
+    fn grow(&mut self, seed: usize, w: usize, g: &Gradient) -> Option<([f32; 4], f32)> {
         let tol = self.params.angle_tolerance;
         self.grow_region(seed, w, tol, g);
         if let Some(s) = self.segment_of_region(w, g) {
@@ -466,13 +465,11 @@ impl SegmentDetector {
                 let (off, dx, dy) = offsets[free.trailing_zeros() as usize & 7];
                 free &= free - 1;
                 let j = (i as isize + off) as usize;
-                // The direction before the test: it depends on the pixel alone, so it is ready
-                // when the test (which waits for the region's sum) passes.
-                let [ddx, ddy] = g.unit(j).0;
                 if g.aligned(j, sx, sy, cos2) {
                     self.free[j] = false;
                     self.region
                         .push((j as u32, (x as i16 + dx) as u16, (y as i16 + dy) as u16));
+                    let [ddx, ddy] = g.unit(j).0;
                     sx += ddx;
                     sy += ddy;
                 }
@@ -483,8 +480,9 @@ impl SegmentDetector {
     /// The region's rectangle, if long and dense enough. Whether the region is a segment (its
     /// length, width and density) is a property of its pixel chain, measured on the pixels
     /// themselves; the line of one that is, is then fitted to its sub-pixel edge positions
-    /// ([`Gradient::peak`]), which only segments pay for.
-    fn segment_of_region(&mut self, w: usize, g: &Gradient) -> Option<[f32; 4]> {
+    /// ([`Gradient::peak`]), which only segments pay for, with that fit's direction error
+    /// ([`direction_sigma`], radians).
+    fn segment_of_region(&mut self, w: usize, g: &Gradient) -> Option<([f32; 4], f32)> {
         let p = self.params;
         if (self.region.len() as f32) < self.min_pixels() {
             return None;
@@ -534,13 +532,16 @@ impl SegmentDetector {
             lo = lo.min(along);
             hi = hi.max(along);
         }
-        self.last_sigma = direction_sigma(&self.fit, (cx, cy, ux, uy)) as f32;
-        Some([
-            (cx + lo * ux) as f32,
-            (cy + lo * uy) as f32,
-            (cx + hi * ux) as f32,
-            (cy + hi * uy) as f32,
-        ])
+        let sigma = direction_sigma(&self.fit, (cx, cy, ux, uy)) as f32;
+        Some((
+            [
+                (cx + lo * ux) as f32,
+                (cy + lo * uy) as f32,
+                (cx + hi * ux) as f32,
+                (cy + hi * uy) as f32,
+            ],
+            sigma,
+        ))
     }
 }
 

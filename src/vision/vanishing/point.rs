@@ -168,7 +168,7 @@ impl VanishingPointFinder {
                 a: Vector2::new(to_full(s[0]), to_full(s[1])),
                 b: Vector2::new(to_full(s[2]), to_full(s[3])),
             };
-            if seg.length() >= min_len && self.sized.len() < self.segments.capacity() {
+            if seg.length() >= min_len && self.sized.len() < self.sized.capacity() {
                 let sigma = sigmas.get(k).map_or(0.0, |&x| f64::from(x));
                 self.sized.push((seg.length(), seg, sigma));
             }
@@ -178,8 +178,7 @@ impl VanishingPointFinder {
         let sin_vertical = p.vertical_segment_deg.to_radians().sin();
         let max = p.max_segments as usize;
         self.voters.clear();
-        for &(_, s, angle_sigma) in self.sized.iter().take(max) {
-            let s = &s;
+        for (_, s, angle_sigma) in self.sized.iter().take(max) {
             let Some(line) = s.line() else { continue };
             let normal = self.ray(&s.a).cross(&self.ray(&s.b));
             let nn = normal.norm();
@@ -193,7 +192,7 @@ impl VanishingPointFinder {
                 normal: normal / nn,
                 mid: s.midpoint(),
                 len: s.length(),
-                angle_sigma,
+                angle_sigma: *angle_sigma,
                 near_vertical: d.x.abs() <= sin_vertical * d.norm(),
             });
         }
