@@ -35,7 +35,7 @@ use agvd::vision::{
 use std::time::Duration;
 
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_group};
 
 /// CPU time of the calling thread.
 struct ThreadCpu;
@@ -369,10 +369,103 @@ fn vision_cpu(c: &mut Criterion<ThreadCpu>) {
     bench_photos(c, "vision_cpu");
 }
 
+/// The whole vision and the baseline on the same frames in turn, frame by frame, each timed by the
+/// thread's CPU clock: both see the same moments of a shared machine, so their ratio holds even when
+/// the machine's speed drifts between criterion's groups. Seven rounds of `frames` frames after one
+/// of warm-up; prints each side's median milliseconds per frame and the ratio's median and range.
+fn paired(name: &str, frames: &[Frame], model: &CameraModel, per_round: usize) {
+    let mut det = LineDetector::new(
+        &LineParams::default(),
+        &VanishingParams::default(),
+        model,
+        2.0,
+    )
+    .expect("lines");
+    let mut tr = FlowTracker::new(&FlowParams::default(), model).expect("flow");
+    let mut base = Baseline::new(model);
+    let mut k = 0usize;
+    let mut rounds: Vec<(f64, f64)> = Vec::new();
+    for round in 0..8 {
+        let (mut ours, mut theirs) = (Duration::ZERO, Duration::ZERO);
+        for _ in 0..per_round {
+            // Each side sees its own stream of increasing stamps (the trackers need them).
+            let src = &frames[k % frames.len()];
+            let f = Frame {
+                seq: k as u64,
+                stamp: Time::from_millis(200 * k as u64),
+                image: src.image.clone(),
+            };
+            k += 1;
+            let t0 = thread_cpu_now();
+            std::hint::black_box((det.process(&f), tr.process(&f)));
+            let t1 = thread_cpu_now();
+            std::hint::black_box(base.process(&f));
+            let t2 = thread_cpu_now();
+            ours += t1.saturating_sub(t0);
+            theirs += t2.saturating_sub(t1);
+        }
+        if round > 0 {
+            let n = per_round as f64;
+            rounds.push((ours.as_secs_f64() * 1e3 / n, theirs.as_secs_f64() * 1e3 / n));
+        }
+    }
+    let med = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let ratios: Vec<f64> = rounds.iter().map(|(a, b)| a / b).collect();
+    let (lo, hi) = ratios
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(l, h), &r| (l.min(r), h.max(r)));
+    println!(
+        "| {name} | {:.2} | {:.2} | {:.3} | {lo:.3}–{hi:.3} |",
+        med(rounds.iter().map(|r| r.0).collect()),
+        med(rounds.iter().map(|r| r.1).collect()),
+        med(ratios),
+    );
+}
+
+/// `--paired`: the paired table of [`paired`] on the rendered drive at 640×480 and on the photos.
+fn paired_table() {
+    opencv::core::set_num_threads(1).expect("OpenCV threads");
+    println!("| frames | vision ms | baseline ms | ratio (median) | ratio (range of 7) |");
+    println!("|---|---|---|---|---|");
+    let cam = CameraParams::default();
+    let model = CameraModel::new(&cam).expect("camera");
+    let drive: Vec<Frame> = {
+        let mut f = Feed {
+            imgs: load(&format!("{}x{}", cam.image_width_px, cam.image_height_px)),
+            k: 0,
+        };
+        (0..f.imgs.len()).map(|_| f.next()).collect()
+    };
+    paired("rendered drive 640×480", &drive, &model, 400);
+    let (imgs, model) = photos();
+    let shots: Vec<Frame> = imgs
+        .into_iter()
+        .enumerate()
+        .map(|(i, im)| Frame {
+            seq: i as u64,
+            stamp: Time::from_millis(200 * i as u64),
+            image: Arc::new(im),
+        })
+        .collect();
+    paired("York photos 640×480", &shots, &model, 204);
+}
+
 criterion_group!(benches, vision);
 criterion_group! {
     name = benches_cpu;
     config = Criterion::default().with_measurement(ThreadCpu);
     targets = vision_cpu
 }
-criterion_main!(benches, benches_cpu);
+
+fn main() {
+    if std::env::args().any(|a| a == "--paired") {
+        paired_table();
+        return;
+    }
+    benches();
+    benches_cpu();
+    Criterion::default().configure_from_args().final_summary();
+}

@@ -26,17 +26,30 @@ struct Drive {
     v: f64,
     omega: f64,
     start: RobotPose,
+    /// From this frame's interval on, ω is the second value instead (a step in the turn rate).
+    step: Option<(u64, f64)>,
+}
+
+impl Drive {
+    /// ω over the interval that ends at frame `k`.
+    fn omega_at(&self, k: u64) -> f64 {
+        match self.step {
+            Some((from, w)) if k >= from => w,
+            _ => self.omega,
+        }
+    }
 }
 
 /// Runs the tracker over `frames` frames 0.2 s apart on the unicycle of method.md eq. (1); returns the worst
 /// relative error of a window's flow against eq. (7) (evaluated at the window's own tracks, with the
-/// renderer's depths), the measured ω_f and ω_f from the analytic window flows, and the valid frames.
+/// renderer's depths), the measured ω_f and ω_f from the analytic window flows, the valid frames, and
+/// after each valid frame, how many windows have been tracked again with the whole pyramid so far.
 fn run(
     scene: &CorridorScene,
     cam: &CameraParams,
     d: &Drive,
     frames: u64,
-) -> (f64, Vec<f64>, Vec<f64>, u32) {
+) -> (f64, Vec<f64>, Vec<f64>, u32, Vec<u64>) {
     let r = Renderer::new(scene, cam).unwrap();
     let model = CameraModel::new(cam).unwrap();
     let f = model.focal_px();
@@ -48,6 +61,7 @@ fn run(
     let mut omegas = Vec::new();
     let mut analytic_omegas = Vec::new();
     let mut valid = 0;
+    let mut retracked = Vec::new();
     for k in 0..frames {
         let img = r.render(&pose, k).unwrap();
         let e = tr.process(&Frame {
@@ -62,10 +76,11 @@ fn run(
             assert_eq!(e.status, FlowStatus::Valid, "frame {k}: {e:?}");
             assert!((e.dt_s - dt).abs() < 1e-9);
             valid += 1;
+            let omega = d.omega_at(k);
             let prev = RobotPose {
-                x: pose.x - d.v * dt * (pose.theta - d.omega * dt / 2.0).sin(),
-                y: pose.y - d.v * dt * (pose.theta - d.omega * dt / 2.0).cos(),
-                theta: pose.theta - d.omega * dt,
+                x: pose.x - d.v * dt * (pose.theta - omega * dt / 2.0).sin(),
+                y: pose.y - d.v * dt * (pose.theta - omega * dt / 2.0).cos(),
+                theta: pose.theta - omega * dt,
             };
             let mut sum = 0.0;
             for (i, w) in e.windows.iter().enumerate() {
@@ -76,7 +91,7 @@ fn run(
                         .map(|t| {
                             let (u, v) = (f64::from(t.from[0]), f64::from(t.from[1]));
                             let z = r.hit_at(&prev, u, v).unwrap().depth_m;
-                            eq7(u - cx, z, d.v, d.omega, f)
+                            eq7(u - cx, z, d.v, omega, f)
                         })
                         .collect(),
                 );
@@ -91,18 +106,20 @@ fn run(
                 );
             }
             omegas.push(e.omega_f_rad_s.unwrap());
+            retracked.push(tr.windows_retracked());
             let r = e.windows[1].r_x_px;
             analytic_omegas.push(-sum / (2.0 * (f + r * r / f)));
         }
         // Advance by the exact unicycle over dt (constant v, ω).
-        let th1 = pose.theta + d.omega * dt;
+        let omega = d.omega_at(k + 1);
+        let th1 = pose.theta + omega * dt;
         pose = RobotPose {
-            x: pose.x + d.v * dt * (pose.theta + d.omega * dt / 2.0).sin(),
-            y: pose.y + d.v * dt * (pose.theta + d.omega * dt / 2.0).cos(),
+            x: pose.x + d.v * dt * (pose.theta + omega * dt / 2.0).sin(),
+            y: pose.y + d.v * dt * (pose.theta + omega * dt / 2.0).cos(),
             theta: th1,
         };
     }
-    (worst, omegas, analytic_omegas, valid)
+    (worst, omegas, analytic_omegas, valid, retracked)
 }
 
 #[test]
@@ -115,14 +132,17 @@ fn forward_motion_on_textured_walls_matches_eq7() {
             y: 3.0,
             theta: 0.0,
         },
+        step: None,
     };
-    let (worst, omegas, _, n) = run(
+    let (worst, omegas, _, n, retracked) = run(
         &CorridorScene::default(),
         &CameraParams::default(),
         &drive,
         8,
     );
     println!("forward: worst relative error {worst:.4} over {n} frames; ω_f {omegas:?}");
+    // A steady drive: every tracked feature is found from its own last displacement.
+    assert_eq!(retracked.last(), Some(&0));
     // Centred and straight: the translational flows cancel in ω_f.
     assert!(omegas.iter().all(|w| w.abs() < 0.01), "{omegas:?}");
 }
@@ -137,10 +157,12 @@ fn turning_off_centre_matches_eq7_and_omega_f() {
             y: 3.0,
             theta: -0.05,
         },
+        step: None,
     };
     let cam = CameraParams::default();
-    let (worst, omegas, analytic, n) = run(&CorridorScene::default(), &cam, &drive, 8);
+    let (worst, omegas, analytic, n, retracked) = run(&CorridorScene::default(), &cam, &drive, 8);
     println!("turning: worst relative error {worst:.4} over {n} frames; ω_f {omegas:?}");
+    assert_eq!(retracked.last(), Some(&0));
     // ω_f agrees with ω_f of the analytic window flows.
     for (w, a) in omegas.iter().zip(&analytic) {
         assert!((w - a).abs() < 0.05 * 0.1, "ω_f {w} vs analytic {a}");
@@ -165,8 +187,9 @@ fn pure_rotation_both_ways_and_at_320x240() {
                 y: 5.0,
                 theta: 0.02,
             },
+            step: None,
         };
-        let (worst, omegas, _, n) = run(&CorridorScene::default(), &cam, &drive, 6);
+        let (worst, omegas, _, n, _) = run(&CorridorScene::default(), &cam, &drive, 6);
         println!(
             "rotation {omega}: worst relative error {worst:.4} over {n} frames; ω_f {omegas:?}"
         );
@@ -178,6 +201,42 @@ fn pure_rotation_both_ways_and_at_320x240() {
             "{omegas:?}"
         );
     }
+}
+
+/// A turn started at once: the tracked features' constant-velocity predictions are off by
+/// f Δω dt = 675 × 0.3 × 0.2 ≈ 40 px, beyond what the shallow pyramid (two levels of a 19 px window:
+/// about ±18 px) recovers and within the whole pyramid's reach (four levels: ±72 px). The windows are
+/// tracked again with the whole pyramid, and the flow still matches eq. (7) in that frame.
+#[test]
+fn a_sudden_turn_is_tracked_with_the_whole_pyramid() {
+    let drive = Drive {
+        v: 0.2,
+        omega: 0.0,
+        start: RobotPose {
+            x: 1.0,
+            y: 3.0,
+            theta: 0.0,
+        },
+        step: Some((4, 0.3)),
+    };
+    let (worst, omegas, _, n, retracked) = run(
+        &CorridorScene::default(),
+        &CameraParams::default(),
+        &drive,
+        7,
+    );
+    println!(
+        "step to 0.3 rad/s: worst relative error {worst:.4} over {n} frames, windows tracked \
+         again {retracked:?}; ω_f {omegas:?}"
+    );
+    // None before the step (valid frames 1–3), both windows at it (frame 4). `run` has checked
+    // every window's flow against eq. (7) in every frame, the step's included.
+    assert_eq!(retracked[..4], [0, 0, 0, 2], "{retracked:?}");
+    assert!(omegas[2].abs() < 0.01, "{omegas:?}");
+    assert!(
+        omegas[3..].iter().all(|w| (w - 0.3).abs() < 0.05 * 0.3),
+        "{omegas:?}"
+    );
 }
 
 #[test]

@@ -9,6 +9,12 @@
 //! features and the window reports itself invalid. Each window's flow is the median of its good tracks'
 //! horizontal displacements over the frame interval, with their median absolute deviation as spread.
 //!
+//! A tracked feature's search starts from its own last displacement (constant velocity), so a shallow
+//! pyramid (`lk_tracked_levels`) finds it; a new feature starts from the window's last median flow and
+//! searches the whole pyramid (`lk_levels`). When most of a window's tracked features fail from their
+//! predictions (the motion changed at once), the window is tracked again with the whole pyramid
+//! ([`FlowTracker::windows_retracked`] counts it).
+//!
 //! Units: flows in pixels per second (`*_px_s`) and in sensor metres per second (`rdot_m_s`, pixels ÷ α_x,
 //! the paper's units); ω in rad/s, positive clockwise seen from above (method.md).
 
@@ -102,8 +108,21 @@ struct TrackWindow {
     /// The window plus the search margin: the crop LK runs on.
     crop: Rect,
     r_x: f64,
-    /// Current features, crop coordinates.
+    /// Current features, crop coordinates: the `tracked` ones kept from the last interval first,
+    /// then the ones detected since.
     pts: Vector<Point2f>,
+    /// How many of `pts` (the first) were tracked over the last interval.
+    tracked: usize,
+    /// Their displacements over it, crop pixels per second (the forward search starts from them).
+    velocity: Vec<[f32; 2]>,
+    /// The next frame's `velocity`, built while tracking.
+    next_velocity: Vec<[f32; 2]>,
+    /// Which of `pts` passed this interval's checks.
+    good: Vec<bool>,
+    /// One group of features for a pass of its own, with its results.
+    sub_pts: Vector<Point2f>,
+    sub_next: Vector<Point2f>,
+    sub_status: Vector<u8>,
     next: Vector<Point2f>,
     back: Vector<Point2f>,
     status: Vector<u8>,
@@ -119,6 +138,15 @@ struct TrackWindow {
     predicted_px_s: f64,
 }
 
+impl TrackWindow {
+    /// Forgets every feature (tracked or new).
+    fn clear_features(&mut self) {
+        self.pts.clear();
+        self.tracked = 0;
+        self.velocity.clear();
+    }
+}
+
 /// The lateral-flow tracker; keeps the previous frame, the features and its buffers.
 pub struct FlowTracker {
     params: FlowParams,
@@ -129,6 +157,7 @@ pub struct FlowTracker {
     criteria: TermCriteria,
     scale: f64,
     detected: u64,
+    retracked: u64,
 }
 
 impl std::fmt::Debug for FlowTracker {
@@ -192,6 +221,13 @@ impl FlowTracker {
                 crop,
                 r_x,
                 pts: Vector::with_capacity(n),
+                tracked: 0,
+                velocity: Vec::with_capacity(n),
+                next_velocity: Vec::with_capacity(n),
+                good: Vec::with_capacity(n),
+                sub_pts: Vector::with_capacity(n),
+                sub_next: Vector::with_capacity(n),
+                sub_status: Vector::with_capacity(n),
                 next: Vector::with_capacity(n),
                 back: Vector::with_capacity(n),
                 status: Vector::with_capacity(n),
@@ -220,6 +256,7 @@ impl FlowTracker {
             .map_err(VisionError::cv("flow: LK termination criteria"))?,
             scale: s,
             detected: 0,
+            retracked: 0,
         })
     }
 
@@ -240,11 +277,17 @@ impl FlowTracker {
         self.detected
     }
 
+    /// Windows tracked again with the whole pyramid since the tracker was made: their tracked
+    /// features mostly failed from their constant-velocity prediction (a sudden change of motion).
+    pub fn windows_retracked(&self) -> u64 {
+        self.retracked
+    }
+
     /// Forgets the previous frame and every feature.
     pub fn reset(&mut self) {
         self.prev = None;
         for w in &mut self.windows {
-            w.pts.clear();
+            w.clear_features();
             w.tracks.clear();
             w.predicted_px_s = 0.0;
         }
@@ -289,7 +332,7 @@ impl FlowTracker {
                 est.dt_s = dt;
                 if frame.stamp <= p.stamp || dt > self.params.max_interval_s {
                     for w in &mut self.windows {
-                        w.pts.clear();
+                        w.clear_features();
                         w.predicted_px_s = 0.0;
                     }
                     Ok(FlowStatus::BadInterval)
@@ -303,7 +346,7 @@ impl FlowTracker {
             Err(e) => {
                 tracing::warn!("flow stage: {e}");
                 for w in &mut self.windows {
-                    w.pts.clear();
+                    w.clear_features();
                     w.predicted_px_s = 0.0;
                 }
                 FlowStatus::Failed

@@ -39,7 +39,15 @@ pub struct FlowParams {
     /// Pyramid levels of the backward (forward–backward check) pass, which starts from the forward median
     /// displacement, in [0, lk_levels].
     pub lk_back_levels: u32,
-    /// Lucas–Kanade iterations per level, in [1, 100].
+    /// Pyramid levels of the forward pass for a feature tracked over the last interval, which starts
+    /// from its own last displacement (constant velocity), in [0, lk_levels]. Features new in the
+    /// window, with only the window's last median flow to start from, use `lk_levels`; a window
+    /// whose tracked features mostly fail from there is tracked again at `lk_levels`.
+    pub lk_tracked_levels: u32,
+    /// Lucas–Kanade iterations per level, in [1, 100]. The default, 10, bounds what a feature that
+    /// never converges costs (every feature between unrelated frames); on the rendered drives of
+    /// `tests/vision_flow` the flows are as close to eq. (7) as with 20 (worst relative error 1.5–2.7 %,
+    /// against 1.5–2.9 % with 20).
     pub lk_iterations: u32,
     /// Lucas–Kanade convergence threshold: iterations stop when the update is below this, pixels, in (0, 1].
     pub lk_epsilon_px: f64,
@@ -73,7 +81,8 @@ impl Default for FlowParams {
             lk_window_px: 19,
             lk_levels: 3,
             lk_back_levels: 1,
-            lk_iterations: 20,
+            lk_tracked_levels: 1,
+            lk_iterations: 10,
             lk_epsilon_px: 0.01,
             max_fb_error_px: 0.5,
             min_tracks: 8,
@@ -150,6 +159,12 @@ impl FlowParams {
             self.lk_back_levels <= self.lk_levels,
             &k("lk_back_levels"),
             self.lk_back_levels,
+            "must be <= lk_levels",
+        );
+        c.check(
+            self.lk_tracked_levels <= self.lk_levels,
+            &k("lk_tracked_levels"),
+            self.lk_tracked_levels,
             "must be <= lk_levels",
         );
         c.within_u64(&k("lk_iterations"), u64::from(self.lk_iterations), 1, 100);
