@@ -19,6 +19,10 @@
 //! Every group runs twice: `vision_<W>x<H>` measures wall-clock time (criterion's default) and
 //! `vision_cpu_<W>x<H>` the benchmark thread's own CPU time (`CLOCK_THREAD_CPUTIME_ID`; OpenCV runs on
 //! that thread), which is what one idle core would take even when the machine is loaded.
+//!
+//! `-- --paired` runs no criterion group: it times the whole vision and the baseline on the same frames
+//! in turn, frame by frame (rendered 640×480 and the photos), and prints a Markdown table of their CPU
+//! times and ratio ([`paired`]).
 
 use std::path::Path;
 use std::sync::Arc;
