@@ -38,125 +38,31 @@ impl FlowTracker {
         let p = &self.params;
         let fb = p.max_fb_error_px * self.scale;
         let (win, criteria) = (self.win, self.criteria);
+        let lk_setup = |tracked_levels: u32| LkSetup {
+            win,
+            criteria,
+            levels: p.lk_levels,
+            tracked_levels: tracked_levels.min(p.lk_levels),
+            back_levels: p.lk_back_levels.min(p.lk_levels),
+        };
         let mut all_ok = true;
         let mut retracked = 0;
         for (w, out) in self.windows.iter_mut().zip(est.windows.iter_mut()) {
             w.flows.clear();
             if !w.pts.is_empty() {
-                let n = w.pts.len();
-                let nt = w.tracked.min(n).min(w.velocity.len());
+                let nt = w.tracked.min(w.pts.len()).min(w.velocity.len());
                 // Features tracked over the last interval start from their own last displacement
                 // (constant velocity), so a shallow pyramid finds them; new ones have only the
                 // window's last median flow to start from (fast turns move tens of pixels) and
                 // search the whole pyramid. A window whose tracked features mostly fail from their
                 // prediction (a sudden turn) is tracked again with the whole pyramid.
                 let shallow = nt > 0 && p.lk_tracked_levels < p.lk_levels;
-                for attempt in 0..2 {
-                    let tracked_levels = if attempt == 0 && shallow {
-                        p.lk_tracked_levels
-                    } else {
-                        p.lk_levels
-                    };
-                    w.initial_guesses(nt, dt);
-                    w.status.clear();
-                    for _ in 0..n {
-                        w.status.push(0);
-                    }
-                    if tracked_levels == p.lk_levels {
-                        lk(
-                            (&w.prev_pyr, &w.cur_pyr),
-                            &w.pts,
-                            &mut w.next,
-                            &mut w.status,
-                            &mut w.err,
-                            (win, criteria, p.lk_levels),
-                            "flow: LK forward",
-                        )?;
-                    } else {
-                        for (range, levels) in [(0..nt, tracked_levels), (nt..n, p.lk_levels)] {
-                            w.forward_group(range, (win, criteria, levels))?;
-                        }
-                    }
-                    // The backward check starts from the forward tracks' median displacement, so a
-                    // shallow pyramid suffices for it.
-                    w.flows.clear();
-                    for i in 0..n {
-                        if let (Ok(1), Ok(a), Ok(b)) =
-                            (w.status.get(i), w.pts.get(i), w.next.get(i))
-                        {
-                            w.flows.push(f64::from(b.x - a.x));
-                        }
-                    }
-                    let back_shift = if w.flows.is_empty() {
-                        (w.predicted_px_s * dt) as f32
-                    } else {
-                        median(&mut w.flows) as f32
-                    };
-                    w.flows.clear();
-                    w.back.clear();
-                    for q in w.next.iter() {
-                        w.back.push(Point2f::new(q.x - back_shift, q.y));
-                    }
-                    lk(
-                        (&w.cur_pyr, &w.prev_pyr),
-                        &w.next,
-                        &mut w.back,
-                        &mut w.back_status,
-                        &mut w.err,
-                        (win, criteria, p.lk_back_levels.min(p.lk_levels)),
-                        "flow: LK backward",
-                    )?;
-                    w.good.clear();
-                    for i in 0..n {
-                        let (Ok(p0), Ok(pb), Ok(s1), Ok(s2)) = (
-                            w.pts.get(i),
-                            w.back.get(i),
-                            w.status.get(i),
-                            w.back_status.get(i),
-                        ) else {
-                            w.good.push(false);
-                            continue;
-                        };
-                        let fb_err = f64::from((pb.x - p0.x).hypot(pb.y - p0.y));
-                        w.good.push(s1 != 0 && s2 != 0 && fb_err <= fb);
-                    }
-                    let kept_tracked = w.good[..nt].iter().filter(|&&g| g).count();
-                    if !(attempt == 0 && shallow && 2 * kept_tracked < nt) {
-                        break;
-                    }
+                let kept = w.forward_backward(&lk_setup(p.lk_tracked_levels), dt, fb)?;
+                if shallow && 2 * kept < nt {
                     retracked += 1;
+                    w.forward_backward(&lk_setup(p.lk_levels), dt, fb)?;
                 }
-                let (ox, oy) = (w.crop.x as f32, w.crop.y as f32);
-                let (rx0, ry0) = ((w.rect.x - w.crop.x) as f32, (w.rect.y - w.crop.y) as f32);
-                let (rx1, ry1) = (rx0 + w.rect.width as f32, ry0 + w.rect.height as f32);
-                let dtf = dt as f32;
-                let mut kept = 0usize;
-                w.next_velocity.clear();
-                for i in 0..n {
-                    let (Some(true), Ok(p0), Ok(p1)) =
-                        (w.good.get(i).copied(), w.pts.get(i), w.next.get(i))
-                    else {
-                        continue;
-                    };
-                    w.flows.push(f64::from(p1.x - p0.x) / dt);
-                    w.tracks.push(Track {
-                        from: [p0.x + ox, p0.y + oy],
-                        to: [p1.x + ox, p1.y + oy],
-                    });
-                    // Keep features still inside the window for the next frame, with their
-                    // displacement to start from.
-                    if p1.x >= rx0 && p1.x < rx1 && p1.y >= ry0 && p1.y < ry1 {
-                        let _ = w.pts.set(kept, p1);
-                        w.next_velocity
-                            .push([(p1.x - p0.x) / dtf, (p1.y - p0.y) / dtf]);
-                        kept += 1;
-                    }
-                }
-                while w.pts.len() > kept {
-                    let _ = w.pts.remove(w.pts.len() - 1);
-                }
-                std::mem::swap(&mut w.velocity, &mut w.next_velocity);
-                w.tracked = kept;
+                w.keep_good(dt);
             }
             out.tracks = w.flows.len() as u32;
             if w.flows.len() >= 3 {
@@ -234,6 +140,120 @@ impl FlowTracker {
 }
 
 impl TrackWindow {
+    /// One forward–backward pass over every feature: the forward search from
+    /// [`Self::initial_guesses`] (the first `tracked` features at `lk.tracked_levels`, the rest at
+    /// `lk.levels`), the backward one from the forward tracks' median displacement, and in `good`
+    /// which features passed both and came back within `fb` pixels. Returns how many of the tracked
+    /// ones passed.
+    fn forward_backward(&mut self, lk: &LkSetup, dt: f64, fb: f64) -> Result<usize, VisionError> {
+        let n = self.pts.len();
+        let nt = self.tracked.min(n).min(self.velocity.len());
+        self.initial_guesses(nt, dt);
+        self.status.clear();
+        for _ in 0..n {
+            self.status.push(0);
+        }
+        if lk.tracked_levels == lk.levels || nt == 0 {
+            lk_pass(
+                (&self.prev_pyr, &self.cur_pyr),
+                &self.pts,
+                &mut self.next,
+                &mut self.status,
+                &mut self.err,
+                (lk.win, lk.criteria, lk.levels),
+                "flow: LK forward",
+            )?;
+        } else {
+            for (range, levels) in [(0..nt, lk.tracked_levels), (nt..n, lk.levels)] {
+                self.forward_group(range, (lk.win, lk.criteria, levels))?;
+            }
+        }
+        // The backward check starts from the forward tracks' median displacement, so a shallow
+        // pyramid suffices for it.
+        self.flows.clear();
+        for i in 0..n {
+            if let (Ok(1), Ok(a), Ok(b)) = (self.status.get(i), self.pts.get(i), self.next.get(i)) {
+                self.flows.push(f64::from(b.x - a.x));
+            }
+        }
+        let back_shift = if self.flows.is_empty() {
+            (self.predicted_px_s * dt) as f32
+        } else {
+            median(&mut self.flows) as f32
+        };
+        self.flows.clear();
+        self.back.clear();
+        for q in self.next.iter() {
+            self.back.push(Point2f::new(q.x - back_shift, q.y));
+        }
+        lk_pass(
+            (&self.cur_pyr, &self.prev_pyr),
+            &self.next,
+            &mut self.back,
+            &mut self.back_status,
+            &mut self.err,
+            (lk.win, lk.criteria, lk.back_levels),
+            "flow: LK backward",
+        )?;
+        self.good.clear();
+        for i in 0..n {
+            let ok = match (
+                self.pts.get(i),
+                self.back.get(i),
+                self.status.get(i),
+                self.back_status.get(i),
+            ) {
+                (Ok(p0), Ok(pb), Ok(s1), Ok(s2)) => {
+                    let fb_err = f64::from((pb.x - p0.x).hypot(pb.y - p0.y));
+                    s1 != 0 && s2 != 0 && fb_err <= fb
+                }
+                _ => false,
+            };
+            self.good.push(ok);
+        }
+        Ok(self.good.iter().take(nt).filter(|&&g| g).count())
+    }
+
+    /// The good tracks of the last [`Self::forward_backward`] into `flows` (pixels per second) and
+    /// `tracks`; those still inside the window stay as the tracked features, with their displacement
+    /// per second to start the next search from.
+    fn keep_good(&mut self, dt: f64) {
+        let (ox, oy) = (self.crop.x as f32, self.crop.y as f32);
+        let (rx0, ry0) = (
+            (self.rect.x - self.crop.x) as f32,
+            (self.rect.y - self.crop.y) as f32,
+        );
+        let (rx1, ry1) = (rx0 + self.rect.width as f32, ry0 + self.rect.height as f32);
+        let dtf = dt as f32;
+        let mut kept = 0usize;
+        self.flows.clear();
+        self.next_velocity.clear();
+        for i in 0..self.pts.len() {
+            let (Some(true), Ok(p0), Ok(p1)) =
+                (self.good.get(i).copied(), self.pts.get(i), self.next.get(i))
+            else {
+                continue;
+            };
+            self.flows.push(f64::from(p1.x - p0.x) / dt);
+            self.tracks.push(Track {
+                from: [p0.x + ox, p0.y + oy],
+                to: [p1.x + ox, p1.y + oy],
+            });
+            if p1.x >= rx0 && p1.x < rx1 && p1.y >= ry0 && p1.y < ry1 {
+                // `kept` ≤ i: this overwrites a feature already read.
+                let _ = self.pts.set(kept, p1);
+                self.next_velocity
+                    .push([(p1.x - p0.x) / dtf, (p1.y - p0.y) / dtf]);
+                kept += 1;
+            }
+        }
+        while self.pts.len() > kept {
+            let _ = self.pts.remove(self.pts.len() - 1);
+        }
+        std::mem::swap(&mut self.velocity, &mut self.next_velocity);
+        self.tracked = kept;
+    }
+
     /// Where the forward search starts: each of the first `tracked` features moved on by its own
     /// last velocity over `dt`, the others by the window's last median flow.
     fn initial_guesses(&mut self, tracked: usize, dt: f64) {
@@ -268,7 +288,7 @@ impl TrackWindow {
             self.sub_pts.push(a);
             self.sub_next.push(b);
         }
-        lk(
+        lk_pass(
             (&self.prev_pyr, &self.cur_pyr),
             &self.sub_pts,
             &mut self.sub_next,
@@ -287,9 +307,21 @@ impl TrackWindow {
     }
 }
 
+/// The Lucas–Kanade window, termination and pyramid depths of one forward–backward pass.
+struct LkSetup {
+    win: Size,
+    criteria: TermCriteria,
+    /// Levels above the base for new features.
+    levels: u32,
+    /// Levels above the base for the features tracked over the last interval.
+    tracked_levels: u32,
+    /// Levels above the base for the backward pass.
+    back_levels: u32,
+}
+
 /// One pyramidal Lucas–Kanade pass from `pyr.0` to `pyr.1`, starting from `next`, with `levels`
 /// pyramid levels above the base.
-fn lk(
+fn lk_pass(
     pyr: (&Vector<Mat>, &Vector<Mat>),
     pts: &Vector<Point2f>,
     next: &mut Vector<Point2f>,
