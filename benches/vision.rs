@@ -264,6 +264,18 @@ fn photos() -> (Vec<GrayImage>, CameraModel) {
     (imgs, CameraModel::new(&cam).expect("camera"))
 }
 
+/// `imgs` as consecutive frames, 200 ms apart.
+fn stamped(imgs: &[GrayImage]) -> Vec<Frame> {
+    imgs.iter()
+        .enumerate()
+        .map(|(i, im)| Frame {
+            seq: i as u64,
+            stamp: Time::from_millis(200 * i as u64),
+            image: Arc::new(im.clone()),
+        })
+        .collect()
+}
+
 /// Real frames: the consensus vanishing point on each development photo in turn.
 fn bench_photos<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
     let (imgs, model) = photos();
@@ -280,15 +292,7 @@ fn bench_photos<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
     });
     // The whole per-frame vision as it runs (the line stage with its consensus, the flow stage),
     // against the plain OpenCV pipeline.
-    let frames: Vec<Frame> = imgs
-        .iter()
-        .enumerate()
-        .map(|(i, im)| Frame {
-            seq: i as u64,
-            stamp: Time::from_millis(200 * i as u64),
-            image: Arc::new(im.clone()),
-        })
-        .collect();
+    let frames = stamped(&imgs);
     {
         // The flow stage alone: consecutive photos are unrelated, so every track fails the
         // forward–backward check and every frame re-detects (the stage's worst case).
@@ -445,16 +449,7 @@ fn paired_table() {
     };
     paired("rendered drive 640×480", &drive, &model, 400);
     let (imgs, model) = photos();
-    let shots: Vec<Frame> = imgs
-        .into_iter()
-        .enumerate()
-        .map(|(i, im)| Frame {
-            seq: i as u64,
-            stamp: Time::from_millis(200 * i as u64),
-            image: Arc::new(im),
-        })
-        .collect();
-    paired("York photos 640×480", &shots, &model, 204);
+    paired("York photos 640×480", &stamped(&imgs), &model, 204);
 }
 
 criterion_group!(benches, vision);

@@ -122,9 +122,9 @@ fn run(
     (worst, omegas, analytic_omegas, valid, retracked)
 }
 
-#[test]
-fn forward_motion_on_textured_walls_matches_eq7() {
-    let drive = Drive {
+/// Straight along the corridor at 0.2 m/s from x = 1 m, y = 3 m, heading along it.
+fn straight_ahead() -> Drive {
+    Drive {
         v: 0.2,
         omega: 0.0,
         start: RobotPose {
@@ -133,7 +133,12 @@ fn forward_motion_on_textured_walls_matches_eq7() {
             theta: 0.0,
         },
         step: None,
-    };
+    }
+}
+
+#[test]
+fn forward_motion_on_textured_walls_matches_eq7() {
+    let drive = straight_ahead();
     let (worst, omegas, _, n, retracked) = run(
         &CorridorScene::default(),
         &CameraParams::default(),
@@ -210,14 +215,8 @@ fn pure_rotation_both_ways_and_at_320x240() {
 #[test]
 fn a_sudden_turn_is_tracked_with_the_whole_pyramid() {
     let drive = Drive {
-        v: 0.2,
-        omega: 0.0,
-        start: RobotPose {
-            x: 1.0,
-            y: 3.0,
-            theta: 0.0,
-        },
         step: Some((4, 0.3)),
+        ..straight_ahead()
     };
     let (worst, omegas, _, n, retracked) = run(
         &CorridorScene::default(),

@@ -108,12 +108,11 @@ struct TrackWindow {
     /// The window plus the search margin: the crop LK runs on.
     crop: Rect,
     r_x: f64,
-    /// Current features, crop coordinates: the `tracked` ones kept from the last interval first,
-    /// then the ones detected since.
+    /// Current features, crop coordinates: the ones tracked over the last interval first (as many as
+    /// `velocity` holds), then the ones detected since.
     pts: Vector<Point2f>,
-    /// How many of `pts` (the first) were tracked over the last interval.
-    tracked: usize,
-    /// Their displacements over it, crop pixels per second (the forward search starts from them).
+    /// The tracked features' displacements over the last interval, crop pixels per second (their
+    /// forward search starts from them).
     velocity: Vec<[f32; 2]>,
     /// The next frame's `velocity`, built while tracking.
     next_velocity: Vec<[f32; 2]>,
@@ -142,8 +141,12 @@ impl TrackWindow {
     /// Forgets every feature (tracked or new).
     fn clear_features(&mut self) {
         self.pts.clear();
-        self.tracked = 0;
         self.velocity.clear();
+    }
+
+    /// How many of `pts` (the first) were tracked over the last interval.
+    fn tracked(&self) -> usize {
+        self.velocity.len().min(self.pts.len())
     }
 }
 
@@ -221,7 +224,6 @@ impl FlowTracker {
                 crop,
                 r_x,
                 pts: Vector::with_capacity(n),
-                tracked: 0,
                 velocity: Vec::with_capacity(n),
                 next_velocity: Vec::with_capacity(n),
                 good: Vec::with_capacity(n),

@@ -38,29 +38,28 @@ impl FlowTracker {
         let p = &self.params;
         let fb = p.max_fb_error_px * self.scale;
         let (win, criteria) = (self.win, self.criteria);
-        let lk_setup = |tracked_levels: u32| LkSetup {
-            win,
-            criteria,
-            levels: p.lk_levels,
-            tracked_levels: tracked_levels.min(p.lk_levels),
-            back_levels: p.lk_back_levels.min(p.lk_levels),
-        };
+        let back_levels = p.lk_back_levels.min(p.lk_levels);
         let mut all_ok = true;
         let mut retracked = 0;
         for (w, out) in self.windows.iter_mut().zip(est.windows.iter_mut()) {
             w.flows.clear();
             if !w.pts.is_empty() {
-                let nt = w.tracked.min(w.pts.len()).min(w.velocity.len());
+                let (n, nt) = (w.pts.len(), w.tracked());
                 // Features tracked over the last interval start from their own last displacement
                 // (constant velocity), so a shallow pyramid finds them; new ones have only the
                 // window's last median flow to start from (fast turns move tens of pixels) and
                 // search the whole pyramid. A window whose tracked features mostly fail from their
-                // prediction (a sudden turn) is tracked again with the whole pyramid.
-                let shallow = nt > 0 && p.lk_tracked_levels < p.lk_levels;
-                let kept = w.forward_backward(&lk_setup(p.lk_tracked_levels), dt, fb)?;
-                if shallow && 2 * kept < nt {
+                // prediction (a sudden turn) has them searched again with the whole pyramid.
+                let shallow = p.lk_tracked_levels.min(p.lk_levels);
+                w.initial_guesses(0..n, dt);
+                w.forward(0..nt, (win, criteria, shallow))?;
+                w.forward(nt..n, (win, criteria, p.lk_levels))?;
+                let kept = w.backward_check((win, criteria, back_levels), dt, fb)?;
+                if shallow < p.lk_levels && 2 * kept < nt {
                     retracked += 1;
-                    w.forward_backward(&lk_setup(p.lk_levels), dt, fb)?;
+                    w.initial_guesses(0..nt, dt);
+                    w.forward(0..nt, (win, criteria, p.lk_levels))?;
+                    w.backward_check((win, criteria, back_levels), dt, fb)?;
                 }
                 w.keep_good(dt);
             }
@@ -140,34 +139,16 @@ impl FlowTracker {
 }
 
 impl TrackWindow {
-    /// One forward–backward pass over every feature: the forward search from
-    /// [`Self::initial_guesses`] (the first `tracked` features at `lk.tracked_levels`, the rest at
-    /// `lk.levels`), the backward one from the forward tracks' median displacement, and in `good`
-    /// which features passed both and came back within `fb` pixels. Returns how many of the tracked
-    /// ones passed.
-    fn forward_backward(&mut self, lk: &LkSetup, dt: f64, fb: f64) -> Result<usize, VisionError> {
+    /// The backward search of every feature from where the forward one ended, started from the
+    /// forward tracks' median displacement, and in `good` which features passed both and came back
+    /// within `fb` pixels. Returns how many of the tracked ones passed.
+    fn backward_check(
+        &mut self,
+        lk_params: (Size, TermCriteria, u32),
+        dt: f64,
+        fb: f64,
+    ) -> Result<usize, VisionError> {
         let n = self.pts.len();
-        let nt = self.tracked.min(n).min(self.velocity.len());
-        self.initial_guesses(nt, dt);
-        self.status.clear();
-        for _ in 0..n {
-            self.status.push(0);
-        }
-        if lk.tracked_levels == lk.levels || nt == 0 {
-            lk_pass(
-                (&self.prev_pyr, &self.cur_pyr),
-                &self.pts,
-                &mut self.next,
-                &mut self.status,
-                &mut self.err,
-                (lk.win, lk.criteria, lk.levels),
-                "flow: LK forward",
-            )?;
-        } else {
-            for (range, levels) in [(0..nt, lk.tracked_levels), (nt..n, lk.levels)] {
-                self.forward_group(range, (lk.win, lk.criteria, levels))?;
-            }
-        }
         // The backward check starts from the forward tracks' median displacement, so a shallow
         // pyramid suffices for it.
         self.flows.clear();
@@ -192,7 +173,7 @@ impl TrackWindow {
             &mut self.back,
             &mut self.back_status,
             &mut self.err,
-            (lk.win, lk.criteria, lk.back_levels),
+            lk_params,
             "flow: LK backward",
         )?;
         self.good.clear();
@@ -211,10 +192,15 @@ impl TrackWindow {
             };
             self.good.push(ok);
         }
-        Ok(self.good.iter().take(nt).filter(|&&g| g).count())
+        Ok(self
+            .good
+            .iter()
+            .take(self.tracked())
+            .filter(|&&g| g)
+            .count())
     }
 
-    /// The good tracks of the last [`Self::forward_backward`] into `flows` (pixels per second) and
+    /// The good tracks of the last [`Self::backward_check`] into `flows` (pixels per second) and
     /// `tracks`; those still inside the window stay as the tracked features, with their displacement
     /// per second to start the next search from.
     fn keep_good(&mut self, dt: f64) {
@@ -251,33 +237,55 @@ impl TrackWindow {
             let _ = self.pts.remove(self.pts.len() - 1);
         }
         std::mem::swap(&mut self.velocity, &mut self.next_velocity);
-        self.tracked = kept;
     }
 
-    /// Where the forward search starts: each of the first `tracked` features moved on by its own
-    /// last velocity over `dt`, the others by the window's last median flow.
-    fn initial_guesses(&mut self, tracked: usize, dt: f64) {
+    /// Where the forward search of the features in `range` starts, into their places in `next` (and
+    /// `next`, `status` sized to the features first): each tracked feature moved on by its own last
+    /// velocity over `dt`, the others by the window's last median flow.
+    fn initial_guesses(&mut self, range: std::ops::Range<usize>, dt: f64) {
         let shift = (self.predicted_px_s * dt) as f32;
         let dtf = dt as f32;
-        self.next.clear();
-        for (i, q) in self.pts.iter().enumerate() {
-            let g = match self.velocity.get(i) {
-                Some(&[vx, vy]) if i < tracked => Point2f::new(q.x + vx * dtf, q.y + vy * dtf),
-                _ => Point2f::new(q.x + shift, q.y),
+        let n = self.pts.len();
+        if self.next.len() != n || self.status.len() != n {
+            self.next.clear();
+            self.status.clear();
+            for _ in 0..n {
+                self.next.push(Point2f::default());
+                self.status.push(0);
+            }
+        }
+        for i in range {
+            let Ok(q) = self.pts.get(i) else {
+                break;
             };
-            self.next.push(g);
+            let g = match self.velocity.get(i) {
+                Some(&[vx, vy]) => Point2f::new(q.x + vx * dtf, q.y + vy * dtf),
+                None => Point2f::new(q.x + shift, q.y),
+            };
+            let _ = self.next.set(i, g);
         }
     }
 
-    /// The forward pass of the features in `range` alone, at its own pyramid depth; their results
-    /// go to their places in `next` and `status`.
-    fn forward_group(
+    /// The forward search of the features in `range` at its own pyramid depth (`lk_params`), from
+    /// [`Self::initial_guesses`]; the results go to their places in `next` and `status`.
+    fn forward(
         &mut self,
         range: std::ops::Range<usize>,
         lk_params: (Size, TermCriteria, u32),
     ) -> Result<(), VisionError> {
         if range.is_empty() {
             return Ok(());
+        }
+        if range.start == 0 && range.end >= self.pts.len() {
+            return lk_pass(
+                (&self.prev_pyr, &self.cur_pyr),
+                &self.pts,
+                &mut self.next,
+                &mut self.status,
+                &mut self.err,
+                lk_params,
+                "flow: LK forward",
+            );
         }
         self.sub_pts.clear();
         self.sub_next.clear();
@@ -305,18 +313,6 @@ impl TrackWindow {
         }
         Ok(())
     }
-}
-
-/// The Lucas–Kanade window, termination and pyramid depths of one forward–backward pass.
-struct LkSetup {
-    win: Size,
-    criteria: TermCriteria,
-    /// Levels above the base for new features.
-    levels: u32,
-    /// Levels above the base for the features tracked over the last interval.
-    tracked_levels: u32,
-    /// Levels above the base for the backward pass.
-    back_levels: u32,
 }
 
 /// One pyramidal Lucas–Kanade pass from `pyr.0` to `pyr.1`, starting from `next`, with `levels`
